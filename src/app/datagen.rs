@@ -37,6 +37,15 @@ struct Meta<'a> {
 /// One partial cloud: its instance index and its points, flattened x, y, z.
 type Cloud = (i32, Vec<f32>);
 
+/// The auto-encoder arrays of one split, row-major: crops `[n, px, px]`, rotations `[n, 4]`
+/// (allocentric `[w, x, y, z]`).
+struct AeArrays {
+    input: Vec<u8>,
+    target: Vec<u8>,
+    mask: Vec<u8>,
+    rotation: Vec<f32>,
+}
+
 /// Pairs per parallel chunk (each chunk owns a renderer and its buffers).
 const CHUNK: usize = 256;
 
@@ -48,23 +57,28 @@ fn ae_arrays(
     n: usize,
     stream: u64,
     bar: &indicatif::ProgressBar,
-) -> crate::Result<(Vec<u8>, Vec<u8>, Vec<u8>)> {
+) -> crate::Result<AeArrays> {
     let px2 = spec.crop_px * spec.crop_px;
-    let mut input = vec![0u8; n * px2];
-    let mut target = vec![0u8; n * px2];
-    let mut mask = vec![0u8; n * px2];
-    input
+    let mut a = AeArrays {
+        input: vec![0u8; n * px2],
+        target: vec![0u8; n * px2],
+        mask: vec![0u8; n * px2],
+        rotation: vec![0f32; n * 4],
+    };
+    a.input
         .par_chunks_mut(CHUNK * px2)
-        .zip(target.par_chunks_mut(CHUNK * px2))
-        .zip(mask.par_chunks_mut(CHUNK * px2))
+        .zip(a.target.par_chunks_mut(CHUNK * px2))
+        .zip(a.mask.par_chunks_mut(CHUNK * px2))
+        .zip(a.rotation.par_chunks_mut(CHUNK * 4))
         .enumerate()
-        .try_for_each(|(c, ((inp, tgt), msk))| {
+        .try_for_each(|(c, (((inp, tgt), msk), rot))| {
             let mut maker = PairMaker::new(spec, canonical);
             let mut rng = Rng::derive(spec.seed, &[stream, c as u64]);
-            for ((i, t), m) in inp
+            for (((i, t), m), r) in inp
                 .chunks_mut(px2)
                 .zip(tgt.chunks_mut(px2))
                 .zip(msk.chunks_mut(px2))
+                .zip(rot.chunks_mut(4))
             {
                 let shape = &shapes[rng.below(shapes.len())];
                 let k = rng.below(4);
@@ -74,34 +88,29 @@ fn ae_arrays(
                     input: i,
                     target: t,
                     mask: m,
+                    rotation: r,
                 };
                 maker.make(shape, &others, &mut rng, rows)?;
                 bar.inc(1);
             }
             Ok::<(), Error>(())
         })?;
-    Ok((input, target, mask))
+    Ok(a)
 }
 
 fn write_ae(
     out: &Path,
     prefix: &str,
     spec: &DatagenSpec,
-    arrays: (Vec<u8>, Vec<u8>, Vec<u8>),
+    arrays: AeArrays,
     n: usize,
 ) -> crate::Result<()> {
     let shape = [n, spec.crop_px, spec.crop_px];
-    npy::write(
-        &out.join(format!("{prefix}ae_input.npy")),
-        &shape,
-        &arrays.0,
-    )?;
-    npy::write(
-        &out.join(format!("{prefix}ae_target.npy")),
-        &shape,
-        &arrays.1,
-    )?;
-    npy::write(&out.join(format!("{prefix}ae_mask.npy")), &shape, &arrays.2)
+    let path = |name: &str| out.join(format!("{prefix}ae_{name}.npy"));
+    npy::write(&path("input"), &shape, &arrays.input)?;
+    npy::write(&path("target"), &shape, &arrays.target)?;
+    npy::write(&path("mask"), &shape, &arrays.mask)?;
+    npy::write(&path("rotation"), &[n, 4], &arrays.rotation)
 }
 
 fn write_sdf(

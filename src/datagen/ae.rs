@@ -20,6 +20,8 @@ pub struct PairRows<'a> {
     pub input: &'a mut [u8],
     pub target: &'a mut [u8],
     pub mask: &'a mut [u8],
+    /// The pair's allocentric rotation `[w, x, y, z]` (what a codebook lookup should find).
+    pub rotation: &'a mut [f32],
 }
 
 /// Makes pairs; owns every buffer it needs (allocation-free per pair once warm).
@@ -112,6 +114,8 @@ impl<'a> PairMaker<'a> {
     ) -> crate::Result<()> {
         let s = shape.size_m;
         let allo = random_view(rng);
+        rows.rotation
+            .copy_from_slice(&[allo.w, allo.i, allo.j, allo.k]);
         // Object centre somewhere in the image at 0.4–1.5 m.
         let z = rng.range(0.4, 1.5).max(1.6 * s);
         let (u, v) = (rng.range(120.0, 520.0), rng.range(90.0, 390.0));
