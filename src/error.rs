@@ -23,6 +23,9 @@ pub enum Error {
     /// Evaluating predictions failed.
     #[error(transparent)]
     Eval(#[from] crate::eval::EvalError),
+    /// A network could not be loaded or run.
+    #[error(transparent)]
+    Model(#[from] crate::nn::ModelError),
     /// A file outside the stages above could not be read or written.
     #[error("{path}: {source}")]
     Io {

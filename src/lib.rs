@@ -27,6 +27,8 @@ pub mod error;
 pub mod eval;
 pub mod filter;
 pub mod geometry;
+pub mod nn;
+pub mod npy;
 pub mod rng;
 pub mod shape;
 pub mod viz;

@@ -465,7 +465,11 @@ def main(argv: list[str] | None = None) -> int:
                  "training_seed": args.seed},
         "normalisation": {"crop": CROP_NORMALISATION, "codebook": CODEBOOK_NORMALISATION,
                           "points": POINT_NORMALISATION,
-                          "sdf": SDF_NORMALISATION, "sdf_clamp": decoder.cfg.clamp},
+                          "sdf": SDF_NORMALISATION, "sdf_clamp": decoder.cfg.clamp,
+                          # Crop geometry of the training data (Rust's RoI and codebook renders):
+                          # crop side = side_per_size * s metres; canonical renders at z0 * s.
+                          "z0": float(data.meta["z0"]),
+                          "side_per_size": float(data.meta["side_per_size"])},
         "nets": nets,
         "golden": golden,
         "evaluation": {

@@ -5,7 +5,7 @@ use crate::app::progress;
 use crate::datagen::ae::{PairMaker, PairRows};
 use crate::datagen::clouds::CloudMaker;
 use crate::datagen::instances::{self, TrainingShape};
-use crate::datagen::{DatagenSpec, npy, sdf};
+use crate::datagen::{DatagenSpec, sdf};
 use crate::rng::Rng;
 use crate::world::mesh::UpAxis;
 use crate::world::shapes::{self, Split};

@@ -14,7 +14,6 @@
 pub mod ae;
 pub mod clouds;
 pub mod instances;
-pub mod npy;
 pub mod sdf;
 
 use crate::Category;
