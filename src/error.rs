@@ -26,6 +26,9 @@ pub enum Error {
     /// A network could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::nn::ModelError),
+    /// A codebook file is missing, corrupt or stale.
+    #[error(transparent)]
+    Codebook(#[from] crate::codebook::CodebookError),
     /// A file outside the stages above could not be read or written.
     #[error("{path}: {source}")]
     Io {

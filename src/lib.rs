@@ -21,6 +21,7 @@
 
 pub mod app;
 pub mod category;
+pub mod codebook;
 pub mod datagen;
 pub mod dataset;
 pub mod error;
@@ -31,6 +32,7 @@ pub mod nn;
 pub mod npy;
 pub mod rng;
 pub mod shape;
+pub mod tracker;
 pub mod viz;
 pub mod world;
 

@@ -93,6 +93,49 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f32,
     },
+    /// Track every target sequence of a dataset and write the prediction file.
+    Track {
+        /// Dataset root (ours or NOCS-REAL275 converted).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Output prediction file (JSON lines).
+        #[arg(long, default_value = "out/track/predictions.jsonl")]
+        out: PathBuf,
+        /// Model root (default: the shipped models/).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Encoder precision: f32 or int8.
+        #[arg(long, default_value = "f32")]
+        precision: String,
+        /// Particles.
+        #[arg(long)]
+        particles: Option<usize>,
+        /// Rotation grid level of the codebook.
+        #[arg(long, default_value_t = 2)]
+        grid_level: u32,
+        /// Encoder threads (1 or 2).
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Start every frame afresh from its detection (the paper's single-frame mode).
+        #[arg(long)]
+        single_frame: bool,
+        /// Only these categories (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        categories: Option<Vec<icaps::Category>>,
+        /// At most this many frames per sequence.
+        #[arg(long)]
+        max_frames: Option<u32>,
+    },
+    /// Build (or check the cache of) a category's codebook.
+    Codebook {
+        #[arg(long)]
+        category: icaps::Category,
+        /// Model root (default: the shipped models/).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        #[arg(long, default_value_t = 2)]
+        grid_level: u32,
+    },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
         #[arg(long)]
@@ -212,6 +255,82 @@ fn run(cli: Cli) -> icaps::Result<()> {
             println!("wrote {n} ground-truth predictions to {}", out.display());
             Ok(())
         }
+        Command::Track {
+            dataset,
+            out,
+            models,
+            precision,
+            particles,
+            grid_level,
+            threads,
+            single_frame,
+            categories,
+            max_frames,
+        } => {
+            let mut opts = app::track::TrackOptions::new();
+            if let Some(m) = models {
+                opts.models = m;
+            }
+            opts.precision = parse_precision(&precision)?;
+            opts.particles = particles;
+            opts.grid_level = grid_level;
+            opts.threads = threads;
+            opts.single_frame = single_frame;
+            opts.categories = categories;
+            opts.max_frames = max_frames;
+            if let Some(dir) = out.parent() {
+                std::fs::create_dir_all(dir).map_err(|source| icaps::Error::Io {
+                    path: dir.to_path_buf(),
+                    source,
+                })?;
+            }
+            let s = app::track::run(&dataset, &out, &opts)?;
+            println!(
+                "tracked {} sequences, {} frames: {} predictions in {}; per frame median {:.1} ms, \
+                 p99 {:.1} ms; first-frame initialisation median {:.0} ms; {} re-initialisations",
+                s.sequences,
+                s.frames,
+                s.predictions,
+                out.display(),
+                s.median_ms,
+                s.p99_ms,
+                s.median_init_ms,
+                s.reinitialisations
+            );
+            let t = s.stage_median_ms;
+            println!(
+                "stage medians (ms): crop {:.2}, encode {:.2}, similarity {:.2}, filter {:.2}, total {:.2}",
+                t.crop_ms, t.encode_ms, t.similarity_ms, t.filter_ms, t.total_ms
+            );
+            Ok(())
+        }
+        Command::Codebook {
+            category,
+            models,
+            grid_level,
+        } => {
+            let mut opts = app::track::TrackOptions::new();
+            if let Some(m) = models {
+                opts.models = m;
+            }
+            opts.grid_level = grid_level;
+            let kit = app::track::load_kit(category, &opts)?;
+            let grid = kit.codebook.grid();
+            println!(
+                "{} codebook: {} rotations (median spacing {:.1}°), {} codes of {}; {}",
+                category,
+                grid.len(),
+                grid.median_spacing_deg(),
+                kit.codebook.len(),
+                kit.codebook.code_dim(),
+                if kit.codebook_build_s > 0.0 {
+                    format!("built in {:.1} s and cached in {}", kit.codebook_build_s, opts.cache.display())
+                } else {
+                    format!("loaded from the cache in {}", opts.cache.display())
+                }
+            );
+            Ok(())
+        }
         Command::View {
             dataset,
             scene,
@@ -228,6 +347,16 @@ fn run(cli: Cli) -> icaps::Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
+    }
+}
+
+fn parse_precision(s: &str) -> icaps::Result<icaps::nn::Precision> {
+    match s {
+        "f32" => Ok(icaps::nn::Precision::F32),
+        "int8" => Ok(icaps::nn::Precision::Int8),
+        other => Err(icaps::Error::Usage(format!(
+            "--precision is f32 or int8, not {other:?}"
+        ))),
     }
 }
 

@@ -6,6 +6,7 @@ use crate::datagen::ae::{PairMaker, PairRows};
 use crate::datagen::clouds::CloudMaker;
 use crate::datagen::instances::{self, TrainingShape};
 use crate::datagen::{DatagenSpec, sdf};
+use crate::npy;
 use crate::rng::Rng;
 use crate::world::mesh::UpAxis;
 use crate::world::shapes::{self, Split};

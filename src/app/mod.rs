@@ -8,4 +8,5 @@ pub mod eval;
 pub mod oracle;
 pub mod progress;
 pub mod synth;
+pub mod track;
 pub mod view;

@@ -4,3 +4,9 @@
 //! Pure maths: no I/O, no threads; buffers are allocated at construction and reused.
 
 pub mod crop;
+pub mod rbpf;
+pub mod resample;
+pub mod rotation_estimate;
+
+pub use rbpf::{Estimate, FilterParams, Hypothesis, Rbpf};
+pub use rotation_estimate::RotationMeanParams;

@@ -10,6 +10,7 @@ pub mod intrinsics;
 pub mod pose;
 pub mod roi;
 pub mod rotation;
+pub mod rotation_grid;
 
 pub use intrinsics::Intrinsics;
 pub use pose::ObjectPose;

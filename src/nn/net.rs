@@ -74,7 +74,7 @@ impl Net {
             return Err(ModelError::Shape {
                 path: path.to_path_buf(),
                 message: format!(
-                    "the manifest says output {:?} for input {:?}, the graph gives {}",
+                    "the manifest says output {:?} for input {:?}, the graph gives {:?}",
                     spec.output_shape, spec.input_shape, out_fact.shape
                 ),
             });

@@ -1,0 +1,650 @@
+//! The Rao-Blackwellised particle filter (paper eq. 1–5, reference §3): particles over the
+//! object's image centre `(u, v)`, depth `z` and size `s`, each carrying a discrete posterior
+//! over the rotation grid.
+//!
+//! One frame is `predict` → (the caller crops every particle's RoI, encodes it and fills
+//! [`Rbpf::similarity_mut`] from the codebook) → `update` → `estimate` → `resample`.
+//! The filter never sees depth, networks or threads; everything it touches is allocated in
+//! [`Rbpf::new`] from the configured maxima, as structure-of-arrays with a spare set swapped in
+//! at resampling.
+
+use super::resample::systematic;
+use super::rotation_estimate::{RotationEstimator, RotationMeanParams};
+use crate::geometry::Intrinsics;
+use crate::geometry::roi::translation_from_uvz;
+use crate::geometry::rotation_grid::RotationGrid;
+use crate::rng::Rng;
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// The filter's parameters in SI units (`config` converts the TOML into these).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterParams {
+    /// Particles during tracking.
+    pub particles: usize,
+    /// σ of the per-frame random walk of `(u, v)`, pixels.
+    pub uv_noise_px: f32,
+    /// σ of the per-frame random walk of `z`, metres.
+    pub z_noise_m: f32,
+    /// σ of the per-frame random walk of the size, metres.
+    pub size_noise_m: f32,
+    /// Gain α on the last frame's mean motion of `(u, v, z)` (paper eq. 2; 0 = random walk).
+    pub velocity_gain: f32,
+    /// Passes of the neighbour blur over the rotation posterior per frame.
+    pub rotation_diffusion: usize,
+    /// σ of the likelihood Gaussian on `C / max C` (paper eq. 4).
+    pub likelihood_sigma: f32,
+    /// Share of the particles re-drawn around the detection's centre each frame.
+    pub detection_prior_fraction: f32,
+    /// Half-width of the uniform noise of those particles' `(u, v)`, pixels.
+    pub detection_prior_uv_noise_px: f32,
+    /// The rotation mean.
+    pub rotation_mean: RotationMeanParams,
+    /// Floor of the rotation prior before the update (a heavy tail that allows re-capture).
+    pub posterior_floor: f32,
+    /// Size limits, metres.
+    pub size_min_m: f32,
+    pub size_max_m: f32,
+}
+
+/// One `(u, v, z, s)` hypothesis: image centre (pixels), depth and size (metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hypothesis {
+    pub u: f32,
+    pub v: f32,
+    pub z: f32,
+    pub s: f32,
+}
+
+/// What the filter believes after an update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Weighted mean image centre, depth and size.
+    pub mean: Hypothesis,
+    /// The centre back-projected: camera-frame translation, metres.
+    pub translation_m: Vector3<f32>,
+    /// Egocentric `camera_from_object` rotation.
+    pub rotation: UnitQuaternion<f32>,
+    /// Largest cosine similarity of any particle with any code this frame.
+    pub max_similarity: f32,
+    /// Weighted mean over particles of each particle's best similarity.
+    pub mean_similarity: f32,
+    /// Effective sample size over the particle count, in (0, 1].
+    pub ess_fraction: f32,
+}
+
+/// The particle set and every buffer a frame needs.
+#[derive(Debug, Clone)]
+pub struct Rbpf {
+    params: FilterParams,
+    bins: usize,
+    n: usize,
+    // Live particles (structure of arrays) and the spare set resampling writes into.
+    hyp: Vec<Hypothesis>,
+    hyp_spare: Vec<Hypothesis>,
+    rot: Vec<f32>,
+    rot_spare: Vec<f32>,
+    /// Which row of `rot` each particle's prior comes from (set by resampling).
+    parents: Vec<u32>,
+    /// For each parent row, the particle whose new row already holds its blurred copy.
+    blurred_into: Vec<u32>,
+    weights: Vec<f32>,
+    best_similarity: Vec<f32>,
+    /// `n × bins` cosine similarities; the caller fills it, `update` turns it into likelihoods.
+    sim: Vec<f32>,
+    hist: Vec<f32>,
+    blur_tmp: Vec<f32>,
+    estimator: RotationEstimator,
+    last_mean: Option<Hypothesis>,
+    velocity: [f32; 3],
+    rotation_reference: Option<UnitQuaternion<f32>>,
+}
+
+const NONE: u32 = u32::MAX;
+
+impl Rbpf {
+    /// A filter for `params.particles` particles (and at most `max_hypotheses` rows of
+    /// similarities at initialisation) over a grid of `bins` rotations.
+    pub fn new(params: FilterParams, bins: usize, max_hypotheses: usize) -> Rbpf {
+        let n = params.particles.max(1);
+        let rows = n.max(max_hypotheses);
+        let zero = Hypothesis {
+            u: 0.0,
+            v: 0.0,
+            z: 1.0,
+            s: 0.2,
+        };
+        Rbpf {
+            params,
+            bins,
+            n,
+            hyp: vec![zero; rows],
+            hyp_spare: vec![zero; rows],
+            rot: vec![1.0 / bins.max(1) as f32; n * bins],
+            rot_spare: vec![0.0; n * bins],
+            parents: (0..n as u32).collect(),
+            blurred_into: vec![NONE; n],
+            weights: vec![1.0 / n as f32; rows],
+            best_similarity: vec![0.0; rows],
+            sim: vec![0.0; rows * bins],
+            hist: vec![0.0; bins],
+            blur_tmp: vec![0.0; bins],
+            estimator: RotationEstimator::new(bins, params.rotation_mean.top_k),
+            last_mean: None,
+            velocity: [0.0; 3],
+            rotation_reference: None,
+        }
+    }
+
+    pub fn params(&self) -> &FilterParams {
+        &self.params
+    }
+
+    /// Particles during tracking.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Rows of hypotheses that [`Rbpf::evaluate_hypotheses`] accepts at once.
+    pub fn max_hypotheses(&self) -> usize {
+        self.hyp.len()
+    }
+
+    /// The live particles' hypotheses (crop each of these).
+    pub fn particles(&self) -> &[Hypothesis] {
+        &self.hyp[..self.n]
+    }
+
+    /// The similarity rows to fill: `rows × bins` for the first `rows` hypotheses.
+    pub fn similarity_mut(&mut self, rows: usize) -> &mut [f32] {
+        let rows = rows.min(self.hyp.len());
+        &mut self.sim[..rows * self.bins]
+    }
+
+    /// The first `rows` hypotheses (the live particles when `rows == len()`) together with
+    /// their similarity rows to fill, borrowed at once so an observer can read one and write
+    /// the other.
+    pub fn hypotheses_and_similarity(&mut self, rows: usize) -> (&[Hypothesis], &mut [f32]) {
+        let rows = rows.min(self.hyp.len());
+        (&self.hyp[..rows], &mut self.sim[..rows * self.bins])
+    }
+
+    /// The rotation posterior of particle `i` (one value per grid bin).
+    pub fn posterior(&self, i: usize) -> &[f32] {
+        &self.rot[i * self.bins..(i + 1) * self.bins]
+    }
+
+    /// Seed the hypotheses to evaluate at initialisation (at most [`Rbpf::max_hypotheses`]).
+    pub fn hypotheses_mut(&mut self) -> &mut [Hypothesis] {
+        &mut self.hyp
+    }
+
+    /// Start the filter from evaluated hypotheses: the first `count` rows of
+    /// [`Rbpf::hypotheses_mut`] with their similarities filled in. Likelihoods use `sigma`
+    /// (init: the reference's 0.1); the `modes` best hypotheses (by their best similarity,
+    /// distinct in centre) each get particles in proportion to their likelihood mass, and each
+    /// particle starts with its hypothesis's rotation likelihood as its rotation posterior.
+    ///
+    /// Allocation-free; called on the first frame and on re-initialisation.
+    pub fn initialise(&mut self, count: usize, sigma: f32, modes: usize, rng: &mut Rng) {
+        let count = count.clamp(1, self.hyp.len());
+        let bins = self.bins;
+        let max = max_of(&self.sim[..count * bins]);
+        for h in 0..count {
+            let row = &mut self.sim[h * bins..(h + 1) * bins];
+            self.best_similarity[h] = max_of(row);
+            self.weights[h] = likelihood_in_place(row, max, sigma);
+        }
+        // Pick the modes: best similarity first, skipping near-duplicates of a chosen centre.
+        let mut chosen: heapless::Vec<(u32, f32), 16> = heapless::Vec::new();
+        let modes = modes.clamp(1, 16);
+        for _ in 0..modes {
+            let mut best: Option<usize> = None;
+            for h in 0..count {
+                let hy = self.hyp[h];
+                let near = chosen.iter().any(|&(c, _)| {
+                    let c = self.hyp[c as usize];
+                    (c.u - hy.u).hypot(c.v - hy.v) < 3.0 && (c.z - hy.z).abs() < 0.01
+                });
+                if near || chosen.iter().any(|&(c, _)| c as usize == h) {
+                    continue;
+                }
+                if best.is_none_or(|b| self.best_similarity[h] > self.best_similarity[b]) {
+                    best = Some(h);
+                }
+            }
+            let Some(b) = best else { break };
+            let _ = chosen.push((b as u32, self.weights[b]));
+        }
+        let total: f32 = chosen.iter().map(|c| c.1).sum::<f32>().max(1e-30);
+        // Particles per mode ∝ likelihood mass, at least one for the best.
+        let mut i = 0usize;
+        for (k, &(h, w)) in chosen.iter().enumerate() {
+            let share = if k + 1 == chosen.len() {
+                self.n - i
+            } else {
+                (((w / total) * self.n as f32).round() as usize).min(self.n - i)
+            };
+            let h = h as usize;
+            let row_sum: f32 = self.sim[h * bins..(h + 1) * bins].iter().sum();
+            for _ in 0..share {
+                self.hyp_spare[i] = self.hyp[h];
+                let dst = &mut self.rot[i * bins..(i + 1) * bins];
+                for (d, &l) in dst.iter_mut().zip(&self.sim[h * bins..(h + 1) * bins]) {
+                    *d = l / row_sum.max(1e-30);
+                }
+                i += 1;
+            }
+        }
+        let _ = rng;
+        std::mem::swap(&mut self.hyp, &mut self.hyp_spare);
+        for (p, i) in self.parents.iter_mut().zip(0u32..) {
+            *p = i;
+        }
+        self.weights[..self.n].fill(1.0 / self.n as f32);
+        self.last_mean = None;
+        self.velocity = [0.0; 3];
+        self.rotation_reference = None;
+    }
+
+    /// Motion prior (paper eq. 2): move every particle by α times the last mean motion plus
+    /// Gaussian noise, blur its rotation posterior over grid neighbours, floor it, and re-draw
+    /// a share of the particles' centres around `detection_centre` (the detection prior).
+    ///
+    /// Allocation-free; called once per frame on the tracker thread.
+    pub fn predict(
+        &mut self,
+        grid: &RotationGrid,
+        detection_centre: Option<(f32, f32)>,
+        rng: &mut Rng,
+    ) {
+        let p = self.params;
+        let [du, dv, dz] = self.velocity.map(|x| x * p.velocity_gain);
+        for h in &mut self.hyp[..self.n] {
+            h.u += du + rng.normal(0.0, p.uv_noise_px);
+            h.v += dv + rng.normal(0.0, p.uv_noise_px);
+            h.z = (h.z + dz + rng.normal(0.0, p.z_noise_m)).max(0.05);
+            h.s = (h.s + rng.normal(0.0, p.size_noise_m)).clamp(p.size_min_m, p.size_max_m);
+        }
+        if let Some((cu, cv)) = detection_centre {
+            let k = ((self.n as f32) * p.detection_prior_fraction).round() as usize;
+            let w = p.detection_prior_uv_noise_px;
+            for h in &mut self.hyp[self.n - k.min(self.n)..self.n] {
+                h.u = cu + rng.range(-w, w);
+                h.v = cv + rng.range(-w, w);
+            }
+        }
+        self.diffuse_rotations(grid);
+    }
+
+    /// Blur each particle's prior row (its parent's posterior) into the spare buffer, once per
+    /// distinct parent, then swap. Allocation-free.
+    fn diffuse_rotations(&mut self, grid: &RotationGrid) {
+        let bins = self.bins;
+        let floor = self.params.posterior_floor;
+        self.blurred_into.fill(NONE);
+        for i in 0..self.n {
+            let parent = self.parents[i] as usize;
+            let dst = i * bins..(i + 1) * bins;
+            if self.blurred_into[parent] != NONE {
+                let j = self.blurred_into[parent] as usize;
+                self.rot_spare.copy_within(j * bins..(j + 1) * bins, dst.start);
+                continue;
+            }
+            self.blur_tmp
+                .copy_from_slice(&self.rot[parent * bins..(parent + 1) * bins]);
+            for _ in 0..self.params.rotation_diffusion {
+                let out = &mut self.rot_spare[dst.clone()];
+                blur_once(grid, &self.blur_tmp, out);
+                self.blur_tmp.copy_from_slice(out);
+            }
+            let out = &mut self.rot_spare[dst];
+            for (o, &b) in out.iter_mut().zip(&self.blur_tmp) {
+                *o = b.max(floor);
+            }
+            self.blurred_into[parent] = i as u32;
+        }
+        std::mem::swap(&mut self.rot, &mut self.rot_spare);
+        for (p, i) in self.parents.iter_mut().zip(0u32..) {
+            *p = i;
+        }
+    }
+
+    /// Observation update (paper eq. 3–4): turn the filled similarities into likelihoods
+    /// `exp(−(C/max C − 1)² / 2σ²)`, multiply each particle's rotation prior by them, and set
+    /// its weight to the resulting mass; rows are renormalised.
+    ///
+    /// Allocation-free; called once per frame after the similarities are filled.
+    pub fn update(&mut self) {
+        let bins = self.bins;
+        let n = self.n;
+        let max = max_of(&self.sim[..n * bins]);
+        for i in 0..n {
+            let row = &mut self.sim[i * bins..(i + 1) * bins];
+            self.best_similarity[i] = max_of(row);
+            likelihood_in_place(row, max, self.params.likelihood_sigma);
+            let prior = &mut self.rot[i * bins..(i + 1) * bins];
+            let mut mass = 0.0f32;
+            for (p, &l) in prior.iter_mut().zip(row.iter()) {
+                *p *= l;
+                mass += *p;
+            }
+            if mass > 0.0 && mass.is_finite() {
+                let inv = 1.0 / mass;
+                prior.iter_mut().for_each(|p| *p *= inv);
+            } else {
+                prior.fill(1.0 / bins as f32);
+                mass = 0.0;
+            }
+            self.weights[i] = mass;
+        }
+        let total: f32 = self.weights[..n].iter().sum();
+        if total > 0.0 && total.is_finite() {
+            self.weights[..n].iter_mut().for_each(|w| *w /= total);
+        } else {
+            self.weights[..n].fill(1.0 / n as f32);
+        }
+    }
+
+    /// The weighted estimate after [`Rbpf::update`] (paper eq. 5); the rotation mean anchors at
+    /// the previous estimate (or the refined pose given to [`Rbpf::set_rotation_reference`]).
+    /// `None` if the posterior carries no mass.
+    ///
+    /// Allocation-free; called once per frame.
+    pub fn estimate(
+        &mut self,
+        k: &Intrinsics,
+        grid: &RotationGrid,
+        y_symmetric: bool,
+    ) -> Option<Estimate> {
+        let n = self.n;
+        let bins = self.bins;
+        let w = &self.weights[..n];
+        let mut mean = Hypothesis {
+            u: 0.0,
+            v: 0.0,
+            z: 0.0,
+            s: 0.0,
+        };
+        let (mut mean_best, mut ess_den) = (0.0f32, 0.0f32);
+        for (h, (&wi, &b)) in self.hyp[..n]
+            .iter()
+            .zip(w.iter().zip(&self.best_similarity[..n]))
+        {
+            mean.u += wi * h.u;
+            mean.v += wi * h.v;
+            mean.z += wi * h.z;
+            mean.s += wi * h.s;
+            mean_best += wi * b;
+            ess_den += wi * wi;
+        }
+        self.hist.fill(0.0);
+        for i in 0..n {
+            let wi = w[i];
+            for (hv, &p) in self.hist.iter_mut().zip(&self.rot[i * bins..(i + 1) * bins]) {
+                *hv += wi * p;
+            }
+        }
+        let t = translation_from_uvz(k, mean.u, mean.v, mean.z);
+        let rotation = self.estimator.estimate(
+            &self.hist,
+            grid,
+            &t,
+            self.rotation_reference.as_ref(),
+            &self.params.rotation_mean,
+            y_symmetric,
+        )?;
+        self.rotation_reference = Some(rotation);
+        if let Some(last) = self.last_mean {
+            self.velocity = [mean.u - last.u, mean.v - last.v, mean.z - last.z];
+        }
+        self.last_mean = Some(mean);
+        Some(Estimate {
+            mean,
+            translation_m: t,
+            rotation,
+            max_similarity: max_of(&self.best_similarity[..n]),
+            mean_similarity: mean_best,
+            ess_fraction: 1.0 / (ess_den.max(1e-12) * n as f32),
+        })
+    }
+
+    /// Anchor the next rotation mean at `rotation` (the refined pose, paper §III-D: the only way
+    /// refinement feeds back into the filter in the reference).
+    pub fn set_rotation_reference(&mut self, rotation: UnitQuaternion<f32>) {
+        self.rotation_reference = Some(rotation);
+    }
+
+    /// Move every particle's centre and depth by the same offset (after a refinement moved the
+    /// estimate), keeping the spread.
+    pub fn shift(&mut self, du: f32, dv: f32, dz: f32) {
+        for h in &mut self.hyp[..self.n] {
+            h.u += du;
+            h.v += dv;
+            h.z += dz;
+        }
+        if let Some(m) = self.last_mean.as_mut() {
+            m.u += du;
+            m.v += dv;
+            m.z += dz;
+        }
+    }
+
+    /// Systematic resampling of the particles by weight; rotation rows follow lazily in the next
+    /// [`Rbpf::predict`]. Allocation-free; called once per frame.
+    pub fn resample(&mut self, rng: &mut Rng) {
+        let n = self.n;
+        systematic(&self.weights[..n], rng.uniform_f32(), &mut self.parents[..n]);
+        for (dst, &p) in self.hyp_spare[..n].iter_mut().zip(&self.parents[..n]) {
+            *dst = self.hyp[p as usize];
+        }
+        std::mem::swap(&mut self.hyp, &mut self.hyp_spare);
+        self.weights[..n].fill(1.0 / n as f32);
+    }
+
+    /// Addresses of the big buffers (for the test that proves nothing is reallocated).
+    pub fn buffer_addresses(&self) -> [usize; 4] {
+        let mut a = [
+            self.rot.as_ptr() as usize,
+            self.rot_spare.as_ptr() as usize,
+            self.sim.as_ptr() as usize,
+            self.hyp.as_ptr() as usize,
+        ];
+        a[..2].sort_unstable();
+        a
+    }
+}
+
+/// One pass of the neighbour blur: each bin becomes the mean of itself and its grid
+/// neighbours. Allocation-free.
+fn blur_once(grid: &RotationGrid, src: &[f32], out: &mut [f32]) {
+    let k = grid.neighbour_count();
+    let inv = 1.0 / (k + 1) as f32;
+    for (r, o) in out.iter_mut().enumerate() {
+        let mut acc = src[r];
+        for &j in grid.neighbours(r) {
+            acc += src[j as usize];
+        }
+        *o = acc * inv;
+    }
+}
+
+fn max_of(v: &[f32]) -> f32 {
+    v.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+}
+
+/// Replace similarities by the likelihood `exp(−(c/max − 1)² / 2σ²)` (paper eq. 4; the
+/// Gaussian's constant cancels in every normalisation) and return the row's mass.
+/// Allocation-free.
+pub fn likelihood_in_place(row: &mut [f32], max: f32, sigma: f32) -> f32 {
+    let inv_max = if max > 1e-6 { 1.0 / max } else { 0.0 };
+    let k = -0.5 / (sigma * sigma);
+    let mut mass = 0.0;
+    for c in row.iter_mut() {
+        let d = *c * inv_max - 1.0;
+        // Below e^-30 the value is zero for every purpose and exp is skipped.
+        *c = if d * d * -k > 30.0 { 0.0 } else { (k * d * d).exp() };
+        mass += *c;
+    }
+    mass
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rotation_grid::GridSpec;
+
+    pub(crate) fn params(n: usize) -> FilterParams {
+        FilterParams {
+            particles: n,
+            uv_noise_px: 2.0,
+            z_noise_m: 0.005,
+            size_noise_m: 0.002,
+            velocity_gain: 0.0,
+            rotation_diffusion: 1,
+            likelihood_sigma: 0.075,
+            detection_prior_fraction: 0.0,
+            detection_prior_uv_noise_px: 10.0,
+            rotation_mean: RotationMeanParams {
+                top_k: 30,
+                gate_rad: 25f32.to_radians(),
+                weight_sigma_rad: 8f32.to_radians(),
+                min_gated_mass: 0.1,
+            },
+            posterior_floor: 1e-6,
+            size_min_m: 0.05,
+            size_max_m: 0.6,
+        }
+    }
+
+    /// A synthetic observation model: the similarity of a particle with code `r` is high when
+    /// the particle is near the true `(u, v, z)` and `r` is near the true rotation bin.
+    fn fill_similarity(f: &mut Rbpf, grid: &RotationGrid, truth: Hypothesis, bin: usize) {
+        let hyp: Vec<Hypothesis> = f.particles().to_vec();
+        fill_rows(&hyp, f.similarity_mut(hyp.len()), grid, truth, bin);
+    }
+
+    fn fill_rows(
+        hyp: &[Hypothesis],
+        sim: &mut [f32],
+        grid: &RotationGrid,
+        truth: Hypothesis,
+        bin: usize,
+    ) {
+        let bins = grid.len();
+        let q = grid.rotations()[bin];
+        for (i, h) in hyp.iter().enumerate() {
+            let off = ((h.u - truth.u).powi(2) + (h.v - truth.v).powi(2)).sqrt() / 20.0
+                + (h.z - truth.z).abs() / 0.05
+                + (h.s - truth.s).abs() / 0.05;
+            for r in 0..bins {
+                let ang = grid.rotations()[r].angle_to(&q);
+                sim[i * bins + r] = 0.9 - 0.3 * ang / std::f32::consts::PI - 0.2 * off.min(2.0);
+            }
+        }
+    }
+
+    #[test]
+    fn the_filter_converges_on_a_synthetic_observation_model() {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let k = Intrinsics::NOCS_REAL;
+        let truth = Hypothesis {
+            u: 330.0,
+            v: 250.0,
+            z: 0.8,
+            s: 0.2,
+        };
+        let bin = 123;
+        let mut f = Rbpf::new(params(60), grid.len(), 200);
+        let mut rng = Rng::new(5);
+        // Initialisation: 200 hypotheses scattered around the truth.
+        let count = 200;
+        for h in &mut f.hypotheses_mut()[..count] {
+            *h = Hypothesis {
+                u: truth.u + rng.range(-30.0, 30.0),
+                v: truth.v + rng.range(-30.0, 30.0),
+                z: truth.z + rng.range(-0.1, 0.1),
+                s: truth.s + rng.normal(0.0, 0.03),
+            };
+        }
+        let hyp: Vec<Hypothesis> = f.hypotheses_mut()[..count].to_vec();
+        fill_rows(&hyp, f.similarity_mut(count), &grid, truth, bin);
+        f.initialise(count, 0.1, 4, &mut rng);
+        let mut est = None;
+        for _ in 0..15 {
+            f.predict(&grid, None, &mut rng);
+            fill_similarity(&mut f, &grid, truth, bin);
+            f.update();
+            est = f.estimate(&k, &grid, false);
+            f.resample(&mut rng);
+        }
+        let e = est.unwrap();
+        assert!((e.mean.u - truth.u).abs() < 6.0, "{:?}", e.mean);
+        assert!((e.mean.z - truth.z).abs() < 0.02, "{:?}", e.mean);
+        let want = crate::geometry::rotation::egocentric_from_allocentric(
+            &grid.rotations()[bin],
+            &e.translation_m,
+        );
+        let err = e.rotation.angle_to(&want).to_degrees();
+        assert!(err < 6.0, "rotation error {err}");
+        assert!(e.ess_fraction > 0.0 && e.ess_fraction <= 1.0 + 1e-4);
+    }
+
+    #[test]
+    fn posteriors_stay_normalised_and_buffers_are_never_reallocated() {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let mut f = Rbpf::new(params(20), grid.len(), 20);
+        let mut rng = Rng::new(1);
+        let addresses = f.buffer_addresses();
+        let truth = Hypothesis {
+            u: 300.0,
+            v: 200.0,
+            z: 1.0,
+            s: 0.2,
+        };
+        for h in f.hypotheses_mut()[..20].iter_mut() {
+            *h = truth;
+        }
+        fill_rows(&[truth; 20], f.similarity_mut(20), &grid, truth, 7);
+        f.initialise(20, 0.1, 2, &mut rng);
+        for _ in 0..5 {
+            f.predict(&grid, Some((300.0, 200.0)), &mut rng);
+            fill_similarity(&mut f, &grid, truth, 7);
+            f.update();
+            for i in 0..f.len() {
+                let s: f32 = f.posterior(i).iter().sum();
+                assert!((s - 1.0).abs() < 1e-3, "row {i} sums to {s}");
+            }
+            f.estimate(&Intrinsics::NOCS_REAL, &grid, false).unwrap();
+            f.resample(&mut rng);
+        }
+        assert_eq!(f.buffer_addresses(), addresses);
+    }
+
+    #[test]
+    fn the_likelihood_peaks_at_the_best_similarity() {
+        let mut row = [0.5f32, 0.8, 0.79, 0.2];
+        let mass = likelihood_in_place(&mut row, 0.8, 0.075);
+        assert!((row[1] - 1.0).abs() < 1e-6);
+        assert!(row[2] > 0.99 && row[2] < 1.0);
+        assert!(row[0] < 1e-3 && row[3] == 0.0);
+        assert!((mass - row.iter().sum::<f32>()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn blurring_spreads_mass_to_neighbours_only() {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let mut src = vec![0.0; grid.len()];
+        src[40] = 1.0;
+        let mut out = vec![0.0; grid.len()];
+        blur_once(&grid, &src, &mut out);
+        let k = grid.neighbour_count() as f32;
+        assert!((out[40] - 1.0 / (k + 1.0)).abs() < 1e-6);
+        let nonzero = out.iter().filter(|&&x| x > 0.0).count();
+        // Bins that list 40 as a neighbour (kNN is not symmetric, so about k of them) + itself.
+        assert!(nonzero >= 2 && nonzero <= 2 * grid.neighbour_count() + 1, "{nonzero}");
+    }
+}

@@ -1,0 +1,388 @@
+//! One tracked object: its state machine (waiting → tracking → lost → re-initialising), the
+//! particle filter and its observation, and, on keyframes, shape and pose refinement.
+//!
+//! [`Tracker::step`] takes a depth frame and the frame's detections of the category; it picks
+//! the detection that belongs to the track itself (box overlap with the predicted box, never a
+//! ground-truth id), runs one filter step, refines on keyframes, and reports the pose, the 3D
+//! box, a confidence and what it skipped.
+
+pub mod init;
+pub mod observe;
+
+use crate::Category;
+use crate::codebook::Codebook;
+use crate::filter::crop::DepthView;
+use crate::filter::{Estimate, FilterParams, Rbpf};
+use crate::geometry::{Intrinsics, ObjectPose};
+use crate::nn::ModelError;
+use crate::rng::Rng;
+use init::{InitParams, draw_hypotheses, mask_statistics};
+use observe::Observer;
+
+/// A detection of the frame: its box `[x0, y0, x1, y1]` (pixels) and mask (`mask[i] == id`
+/// for the object's pixels, row-major over the depth image).
+#[derive(Debug, Clone, Copy)]
+pub struct ObjectMask<'a> {
+    pub bbox_px: [f32; 4],
+    pub mask: &'a [u8],
+    pub id: u8,
+}
+
+/// When a track counts as lost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LostParams {
+    /// Below this best cosine similarity a frame counts as a miss.
+    pub min_similarity: f32,
+    /// Consecutive misses before the track is lost and re-initialised.
+    pub frames_to_lose: u32,
+    /// A detection overlapping the predicted box less than this (IoU) is not the object's.
+    pub min_box_iou: f32,
+}
+
+/// All parameters of a tracker, in SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerParams {
+    pub filter: FilterParams,
+    pub init: InitParams,
+    pub lost: LostParams,
+    pub seed: u64,
+}
+
+impl TrackerParams {
+    /// The defaults for `category` (what `firmware_config/tracker.toml` ships): the reference's
+    /// filter constants where they carry over (§3.2), the size prior from the range our
+    /// procedural instances span (`world::shapes::size_range_m`).
+    pub fn defaults(category: Category) -> TrackerParams {
+        let (lo, hi) = crate::world::shapes::size_range_m(category);
+        let prior = 0.5 * (lo + hi);
+        TrackerParams {
+            filter: FilterParams {
+                particles: 100,
+                uv_noise_px: 6.0,
+                z_noise_m: 0.01,
+                size_noise_m: 0.004,
+                velocity_gain: 0.5,
+                rotation_diffusion: 1,
+                likelihood_sigma: 0.075,
+                detection_prior_fraction: 0.3,
+                detection_prior_uv_noise_px: 8.0,
+                rotation_mean: crate::filter::RotationMeanParams {
+                    top_k: 200,
+                    gate_rad: 25f32.to_radians(),
+                    weight_sigma_rad: 8f32.to_radians(),
+                    min_gated_mass: 0.05,
+                },
+                posterior_floor: 1e-6,
+                size_min_m: 0.8 * lo,
+                size_max_m: 1.2 * hi,
+            },
+            init: InitParams {
+                hypotheses: 300,
+                steps: 3,
+                modes: 6,
+                uv_noise_box_fraction: 0.15,
+                depth_offset_sizes: (0.05, 0.45),
+                size_prior_m: prior,
+                size_spread: 0.5 * (hi - lo) / prior,
+                likelihood_sigma: 0.1,
+            },
+            lost: LostParams {
+                min_similarity: 0.5,
+                frames_to_lose: 8,
+                min_box_iou: 0.1,
+            },
+            seed: 1,
+        }
+    }
+}
+
+/// Where a track is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackState {
+    /// No detection has started it yet.
+    Waiting,
+    /// Following the object.
+    Tracking,
+    /// The object was lost; the next detection re-initialises.
+    Lost,
+}
+
+/// Milliseconds per stage of the last step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    pub crop_ms: f32,
+    pub encode_ms: f32,
+    pub similarity_ms: f32,
+    /// Motion model, update, estimate and resampling.
+    pub filter_ms: f32,
+    pub total_ms: f32,
+}
+
+/// What one step reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackOutput {
+    pub state: TrackState,
+    /// `camera_from_object` with the size (box diagonal); `None` while waiting.
+    pub pose: Option<ObjectPose>,
+    /// In (0, 1]: the estimate's mean best similarity.
+    pub confidence: f32,
+    /// This step (re-)initialised the track.
+    pub initialised: bool,
+    /// The detection the track used this frame (index into the given slice).
+    pub detection: Option<usize>,
+    pub times: StageTimes,
+}
+
+/// A tracker of one object of one category.
+#[derive(Debug)]
+pub struct Tracker {
+    category: Category,
+    k: Intrinsics,
+    params: TrackerParams,
+    codebook: Codebook,
+    observer: Observer,
+    filter: Rbpf,
+    rng: Rng,
+    histogram: Vec<u32>,
+    state: TrackState,
+    misses: u32,
+    last: Option<Estimate>,
+    times: StageTimes,
+}
+
+/// Intersection over union of two `[x0, y0, x1, y1]` boxes.
+pub fn box_iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    let area = |r: &[f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+impl Tracker {
+    /// A tracker with the given codebook and encoders (one per encoding thread; the codebook
+    /// must come from the same encoder). Every buffer is allocated here.
+    pub fn new(
+        category: Category,
+        k: Intrinsics,
+        params: TrackerParams,
+        codebook: Codebook,
+        encoders: Vec<crate::nn::Encoder>,
+    ) -> Tracker {
+        let rows = params.filter.particles.max(params.init.hypotheses);
+        let observer = Observer::new(encoders, codebook.header.side_per_size, rows);
+        let filter = Rbpf::new(params.filter, codebook.len(), params.init.hypotheses);
+        Tracker {
+            category,
+            k,
+            rng: Rng::derive(params.seed, &[category.index() as u64]),
+            params,
+            codebook,
+            observer,
+            filter,
+            histogram: vec![0; 4096],
+            state: TrackState::Waiting,
+            misses: 0,
+            last: None,
+            times: StageTimes::default(),
+        }
+    }
+
+    pub fn state(&self) -> TrackState {
+        self.state
+    }
+
+    pub fn category(&self) -> Category {
+        self.category
+    }
+
+    pub fn codebook(&self) -> &Codebook {
+        &self.codebook
+    }
+
+    pub fn filter(&self) -> &Rbpf {
+        &self.filter
+    }
+
+    /// The last estimate, if tracking.
+    pub fn estimate(&self) -> Option<&Estimate> {
+        self.last.as_ref()
+    }
+
+    /// The box the current estimate projects to (a square of the crop's side), pixels.
+    pub fn predicted_box(&self) -> Option<[f32; 4]> {
+        let e = self.last?;
+        let half = 0.5 * self.k.fx * 0.7 * e.mean.s / e.mean.z.max(0.05);
+        Some([
+            e.mean.u - half,
+            e.mean.v - half,
+            e.mean.u + half,
+            e.mean.v + half,
+        ])
+    }
+
+    /// The detection among `detections` that belongs to this track: the best box overlap with
+    /// the predicted box, if at least `min_box_iou`.
+    pub fn associate(&self, detections: &[ObjectMask<'_>]) -> Option<usize> {
+        let predicted = self.predicted_box()?;
+        detections
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (i, box_iou(&predicted, &d.bbox_px)))
+            .filter(|(_, iou)| *iou >= self.params.lost.min_box_iou)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    }
+
+    /// Start (or restart) the track from `detection` on this frame: score the initial
+    /// hypotheses, seed the particles from the best modes, and run the first-frame filter
+    /// steps. Returns `false` (and stays as it was) when the mask has no valid depth.
+    ///
+    /// # Errors
+    /// The encoder fails.
+    pub fn initialise(
+        &mut self,
+        depth: DepthView<'_>,
+        detection: &ObjectMask<'_>,
+    ) -> Result<bool, ModelError> {
+        let Some((cu, cv, median_z, _)) = mask_statistics(depth, detection, &mut self.histogram)
+        else {
+            return Ok(false);
+        };
+        let p = self.params;
+        let count = p.init.hypotheses.min(self.filter.max_hypotheses());
+        let limits = (p.filter.size_min_m, p.filter.size_max_m);
+        draw_hypotheses(
+            &p.init,
+            detection,
+            (cu, cv, median_z),
+            limits,
+            &mut self.rng,
+            &mut self.filter.hypotheses_mut()[..count],
+        );
+        self.observe_hypotheses(depth, count)?;
+        self.filter
+            .initialise(count, p.init.likelihood_sigma, p.init.modes, &mut self.rng);
+        let centre = Some((cu, cv));
+        self.last = None;
+        for _ in 0..p.init.steps.max(1) {
+            self.filter_step(depth, centre)?;
+        }
+        self.state = TrackState::Tracking;
+        self.misses = 0;
+        Ok(true)
+    }
+
+    fn observe_hypotheses(&mut self, depth: DepthView<'_>, count: usize) -> Result<(), ModelError> {
+        // The hypotheses live in the filter; copy-free: observe reads them, then writes the
+        // similarity rows of the same filter.
+        let (hyps, sim) = self.filter.hypotheses_and_similarity(count);
+        self.observer
+            .observe(depth, &self.k, hyps, &self.codebook, sim)
+    }
+
+    /// One filter step on this frame: predict, observe, update, estimate, resample.
+    fn filter_step(
+        &mut self,
+        depth: DepthView<'_>,
+        detection_centre: Option<(f32, f32)>,
+    ) -> Result<Option<Estimate>, ModelError> {
+        let t0 = std::time::Instant::now();
+        let grid = self.codebook.grid();
+        self.filter.predict(grid, detection_centre, &mut self.rng);
+        let n = self.filter.len();
+        let t1 = std::time::Instant::now();
+        self.observe_hypotheses(depth, n)?;
+        let t2 = std::time::Instant::now();
+        self.filter.update();
+        let e = self
+            .filter
+            .estimate(&self.k, self.codebook.grid(), self.category.is_y_symmetric());
+        self.filter.resample(&mut self.rng);
+        if e.is_some() {
+            self.last = e;
+        }
+        let o = self.observer.times;
+        let filter_ms = ((t1 - t0) + t2.elapsed()).as_secs_f32() * 1e3;
+        self.times = StageTimes {
+            crop_ms: o.crop_ms,
+            encode_ms: o.encode_ms,
+            similarity_ms: o.similarity_ms,
+            filter_ms,
+            total_ms: t0.elapsed().as_secs_f32() * 1e3,
+        };
+        Ok(e)
+    }
+
+    /// Track through one frame. `detections` are this frame's detections of the category.
+    ///
+    /// Allocation-free after warm-up outside tract; called once per frame on the tracker thread.
+    ///
+    /// # Errors
+    /// The encoder fails (the track keeps its state).
+    pub fn step(
+        &mut self,
+        depth: DepthView<'_>,
+        detections: &[ObjectMask<'_>],
+    ) -> Result<TrackOutput, ModelError> {
+        let mut initialised = false;
+        let mut used = None;
+        match self.state {
+            TrackState::Waiting | TrackState::Lost => {
+                // The detection nearest the last estimate, else the first (the caller puts the
+                // object to follow first).
+                let pick = self.associate(detections).or(if detections.is_empty() {
+                    None
+                } else {
+                    Some(0)
+                });
+                if let Some((i, d)) = pick.map(|i| (i, &detections[i])) {
+                    if self.initialise(depth, d)? {
+                        initialised = true;
+                        used = Some(i);
+                    }
+                }
+            }
+            TrackState::Tracking => {
+                used = self.associate(detections);
+                let centre = used.map(|i| {
+                    let b = detections[i].bbox_px;
+                    (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
+                });
+                let e = self.filter_step(depth, centre)?;
+                let miss = match e {
+                    None => true,
+                    Some(e) => {
+                        e.max_similarity < self.params.lost.min_similarity
+                            || !self.k.contains(&nalgebra::Point2::new(e.mean.u, e.mean.v))
+                    }
+                };
+                self.misses = if miss { self.misses + 1 } else { 0 };
+                if self.misses >= self.params.lost.frames_to_lose {
+                    self.state = TrackState::Lost;
+                }
+            }
+        }
+        Ok(self.output(initialised, used))
+    }
+
+    fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {
+        let pose = self
+            .last
+            .map(|e| ObjectPose::new(e.rotation, e.translation_m, e.mean.s));
+        TrackOutput {
+            state: self.state,
+            pose: if self.state == TrackState::Waiting {
+                None
+            } else {
+                pose
+            },
+            confidence: self.last.map_or(0.0, |e| e.mean_similarity.clamp(0.0, 1.0)),
+            initialised,
+            detection,
+            times: self.times,
+        }
+    }
+}
