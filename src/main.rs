@@ -136,6 +136,23 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         grid_level: u32,
     },
+    /// Measure the auto-encoder gate: rotation retrieval of held-out instances against the
+    /// codebook, at the true translation and size.
+    Gates {
+        /// Categories (comma-separated; default all six).
+        #[arg(long, value_delimiter = ',')]
+        categories: Option<Vec<icaps::Category>>,
+        #[arg(long, default_value_t = 400)]
+        views: usize,
+        /// Encoder precision: f32 or int8.
+        #[arg(long, default_value = "f32")]
+        precision: String,
+        #[arg(long, default_value_t = 2)]
+        grid_level: u32,
+        /// Also write the results as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
         #[arg(long)]
@@ -329,6 +346,35 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     format!("loaded from the cache in {}", opts.cache.display())
                 }
             );
+            Ok(())
+        }
+        Command::Gates {
+            categories,
+            views,
+            precision,
+            grid_level,
+            json,
+        } => {
+            let mut opts = app::track::TrackOptions::new();
+            opts.precision = parse_precision(&precision)?;
+            opts.grid_level = grid_level;
+            let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
+            println!("| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |");
+            println!("|---|---|---:|---:|---:|---:|---:|");
+            let mut all = Vec::new();
+            for c in cats {
+                let g = app::gates::rotation_gate(c, &opts, views, 11)?;
+                println!(
+                    "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} |",
+                    c, g.precision, g.views, g.codebook_rotations, g.pct_within_15deg, g.median_deg, g.mean_deg
+                );
+                all.push(g);
+            }
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&all)
+                    .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+                std::fs::write(&path, text).map_err(|source| icaps::Error::Io { path, source })?;
+            }
             Ok(())
         }
         Command::View {

@@ -1,21 +1,20 @@
 //! `icaps demo`: the built-in default, runnable on a fresh machine with no dataset and no device.
 //!
-//! Today it tours the synthetic world: it writes the `smoke` suite (one short sequence per
-//! category), draws a picture of a frame of each scene, and prints what a tracker would face
-//! (object sizes, occlusion, the simulated detector's misses and mask quality). When the tracker
-//! lands it tracks those sequences with the shipped models and prints the results table.
+//! It writes the `smoke` suite (one short sequence per category, with distractors, occlusion
+//! and sensor noise), tracks every target with the shipped models from its first detection
+//! only, draws a picture of a frame of each sequence with the ground-truth and tracked boxes,
+//! and prints the paper's table against the ground truth.
 
 use crate::Error;
-use crate::app::{synth, view};
-use crate::dataset::Dataset;
-use crate::dataset::annotation::MASK_BACKGROUND;
+use crate::app::{eval, synth, track, view};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Run the demo into `out` (`out/dataset`, `out/frames/*.png`, `out/summary.md`).
+/// Run the demo into `out` (`out/dataset`, `out/predictions.jsonl`, `out/frames/*.png`,
+/// `out/results.md`).
 ///
 /// # Errors
-/// Any file that cannot be written or read back.
+/// Any file that cannot be written or read back, or a shipped model that does not load.
 pub fn run(out: &Path) -> crate::Result<()> {
     let dataset_dir = out.join("dataset");
     if dataset_dir.exists() {
@@ -25,7 +24,7 @@ pub fn run(out: &Path) -> crate::Result<()> {
         })?;
     }
     println!(
-        "icaps demo: writing the `smoke` suite to {}",
+        "icaps demo: writing the `smoke` suite (6 sequences × 30 frames) to {}",
         dataset_dir.display()
     );
     let info = synth::run(
@@ -37,88 +36,53 @@ pub fn run(out: &Path) -> crate::Result<()> {
         },
         &dataset_dir,
     )?;
-    let ds = Dataset::open(&dataset_dir)?;
-    let mut table = String::new();
-    let _ = writeln!(
-        table,
-        "| scene | category | model | size (m) | visible (mean) | detected | det. mask IoU |"
-    );
-    let _ = writeln!(table, "|---|---|---|---:|---:|---:|---:|");
+    println!("tracking each target with the shipped models (codebooks are built on first use)");
+    let pred = out.join("predictions.jsonl");
+    let summary = track::run(&dataset_dir, &pred, &track::TrackOptions::new())?;
+    let report = eval::evaluate_files(&dataset_dir, &pred)?;
     for scene in &info.scenes {
         let picture = out.join("frames").join(format!("{}.png", scene.name));
         view::run(
             &dataset_dir,
             &view::ViewOptions {
                 scene: scene.name.clone(),
-                frame: scene.frames / 2,
-                predictions: None,
+                frame: scene.frames.saturating_sub(1),
+                predictions: Some(pred.clone()),
             },
             &picture,
         )?;
-        for obj in scene.objects.iter().filter(|o| o.target) {
-            let (mut vis, mut seen, mut detected, mut iou_sum) = (0.0f64, 0u32, 0u32, 0.0f64);
-            for f in 0..scene.frames {
-                let frame = ds.read_frame(&scene.name, f)?;
-                let Some(gt) = frame
-                    .annotation
-                    .objects
-                    .iter()
-                    .find(|o| o.instance_id == obj.instance_id)
-                else {
-                    continue;
-                };
-                if gt.visible_px == 0 {
-                    continue;
-                }
-                seen += 1;
-                vis += gt.visible_fraction as f64;
-                if let Some(d) = frame
-                    .annotation
-                    .detections
-                    .iter()
-                    .find(|d| d.track_id == obj.instance_id)
-                {
-                    detected += 1;
-                    let (mut inter, mut union) = (0u32, 0u32);
-                    for (&m, &dm) in frame.instance_mask.iter().zip(&frame.detection_mask) {
-                        let a = m == obj.instance_id;
-                        let b = dm == d.det_id && dm != MASK_BACKGROUND;
-                        inter += (a && b) as u32;
-                        union += (a || b) as u32;
-                    }
-                    iou_sum += inter as f64 / union.max(1) as f64;
-                }
-            }
-            let size = info
-                .models
-                .iter()
-                .find(|m| m.name == obj.model)
-                .map_or(0.0, |m| m.size_m);
-            let _ = writeln!(
-                table,
-                "| {} | {} | {} | {:.3} | {:.2} | {}/{} | {:.3} |",
-                scene.name,
-                obj.category,
-                obj.model,
-                size,
-                vis / seen.max(1) as f64,
-                detected,
-                seen,
-                iou_sum / detected.max(1) as f64
-            );
-        }
     }
-    let summary = out.join("summary.md");
-    std::fs::write(&summary, &table).map_err(|source| Error::Io {
-        path: summary.clone(),
+    let mut text = String::new();
+    let _ = writeln!(
+        text,
+        "# icaps demo: the `smoke` suite tracked with the shipped models\n\n{} sequences, {} \
+         frames; per frame median {:.1} ms (p99 {:.1} ms), first-frame initialisation median \
+         {:.0} ms.\n",
+        summary.sequences,
+        summary.frames,
+        summary.median_ms,
+        summary.p99_ms,
+        summary.median_init_ms
+    );
+    text.push_str(&report.to_markdown());
+    let results = out.join("results.md");
+    std::fs::write(&results, &text).map_err(|source| Error::Io {
+        path: results.clone(),
         source,
     })?;
-    println!("\n{table}");
+    // The pose table is what a person wants to see first; the rest is in results.md.
+    let pose_table: String = text
+        .lines()
+        .take_while(|l| !l.starts_with("### Shape"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    println!("\n{pose_table}");
     println!(
-        "pictures: {}/frames/*.png   summary: {}",
+        "pictures (last frame of each sequence, ground truth and tracked boxes): {}/frames/*.png\n\
+         predictions: {}   full results: {}",
         out.display(),
-        summary.display()
+        pred.display(),
+        results.display()
     );
-    println!("(tracking with the shipped models arrives with the tracker; see the README)");
     Ok(())
 }

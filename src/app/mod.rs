@@ -5,6 +5,7 @@
 pub mod datagen;
 pub mod demo;
 pub mod eval;
+pub mod gates;
 pub mod oracle;
 pub mod progress;
 pub mod synth;

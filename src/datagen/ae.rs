@@ -37,6 +37,11 @@ pub struct PairMaker<'a> {
     normalised: Vec<f32>,
     noise: [NoiseModel; 2],
     scratch: Option<(u32, u32, NoiseScratch)>,
+    /// σ of the RoI jitter in centre (fraction of the crop side) and depth (fraction of the
+    /// size); 0 crops at the true RoI.
+    pub roi_jitter: f32,
+    /// The hypothesised size is the true one times U(lo, hi).
+    pub size_jitter: (f32, f32),
 }
 
 /// A random allocentric rotation of an upright object seen from the upper hemisphere: the
@@ -73,6 +78,8 @@ impl<'a> PairMaker<'a> {
             normalised: vec![0.0; spec.crop_px * spec.crop_px],
             noise: [NoiseModel::structured_light(), NoiseModel::active_stereo()],
             scratch: None,
+            roi_jitter: 0.04,
+            size_jitter: (0.9, 1.1),
         }
     }
 
@@ -126,10 +133,11 @@ impl<'a> PairMaker<'a> {
 
         // RoI of a jittered hypothesis (as a particle near the truth would see it).
         let side_px = self.k.fx * self.spec.side_per_size * s / z;
-        let uj = u + rng.normal(0.0, 0.04 * side_px);
-        let vj = v + rng.normal(0.0, 0.04 * side_px);
-        let zj = z + rng.normal(0.0, 0.04 * s);
-        let sj = s * rng.range(0.9, 1.1);
+        let j = self.roi_jitter;
+        let uj = u + rng.normal(0.0, j * side_px);
+        let vj = v + rng.normal(0.0, j * side_px);
+        let zj = z + rng.normal(0.0, j * s);
+        let sj = s * rng.range(self.size_jitter.0, self.size_jitter.1);
         let Some(roi) = Roi::of_hypothesis(&self.k, uj, vj, zj, sj, self.spec.side_per_size) else {
             return Ok(());
         };

@@ -97,6 +97,9 @@ pub struct Rbpf {
     last_mean: Option<Hypothesis>,
     velocity: [f32; 3],
     rotation_reference: Option<UnitQuaternion<f32>>,
+    /// Sizes the motion model keeps particles within (from the mask's extent; the limits by
+    /// default).
+    size_window: (f32, f32),
 }
 
 const NONE: u32 = u32::MAX;
@@ -132,7 +135,16 @@ impl Rbpf {
             last_mean: None,
             velocity: [0.0; 3],
             rotation_reference: None,
+            size_window: (params.size_min_m, params.size_max_m),
         }
+    }
+
+    /// The sizes the motion model keeps particles within from now on, clamped to the limits.
+    /// The auto-encoder's likelihood barely tells sizes apart (its training jitters the RoI's
+    /// scale), so the tracker bounds the size by geometry: below by the extent the mask shows.
+    pub fn set_size_window(&mut self, lo: f32, hi: f32) {
+        let lo = lo.clamp(self.params.size_min_m, self.params.size_max_m);
+        self.size_window = (lo, hi.clamp(lo, self.params.size_max_m));
     }
 
     pub fn params(&self) -> &FilterParams {
@@ -267,7 +279,8 @@ impl Rbpf {
             h.u += du + rng.normal(0.0, p.uv_noise_px);
             h.v += dv + rng.normal(0.0, p.uv_noise_px);
             h.z = (h.z + dz + rng.normal(0.0, p.z_noise_m)).max(0.05);
-            h.s = (h.s + rng.normal(0.0, p.size_noise_m)).clamp(p.size_min_m, p.size_max_m);
+            h.s = (h.s + rng.normal(0.0, p.size_noise_m))
+                .clamp(self.size_window.0, self.size_window.1);
         }
         if let Some((cu, cv)) = detection_centre {
             let k = ((self.n as f32) * p.detection_prior_fraction).round() as usize;
@@ -416,6 +429,24 @@ impl Rbpf {
     /// refinement feeds back into the filter in the reference).
     pub fn set_rotation_reference(&mut self, rotation: UnitQuaternion<f32>) {
         self.rotation_reference = Some(rotation);
+    }
+
+    /// Keep every particle's size in `[lo, hi]` metres (within the configured limits), e.g.
+    /// above what the object's mask shows it spans. Allocation-free.
+    pub fn clamp_sizes(&mut self, lo: f32, hi: f32) {
+        let lo = lo.max(self.params.size_min_m);
+        let hi = hi.min(self.params.size_max_m).max(lo);
+        for h in &mut self.hyp[..self.n] {
+            h.s = h.s.clamp(lo, hi);
+        }
+    }
+
+    /// Set every particle's size to `s` metres (after refinement measured it).
+    pub fn set_sizes(&mut self, s: f32) {
+        let s = s.clamp(self.params.size_min_m, self.params.size_max_m);
+        for h in &mut self.hyp[..self.n] {
+            h.s = s;
+        }
     }
 
     /// Move every particle's centre and depth by the same offset (after a refinement moved the

@@ -16,7 +16,7 @@ use crate::filter::{Estimate, FilterParams, Rbpf};
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
 use crate::rng::Rng;
-use init::{InitParams, draw_hypotheses, mask_statistics};
+use init::{InitParams, MaskScratch, draw_hypotheses, mask_statistics};
 use observe::Observer;
 
 /// A detection of the frame: its box `[x0, y0, x1, y1]` (pixels) and mask (`mask[i] == id`
@@ -83,7 +83,7 @@ impl TrackerParams {
                 uv_noise_box_fraction: 0.15,
                 depth_offset_sizes: (0.05, 0.45),
                 size_prior_m: prior,
-                size_spread: 0.5 * (hi - lo) / prior,
+                size_spread: 0.4,
                 likelihood_sigma: 0.1,
             },
             lost: LostParams {
@@ -144,11 +144,13 @@ pub struct Tracker {
     observer: Observer,
     filter: Rbpf,
     rng: Rng,
-    histogram: Vec<u32>,
+    mask_scratch: MaskScratch,
     state: TrackState,
     misses: u32,
     last: Option<Estimate>,
     times: StageTimes,
+    /// The largest visible extent (box diagonal lower bound) the object's masks showed, m.
+    size_floor_m: f32,
 }
 
 /// Intersection over union of two `[x0, y0, x1, y1]` boxes.
@@ -182,11 +184,12 @@ impl Tracker {
             codebook,
             observer,
             filter,
-            histogram: vec![0; 4096],
+            mask_scratch: MaskScratch::new(k.width, k.height),
             state: TrackState::Waiting,
             misses: 0,
             last: None,
             times: StageTimes::default(),
+            size_floor_m: 0.0,
         }
     }
 
@@ -247,17 +250,20 @@ impl Tracker {
         depth: DepthView<'_>,
         detection: &ObjectMask<'_>,
     ) -> Result<bool, ModelError> {
-        let Some((cu, cv, median_z, _)) = mask_statistics(depth, detection, &mut self.histogram)
+        let Some(stats) = mask_statistics(depth, self.k.fx, detection, &mut self.mask_scratch)
         else {
             return Ok(false);
         };
         let p = self.params;
+        self.size_floor_m = stats.width_m.hypot(stats.height_m);
+        self.filter
+            .set_size_window(self.size_floor_m, self.size_floor_m * (1.0 + p.init.size_spread));
         let count = p.init.hypotheses.min(self.filter.max_hypotheses());
         let limits = (p.filter.size_min_m, p.filter.size_max_m);
         draw_hypotheses(
             &p.init,
             detection,
-            (cu, cv, median_z),
+            &stats,
             limits,
             &mut self.rng,
             &mut self.filter.hypotheses_mut()[..count],
@@ -265,7 +271,7 @@ impl Tracker {
         self.observe_hypotheses(depth, count)?;
         self.filter
             .initialise(count, p.init.likelihood_sigma, p.init.modes, &mut self.rng);
-        let centre = Some((cu, cv));
+        let centre = Some((stats.cu, stats.cv));
         self.last = None;
         for _ in 0..p.init.steps.max(1) {
             self.filter_step(depth, centre)?;
@@ -347,6 +353,16 @@ impl Tracker {
             }
             TrackState::Tracking => {
                 used = self.associate(detections);
+                if let Some(stats) = used.and_then(|i| {
+                    mask_statistics(depth, self.k.fx, &detections[i], &mut self.mask_scratch)
+                }) {
+                    // A slowly forgetting maximum: occlusion only shrinks the visible extent.
+                    let seen = stats.width_m.hypot(stats.height_m);
+                    self.size_floor_m = (self.size_floor_m * 0.998).max(seen);
+                    let spread = 1.0 + self.params.init.size_spread;
+                    self.filter
+                        .set_size_window(self.size_floor_m, self.size_floor_m * spread);
+                }
                 let centre = used.map(|i| {
                     let b = detections[i].bbox_px;
                     (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
