@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 /// The CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, nanosecond resolution).
 #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
-fn thread_cpu_time() -> Option<Duration> {
+pub fn thread_cpu_time() -> Option<Duration> {
     /// `struct timespec` on 64-bit Linux.
     #[repr(C)]
     struct Timespec {
@@ -30,12 +30,12 @@ fn thread_cpu_time() -> Option<Duration> {
 
 /// Elsewhere: no thread CPU clock, wall time is used.
 #[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
-fn thread_cpu_time() -> Option<Duration> {
+pub fn thread_cpu_time() -> Option<Duration> {
     None
 }
 
 /// Time `iters` calls of `f` in thread CPU time (wall time as a fallback).
-fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
+pub fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
     let (cpu0, wall0) = (thread_cpu_time(), Instant::now());
     for _ in 0..iters {
         f();

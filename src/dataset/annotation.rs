@@ -77,6 +77,26 @@ pub struct FrameData {
     pub annotation: FrameAnnotation,
 }
 
+impl FrameData {
+    /// A frame with no pixels and no annotation, for generators to fill (they size the buffers).
+    pub fn empty() -> FrameData {
+        FrameData {
+            width: 0,
+            height: 0,
+            depth_mm: Vec::new(),
+            instance_mask: Vec::new(),
+            detection_mask: Vec::new(),
+            annotation: FrameAnnotation {
+                frame: 0,
+                timestamp_s: 0.0,
+                camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
+                objects: Vec::new(),
+                detections: Vec::new(),
+            },
+        }
+    }
+}
+
 /// One object placed in a scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

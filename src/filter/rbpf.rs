@@ -660,7 +660,8 @@ mod tests {
         let mut row = [0.5f32, 0.8, 0.79, 0.2];
         let mass = likelihood_in_place(&mut row, 0.8, 0.075);
         assert!((row[1] - 1.0).abs() < 1e-6);
-        assert!(row[2] > 0.99 && row[2] < 1.0);
+        // (0.79/0.8 − 1)² / (2 · 0.075²) = 0.0139 → e^−0.0139 = 0.986
+        assert!((row[2] - 0.986).abs() < 1e-3, "{}", row[2]);
         assert!(row[0] < 1e-3 && row[3] == 0.0);
         assert!((mass - row.iter().sum::<f32>()).abs() < 1e-6);
     }

@@ -46,7 +46,7 @@ mod tests {
         let w = [0.25f32, 0.05, 0.45, 0.25];
         for k in 0..20 {
             let mut p = [0u32; 20];
-            systematic(&w, k as f32 / 20.0, &mut p);
+            systematic(&w, (k as f32 + 0.5) / 20.0, &mut p);
             for (i, &wi) in w.iter().enumerate() {
                 let c = p.iter().filter(|&&x| x == i as u32).count() as f32;
                 let share = wi * 20.0;

@@ -140,20 +140,7 @@ pub fn render_scene(
     mut sink: impl FnMut(&FrameData) -> crate::Result<()>,
 ) -> crate::Result<SceneInfo> {
     let mut generator = SceneGenerator::new(spec)?;
-    let mut frame = FrameData {
-        width: 0,
-        height: 0,
-        depth_mm: Vec::new(),
-        instance_mask: Vec::new(),
-        detection_mask: Vec::new(),
-        annotation: crate::dataset::annotation::FrameAnnotation {
-            frame: 0,
-            timestamp_s: 0.0,
-            camera_from_world: crate::geometry::ObjectPose::at(nalgebra::Vector3::zeros()),
-            objects: Vec::new(),
-            detections: Vec::new(),
-        },
-    };
+    let mut frame = FrameData::empty();
     while generator.next_frame(&mut frame)? {
         sink(&frame)?;
     }
