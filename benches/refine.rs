@@ -1,0 +1,228 @@
+//! Shape-stage benchmarks: the SDF decoder on a refinement's worth of points, and one whole
+//! Levenberg–Marquardt pose refinement, on one core, with the default decoder architecture
+//! (latent 64, 5 × 128 ReLU, skip into layer 2; `training/icaps_train/deepsdf.py`) and random
+//! weights (the cost does not depend on the values).
+//!
+//! - `sdf_500_values`: 500 points, SDF only. Guards the blocked forward kernel (66.4 kMAC a
+//!   point with the latent folded).
+//! - `sdf_500_values_and_gradients`: the same with the input gradient (the backward pass,
+//!   132.9 kMAC a point). Guards the per-iteration cost of the refinement.
+//! - `refine_500_points`: `PoseRefiner::refine` from a pose 2 cm / 6° off on 500 points that lie
+//!   on the decoder's own zero level set (extracted with `shape::surface`), default config
+//!   (at most 8 trial steps, so at most 9 evaluations with gradients). Guards the keyframe
+//!   refinement budget.
+//!
+//! kMAC a point and the implied GMAC/s are printed, then p50 / p99 of single calls.
+//!
+//! Times are this thread's CPU time (Linux `CLOCK_THREAD_CPUTIME_ID`; wall time elsewhere), so
+//! that other processes on a shared machine do not inflate them.
+//!
+//! Run: `cargo bench --bench refine -- --warm-up-time 1 --measurement-time 3`; reference
+//! numbers are in `benches/README.md`.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group};
+use icaps::geometry::{ObjectPose, so3_exp};
+use icaps::rng::Rng;
+use icaps::shape::points::farthest_point_sampling;
+use icaps::shape::surface::extract_surface;
+use icaps::shape::{PoseRefiner, RefineConfig, Sdf, SdfEvaluator, SdfMlp};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+
+/// The CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, nanosecond resolution).
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+fn thread_cpu_time() -> Option<Duration> {
+    /// `struct timespec` on 64-bit Linux.
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    unsafe extern "C" {
+        fn clock_gettime(clock_id: i32, tp: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `clock_gettime` only writes one `timespec` through the pointer, which points to
+    // a live, properly laid out `Timespec` (two 64-bit fields on 64-bit Linux).
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then(|| Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32))
+}
+
+/// Elsewhere: no thread CPU clock, wall time is used.
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+fn thread_cpu_time() -> Option<Duration> {
+    None
+}
+
+/// Time `iters` calls of `f` in thread CPU time (wall time as a fallback).
+fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
+    let (cpu0, wall0) = (thread_cpu_time(), Instant::now());
+    for _ in 0..iters {
+        f();
+    }
+    match (cpu0, thread_cpu_time()) {
+        (Some(a), Some(b)) => b.saturating_sub(a),
+        _ => wall0.elapsed(),
+    }
+}
+
+/// Everything the benches share: the evaluator with a latent set, 500 query points, and a
+/// refinement problem on the decoder's own surface.
+struct Setup {
+    eval: SdfEvaluator,
+    queries: Vec<Point3<f32>>,
+    camera: Vec<Point3<f32>>,
+    truth: ObjectPose,
+    start: ObjectPose,
+}
+
+fn setup() -> Setup {
+    let mut rng = Rng::new(41);
+    let mlp = match SdfMlp::with_random_weights(64, 128, 5, Some(2), 0.1, &mut rng) {
+        Ok(m) => m,
+        Err(e) => panic!("default architecture: {e}"),
+    };
+    let mut eval = SdfEvaluator::new(&mlp);
+    let z: Vec<f32> = (0..64).map(|_| rng.normal(0.0, 0.3)).collect();
+    if let Err(e) = eval.set_latent(&z) {
+        panic!("latent: {e}");
+    }
+    let queries = (0..500)
+        .map(|_| {
+            Point3::new(
+                rng.range(-0.5, 0.5),
+                rng.range(-0.5, 0.5),
+                rng.range(-0.5, 0.5),
+            )
+        })
+        .collect();
+    let surface = extract_surface(&mut eval, 32);
+    let mut d2 = vec![0.0; surface.vertices.len()];
+    let mut idx = Vec::new();
+    farthest_point_sampling(&surface.vertices, 500, &mut d2, &mut idx);
+    let truth = ObjectPose::new(
+        UnitQuaternion::from_euler_angles(2.6, 0.5, -0.3),
+        Vector3::new(0.05, -0.02, 0.8),
+        0.2,
+    );
+    let camera = idx
+        .iter()
+        .map(|&i| truth.transform_point(&surface.vertices[i]))
+        .collect();
+    let start = ObjectPose::new(
+        truth.rotation * so3_exp(&(Vector3::new(0.6, -0.5, 0.62).normalize() * 6f32.to_radians())),
+        truth.translation_m + Vector3::new(-0.3, 0.8, 0.5).normalize() * 0.02,
+        truth.size_m,
+    );
+    Setup {
+        eval,
+        queries,
+        camera,
+        truth,
+        start,
+    }
+}
+
+fn bench_refine(c: &mut Criterion) {
+    let mut s = setup();
+    let mut sdf = vec![0.0f32; 500];
+    let mut grad = vec![Vector3::zeros(); 500];
+    c.bench_function("sdf_500_values", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                s.eval.evaluate(black_box(&s.queries), &mut sdf, None);
+                black_box(&sdf);
+            })
+        })
+    });
+    c.bench_function("sdf_500_values_and_gradients", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                s.eval
+                    .evaluate(black_box(&s.queries), &mut sdf, Some(&mut grad));
+                black_box((&sdf, &grad));
+            })
+        })
+    });
+    let mut refiner = match PoseRefiner::new(RefineConfig::default(), 500) {
+        Ok(r) => r,
+        Err(e) => panic!("default config: {e}"),
+    };
+    c.bench_function("refine_500_points", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                black_box(refiner.refine(&mut s.eval, black_box(&s.camera), &s.start));
+            })
+        })
+    });
+}
+
+/// MAC counts, throughput, the refinement's result, and p50 / p99 of single calls.
+fn report() {
+    let mut s = setup();
+    let (fwd, both) = (s.eval.macs_per_point(false), s.eval.macs_per_point(true));
+    let mut sdf = vec![0.0f32; 500];
+    let mut grad = vec![Vector3::zeros(); 500];
+    let tail = |name: &str, mut times: Vec<Duration>, macs: Option<usize>| {
+        times.sort();
+        let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+        let rate = macs.map_or(String::new(), |m| {
+            format!(", {:.2} GMAC/s at p50", m as f64 / at(0.5).as_secs_f64() / 1e9)
+        });
+        println!(
+            "{name}: p50 {:?}, p99 {:?} over {} calls{rate}",
+            at(0.5),
+            at(0.99),
+            times.len()
+        );
+    };
+    println!(
+        "decoder: {:.1} kMAC a point for values, {:.1} kMAC with gradients",
+        fwd as f64 / 1e3,
+        both as f64 / 1e3
+    );
+    let values = (0..300)
+        .map(|_| cpu_timed(1, || s.eval.evaluate(&s.queries, &mut sdf, None)))
+        .collect();
+    tail("sdf_500_values", values, Some(500 * fwd));
+    let grads = (0..300)
+        .map(|_| cpu_timed(1, || s.eval.evaluate(&s.queries, &mut sdf, Some(&mut grad))))
+        .collect();
+    tail("sdf_500_values_and_gradients", grads, Some(500 * both));
+    let Ok(mut refiner) = PoseRefiner::new(RefineConfig::default(), 500) else {
+        return;
+    };
+    let out = refiner.refine(&mut s.eval, &s.camera, &s.start);
+    println!(
+        "refine: {} trial steps, converged {}, cost {:.4} -> {:.4}, inliers {:.3}, error {:.2} mm / {:.3} deg",
+        out.iterations,
+        out.converged,
+        out.initial_cost,
+        out.final_cost,
+        out.inlier_fraction,
+        (out.pose.translation_m - s.truth.translation_m).norm() * 1e3,
+        out.pose.rotation.angle_to(&s.truth.rotation).to_degrees()
+    );
+    let refines = (0..100)
+        .map(|_| {
+            cpu_timed(1, || {
+                black_box(refiner.refine(&mut s.eval, &s.camera, &s.start));
+            })
+        })
+        .collect();
+    tail("refine_500_points", refines, None);
+}
+
+criterion_group!(benches, bench_refine);
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    report();
+}

@@ -1,0 +1,561 @@
+//! SDF pose (and size) refinement (paper §III-D, eq. 10): Levenberg–Marquardt on the robust SDF
+//! residual of the camera points against a decoded shape, with the SDF's analytic input
+//! gradient, instead of the reference's 150 Adam steps (ICAPS_REFERENCE.md §6).
+//!
+//! # Residual and robust cost
+//! Each camera point `p_j` is moved into the canonical frame by the pose (eq. 6),
+//! `q_j = Rᵀ(p_j − t)/s`, and its residual is the signed distance there, `r_j = f(q_j)`
+//! (canonical units, 1 = the box diagonal). Eq. 10 minimises `Σ |clamp(f, −δ, δ)|`: an L1 cost
+//! truncated at the decoder's band `δ`, outside which the SDF is not learned (points there are
+//! background, or the pose is far off) and carry no information. We minimise the same cost with
+//! its kink at zero rounded off, a Huber kernel truncated at `δ`:
+//!
+//! `ρ(r) = r²/2k` for `|r| ≤ k`, `|r| − k/2` for `k < |r| < δ`, `δ − k/2` beyond,
+//!
+//! which differs from eq. 10 by at most `k/2` a point. With pure L1 the IRLS weight `1/|r|` grows
+//! without bound as points reach the surface and the normal equations become ill-conditioned;
+//! below `k` (default 0.01, ≈ 1.5 mm on a 15 cm mug, the depth noise at 0.8 m) residuals are noise
+//! and a quadratic is the right model. Each Gauss-Newton step solves the IRLS normal equations
+//! with weights `w = 1` (`|r| ≤ k`), `k/|r|` (`k < |r| < δ`), `0` (`|r| ≥ δ`).
+//!
+//! # Parameters and update
+//! `ξ = (ω, v, σ)`: a rotation vector `ω` (rad), a translation `v` (canonical units) and the log
+//! size change `σ` (only with [`RefineConfig::refine_size`]), all in the **object's canonical
+//! frame**. A step moves the canonical points by the similarity `q ↦ e^{−σ}(Exp(ω) q + v)`, i.e.
+//! it is **left-multiplied on object_from_camera** (right-multiplied, as its inverse, on
+//! camera_from_object):
+//!
+//! `R' = R·Exp(−ω)`, `s' = s·e^{σ}`, `t' = t − s·R'·v`.
+//!
+//! In this frame rotation is about the object's centre, so the rotation and translation columns
+//! of the Jacobian are nearly decoupled and of the same scale (`|q| ≲ 0.6`); in the camera frame a
+//! rotation about the camera centre, 0.8 m away, is mostly a translation of the object. The
+//! retraction is SO(3) × ℝ³ (rotate, then translate) rather than the SE(3) exponential; both have
+//! the same derivative at `ξ = 0`, which is all Gauss-Newton uses. The Jacobian row of point `j`,
+//! with `g_j = ∇f(q_j)`: `∂r/∂ω = q_j × g_j`, `∂r/∂v = g_j`, `∂r/∂σ = −g_j·q_j`.
+//!
+//! # Damping and stopping
+//! Marquardt damping `(H + λ diag H) δξ = −b`, `λ` shrunk ×0.3 after an accepted step and grown
+//! ×10 after a rejected one (a step that does not lower the cost is never taken). The loop stops
+//! after [`RefineConfig::iterations`] trial steps (one SDF evaluation with gradient each), when a
+//! step is smaller than [`RefineConfig::min_step`], when the cost falls by less than
+//! [`RefineConfig::min_relative_decrease`], or when `λ` exceeds `1e4` (no damping finds a
+//! descent: a minimum of the model).
+
+use crate::geometry::ObjectPose;
+use crate::geometry::rotation::so3_exp;
+use crate::shape::sdf::Sdf;
+use nalgebra::{Cholesky, Point3, SMatrix, SVector, Vector3};
+
+/// Parameters of [`PoseRefiner`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineConfig {
+    /// Most trial steps (SDF evaluations after the first) per call.
+    pub iterations: usize,
+    /// Truncation `δ` of the robust cost (canonical units): the decoder's clamp, 0.1.
+    pub truncation: f32,
+    /// Huber threshold `k` (canonical units), `0 < k < δ`: residuals below it count quadratically.
+    pub huber: f32,
+    /// Refine the size `s` (as `log s`) with the pose.
+    pub refine_size: bool,
+    /// Fewer camera points than this: the pose is returned unchanged.
+    pub min_points: usize,
+    /// Fewer points inside the band `|r| < δ` at the start: the pose is returned unchanged.
+    pub min_inliers: usize,
+    /// Initial Marquardt damping `λ`.
+    pub initial_damping: f32,
+    /// Stop when the step's norm (rad and canonical units together) falls below this.
+    pub min_step: f32,
+    /// Stop when an accepted step lowers the cost by less than this fraction.
+    pub min_relative_decrease: f32,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        RefineConfig {
+            iterations: 8,
+            truncation: 0.1,
+            huber: 0.01,
+            refine_size: false,
+            min_points: 30,
+            min_inliers: 20,
+            initial_damping: 1e-3,
+            min_step: 1e-5,
+            min_relative_decrease: 1e-4,
+        }
+    }
+}
+
+/// A [`RefineConfig`] value out of range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum RefineConfigError {
+    /// `truncation` is not finite and > 0, or `huber` is not in `(0, truncation)`.
+    #[error("refinement truncation {truncation} must be > 0 and huber {huber} in (0, truncation)")]
+    Kernel { truncation: f32, huber: f32 },
+    /// `initial_damping`, `min_step` or `min_relative_decrease` is negative or not finite.
+    #[error("refinement damping and stopping thresholds must be finite and >= 0")]
+    Thresholds,
+    /// `min_inliers` is below the number of parameters (6, or 7 with the size).
+    #[error("refinement min_inliers {0} is below the number of parameters")]
+    TooFewInliers(usize),
+    /// `max_points` passed to [`PoseRefiner::new`] is below `min_points`.
+    #[error("refiner max_points {max_points} is below min_points {min_points}")]
+    Capacity { max_points: usize, min_points: usize },
+}
+
+impl RefineConfig {
+    /// Check the ranges documented on the fields.
+    ///
+    /// # Errors
+    /// [`RefineConfigError`] naming the offending value.
+    pub fn validate(&self) -> Result<(), RefineConfigError> {
+        let (d, k) = (self.truncation, self.huber);
+        if !(d.is_finite() && d > 0.0 && k > 0.0 && k < d) {
+            return Err(RefineConfigError::Kernel {
+                truncation: d,
+                huber: k,
+            });
+        }
+        let ok = |v: f32| v.is_finite() && v >= 0.0;
+        if !(ok(self.initial_damping) && ok(self.min_step) && ok(self.min_relative_decrease)) {
+            return Err(RefineConfigError::Thresholds);
+        }
+        let params = if self.refine_size { 7 } else { 6 };
+        if self.min_inliers < params {
+            return Err(RefineConfigError::TooFewInliers(self.min_inliers));
+        }
+        Ok(())
+    }
+}
+
+/// What one [`PoseRefiner::refine`] call did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineOutcome {
+    /// The refined pose (the input pose when nothing was done).
+    pub pose: ObjectPose,
+    /// Mean robust cost `ρ` per point at the input pose (canonical units; 0 without points).
+    pub initial_cost: f32,
+    /// Mean robust cost per point at the returned pose.
+    pub final_cost: f32,
+    /// Fraction of the used points with `|r| < δ` at the returned pose.
+    pub inlier_fraction: f32,
+    /// Trial steps taken (SDF evaluations after the first).
+    pub iterations: usize,
+    /// A stopping test was met (small step, small decrease, no descent). False when the
+    /// iteration limit ended the loop or the input was degenerate (too few points or inliers, a
+    /// non-finite pose), in which case the pose is the input pose.
+    pub converged: bool,
+}
+
+/// Parameters: `ω (3), v (3), σ (1)`.
+const N: usize = 7;
+type Mat = SMatrix<f64, N, N>;
+type Vec7 = SVector<f64, N>;
+
+/// Largest damping before the loop gives up looking for a descent.
+const MAX_DAMPING: f64 = 1e4;
+
+/// Canonical points, SDF values and gradients at one pose.
+#[derive(Debug, Clone)]
+struct Evaluation {
+    q: Vec<Point3<f32>>,
+    f: Vec<f32>,
+    g: Vec<Vector3<f32>>,
+}
+
+/// Gauss-Newton / Levenberg–Marquardt refinement of a pose against an [`Sdf`]; holds the per-point
+/// buffers, so a call allocates nothing.
+#[derive(Debug, Clone)]
+pub struct PoseRefiner {
+    config: RefineConfig,
+    max_points: usize,
+    current: Evaluation,
+    candidate: Evaluation,
+}
+
+impl PoseRefiner {
+    /// A refiner for up to `max_points` points a call (more are subsampled evenly).
+    ///
+    /// # Errors
+    /// [`RefineConfigError`] when the config is out of range or `max_points < min_points`.
+    pub fn new(config: RefineConfig, max_points: usize) -> Result<PoseRefiner, RefineConfigError> {
+        config.validate()?;
+        if max_points < config.min_points {
+            return Err(RefineConfigError::Capacity {
+                max_points,
+                min_points: config.min_points,
+            });
+        }
+        let buffers = || Evaluation {
+            q: vec![Point3::origin(); max_points],
+            f: vec![0.0; max_points],
+            g: vec![Vector3::zeros(); max_points],
+        };
+        Ok(PoseRefiner {
+            config,
+            max_points,
+            current: buffers(),
+            candidate: buffers(),
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &RefineConfig {
+        &self.config
+    }
+
+    /// Refine `pose` (camera_from_object with its size) so that `points_camera` (metres, camera
+    /// frame; object surface points, e.g. from the eroded mask) lie on the zero level set of
+    /// `sdf`. With more than `max_points` points, an even subsample (every `n/max_points`-th) is
+    /// used. Degenerate input returns `pose` unchanged with `converged = false`; the result is
+    /// never NaN.
+    ///
+    /// Allocation-free; called once per refinement round on the tracker thread.
+    pub fn refine(
+        &mut self,
+        sdf: &mut impl Sdf,
+        points_camera: &[Point3<f32>],
+        pose: &ObjectPose,
+    ) -> RefineOutcome {
+        let n = points_camera.len().min(self.max_points);
+        let mut outcome = RefineOutcome {
+            pose: *pose,
+            initial_cost: 0.0,
+            final_cost: 0.0,
+            inlier_fraction: 0.0,
+            iterations: 0,
+            converged: false,
+        };
+        if n < self.config.min_points || !is_finite_pose(pose) {
+            return outcome;
+        }
+        let cfg = self.config;
+        let stride = points_camera.len() as f64 / n as f64;
+        let pick = |i: usize| points_camera[((i as f64 * stride) as usize).min(points_camera.len() - 1)];
+
+        let mut pose_now = *pose;
+        transform(&pose_now, n, pick, &mut self.current.q);
+        evaluate(sdf, &mut self.current, n);
+        let (mut cost, inliers) = cost_of(&self.current.f[..n], &cfg);
+        outcome.initial_cost = cost;
+        outcome.final_cost = cost;
+        outcome.inlier_fraction = inliers as f32 / n as f32;
+        if inliers < cfg.min_inliers || !cost.is_finite() {
+            return outcome;
+        }
+        let (mut h, mut b) = normal_equations(&self.current, n, &cfg);
+        let mut lambda = f64::from(cfg.initial_damping);
+        for it in 1..=cfg.iterations {
+            outcome.iterations = it;
+            let Some(step) = solve(&h, &b, lambda, cfg.refine_size) else {
+                lambda *= 10.0;
+                if lambda > MAX_DAMPING {
+                    outcome.converged = true;
+                    break;
+                }
+                continue;
+            };
+            let trial = apply(&pose_now, &step);
+            if !is_finite_pose(&trial) {
+                lambda *= 10.0;
+                continue;
+            }
+            transform(&trial, n, pick, &mut self.candidate.q);
+            evaluate(sdf, &mut self.candidate, n);
+            let (trial_cost, trial_inliers) = cost_of(&self.candidate.f[..n], &cfg);
+            if trial_cost.is_finite() && trial_cost < cost {
+                let decrease = (cost - trial_cost) / cost.max(f32::MIN_POSITIVE);
+                pose_now = trial;
+                cost = trial_cost;
+                std::mem::swap(&mut self.current, &mut self.candidate);
+                outcome.pose = pose_now;
+                outcome.final_cost = cost;
+                outcome.inlier_fraction = trial_inliers as f32 / n as f32;
+                if step.norm() < f64::from(cfg.min_step)
+                    || decrease < cfg.min_relative_decrease
+                {
+                    outcome.converged = true;
+                    break;
+                }
+                (h, b) = normal_equations(&self.current, n, &cfg);
+                lambda = (lambda * 0.3).max(1e-9);
+            } else {
+                lambda *= 10.0;
+                if lambda > MAX_DAMPING {
+                    outcome.converged = true;
+                    break;
+                }
+            }
+        }
+        outcome
+    }
+}
+
+/// `q_i = Rᵀ(p_i − t)/s` (eq. 6) for the `n` picked points.
+fn transform(
+    pose: &ObjectPose,
+    n: usize,
+    pick: impl Fn(usize) -> Point3<f32>,
+    q: &mut [Point3<f32>],
+) {
+    let rt = pose.rotation_matrix().transpose();
+    let inv_s = 1.0 / pose.size_m;
+    for (i, q) in q[..n].iter_mut().enumerate() {
+        *q = Point3::from(rt * (pick(i).coords - pose.translation_m) * inv_s);
+    }
+}
+
+fn evaluate(sdf: &mut impl Sdf, e: &mut Evaluation, n: usize) {
+    sdf.evaluate(&e.q[..n], &mut e.f[..n], Some(&mut e.g[..n]));
+}
+
+/// The truncated Huber cost `ρ` (module docs) of one residual.
+fn rho(r: f32, cfg: &RefineConfig) -> f32 {
+    let a = r.abs();
+    let k = cfg.huber;
+    if a <= k {
+        0.5 * a * a / k
+    } else if a < cfg.truncation {
+        a - 0.5 * k
+    } else {
+        cfg.truncation - 0.5 * k
+    }
+}
+
+/// Mean `ρ` and the number of points inside the band. A NaN residual counts as an outlier.
+fn cost_of(f: &[f32], cfg: &RefineConfig) -> (f32, usize) {
+    let mut sum = 0.0f64;
+    let mut inliers = 0;
+    for &r in f {
+        if r.abs() < cfg.truncation {
+            inliers += 1;
+            sum += f64::from(rho(r, cfg));
+        } else {
+            sum += f64::from(cfg.truncation - 0.5 * cfg.huber);
+        }
+    }
+    ((sum / f.len().max(1) as f64) as f32, inliers)
+}
+
+/// IRLS normal equations `H = Σ w J Jᵀ`, `b = Σ w J r` (accumulated in f64).
+fn normal_equations(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (Mat, Vec7) {
+    let mut h = Mat::zeros();
+    let mut b = Vec7::zeros();
+    for i in 0..n {
+        let r = e.f[i];
+        let a = r.abs();
+        // `!(a < δ)` also drops NaN residuals.
+        if !(a < cfg.truncation) || !e.g[i].iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let w = if a <= cfg.huber { 1.0 } else { cfg.huber / a };
+        let (q, g) = (e.q[i].coords, e.g[i]);
+        let rot = q.cross(&g);
+        let j = Vec7::from([
+            f64::from(rot.x),
+            f64::from(rot.y),
+            f64::from(rot.z),
+            f64::from(g.x),
+            f64::from(g.y),
+            f64::from(g.z),
+            -f64::from(g.dot(&q)),
+        ]);
+        let w = f64::from(w);
+        h.syger(w, &j, &j, 1.0);
+        b.axpy(w * f64::from(r), &j, 1.0);
+    }
+    (h, b)
+}
+
+/// The damped step `δξ = −(H + λ diag H + ε I)⁻¹ b`; the size row is pinned without
+/// `refine_size`. `ε` keeps directions the data do not constrain (rotation about a symmetry
+/// axis) at zero instead of singular.
+fn solve(h: &Mat, b: &Vec7, lambda: f64, refine_size: bool) -> Option<Vec7> {
+    let mean_diag = h.trace() / N as f64;
+    let mut a = *h;
+    for k in 0..N {
+        a[(k, k)] += lambda * h[(k, k)] + 1e-6 * mean_diag.max(1e-12);
+    }
+    let mut rhs = -*b;
+    if !refine_size {
+        for k in 0..N {
+            a[(N - 1, k)] = 0.0;
+            a[(k, N - 1)] = 0.0;
+        }
+        a[(N - 1, N - 1)] = 1.0;
+        rhs[N - 1] = 0.0;
+    }
+    let step = Cholesky::new(a)?.solve(&rhs);
+    step.iter().all(|v| v.is_finite()).then_some(step)
+}
+
+/// The pose after step `ξ = (ω, v, σ)` (module docs): `R' = R·Exp(−ω)`, `s' = s·e^σ`,
+/// `t' = t − s·R'·v`.
+fn apply(pose: &ObjectPose, step: &Vec7) -> ObjectPose {
+    let omega = Vector3::new(step[0], step[1], step[2]).cast::<f32>();
+    let v = Vector3::new(step[3], step[4], step[5]).cast::<f32>();
+    let rotation = pose.rotation * so3_exp(&(-omega));
+    let size_m = pose.size_m * (step[6] as f32).exp();
+    let translation_m = pose.translation_m - pose.size_m * (rotation * v);
+    ObjectPose::new(rotation, translation_m, size_m)
+}
+
+/// Finite parts and a positive size.
+fn is_finite_pose(p: &ObjectPose) -> bool {
+    p.size_m.is_finite()
+        && p.size_m > 0.0
+        && p.translation_m.iter().all(|v| v.is_finite())
+        && p.rotation.coords.iter().all(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::category::Category;
+    use crate::geometry::{Intrinsics, rotation_angle_deg};
+    use crate::rng::Rng;
+    use crate::shape::points::farthest_point_sampling;
+    use crate::shape::sdf::FiniteDifferenceSdf;
+    use crate::world::render::{DepthBuffer, Rasterizer};
+    use crate::world::shapes::{Shape, Split, instance};
+    use nalgebra::UnitQuaternion;
+
+    /// The visible surface of `shape` at `pose`: rendered at NOCS-REAL intrinsics, back-projected,
+    /// farthest-point sampled to `n` points.
+    fn visible_points(shape: &Shape, pose: &ObjectPose, n: usize) -> Vec<Point3<f32>> {
+        let k = Intrinsics::NOCS_REAL;
+        let mut buf = DepthBuffer::new(k.width, k.height);
+        Rasterizer::new().draw(&mut buf, &k, &shape.mesh, pose, 1);
+        let mut all = Vec::new();
+        for y in 0..k.height {
+            for x in 0..k.width {
+                if buf.instance_at(x, y) == 1 {
+                    all.push(k.backproject(x as f32, y as f32, buf.depth_at(x, y)));
+                }
+            }
+        }
+        assert!(all.len() > 2 * n, "only {} object pixels", all.len());
+        let mut d2 = vec![0.0; all.len()];
+        let mut idx = Vec::new();
+        farthest_point_sampling(&all, n, &mut d2, &mut idx);
+        idx.iter().map(|&i| all[i]).collect()
+    }
+
+    /// A test mug at 0.8 m seen from above the table, its true pose, and a start pose 3 cm and
+    /// 8° off (and `size_error` off in size).
+    fn mug_case(size_error: f32) -> (Shape, ObjectPose, ObjectPose) {
+        let shape = instance(Category::Mug, Split::Test, 0);
+        // Object y up → camera −y, tilted 35° towards the camera, turned so the handle shows.
+        let rotation = UnitQuaternion::from_euler_angles(std::f32::consts::PI + 0.6, 0.7, 0.0);
+        let truth = ObjectPose::new(rotation, Vector3::new(0.02, -0.03, 0.8), shape.size_m);
+        let axis = Vector3::new(0.3, -0.8, 0.5).normalize();
+        let start = ObjectPose::new(
+            truth.rotation * so3_exp(&(axis * 8f32.to_radians())),
+            truth.translation_m + Vector3::new(0.6, 0.5, -0.62).normalize() * 0.03,
+            truth.size_m * (1.0 + size_error),
+        );
+        (shape, truth, start)
+    }
+
+    fn assert_close(got: &ObjectPose, truth: &ObjectPose, mm: f32, deg: f64, size: f32) {
+        let dt = (got.translation_m - truth.translation_m).norm() * 1e3;
+        let dr = rotation_angle_deg(&got.rotation, &truth.rotation);
+        let ds = (got.size_m / truth.size_m - 1.0).abs();
+        assert!(dt < mm && dr < deg && ds < size, "{dt:.2} mm, {dr:.3}°, size {ds:.4}");
+    }
+
+    #[test]
+    fn pose_converges_from_3cm_8deg_off() {
+        let (shape, truth, start) = mug_case(0.0);
+        let points = visible_points(&shape, &truth, 500);
+        let mut sdf = FiniteDifferenceSdf::new(|p: &Point3<f32>| shape.sdf(p), 1e-4);
+        let mut refiner = PoseRefiner::new(RefineConfig::default(), 500).unwrap();
+        let out = refiner.refine(&mut sdf, &points, &start);
+        assert_close(&out.pose, &truth, 2.0, 0.5, 1e-6);
+        assert!(out.final_cost < 0.05 * out.initial_cost, "{out:?}");
+        assert!(out.inlier_fraction > 0.99 && out.iterations <= 8, "{out:?}");
+    }
+    #[test]
+    fn pose_and_size_converge_from_5_percent_off() {
+        let (shape, truth, start) = mug_case(0.05);
+        let points = visible_points(&shape, &truth, 500);
+        let mut sdf = FiniteDifferenceSdf::new(|p: &Point3<f32>| shape.sdf(p), 1e-4);
+        let config = RefineConfig {
+            refine_size: true,
+            ..RefineConfig::default()
+        };
+        let mut refiner = PoseRefiner::new(config, 500).unwrap();
+        let out = refiner.refine(&mut sdf, &points, &start);
+        assert_close(&out.pose, &truth, 3.0, 1.0, 0.01);
+        assert!(out.final_cost < 0.05 * out.initial_cost, "{out:?}");
+    }
+
+    #[test]
+    fn thirty_percent_background_points_do_not_stop_convergence() {
+        let (shape, truth, start) = mug_case(0.0);
+        let mut points = visible_points(&shape, &truth, 350);
+        // 150 background points: a wall 10 cm behind the object and clutter around it.
+        let mut rng = Rng::new(99);
+        let centre = truth.translation_m;
+        for i in 0..150 {
+            let p = if i % 2 == 0 {
+                centre + Vector3::new(rng.range(-0.15, 0.15), rng.range(-0.15, 0.15), 0.1)
+            } else {
+                centre + Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.1, 0.1))
+            };
+            points.push(Point3::from(p));
+        }
+        rng.shuffle(&mut points);
+        let mut sdf = FiniteDifferenceSdf::new(|p: &Point3<f32>| shape.sdf(p), 1e-4);
+        let mut refiner = PoseRefiner::new(RefineConfig::default(), 500).unwrap();
+        let out = refiner.refine(&mut sdf, &points, &start);
+        assert_close(&out.pose, &truth, 4.0, 1.5, 1e-6);
+        assert!(out.inlier_fraction < 0.9, "background counted as object: {out:?}");
+    }
+
+    #[test]
+    fn too_few_points_or_inliers_return_the_input_unchanged() {
+        let (shape, truth, start) = mug_case(0.0);
+        let points = visible_points(&shape, &truth, 500);
+        let mut sdf = FiniteDifferenceSdf::new(|p: &Point3<f32>| shape.sdf(p), 1e-4);
+        let mut refiner = PoseRefiner::new(RefineConfig::default(), 500).unwrap();
+        let few = refiner.refine(&mut sdf, &points[..29], &start);
+        assert_eq!(few.pose, start);
+        assert!(!few.converged && few.iterations == 0 && few.initial_cost == 0.0);
+        // The object 0.5 m away from where the points are: nothing inside the band.
+        let far = ObjectPose {
+            translation_m: start.translation_m + Vector3::new(0.5, 0.0, 0.0),
+            ..start
+        };
+        let none = refiner.refine(&mut sdf, &points, &far);
+        assert_eq!(none.pose, far);
+        assert!(!none.converged && none.inlier_fraction == 0.0 && none.initial_cost > 0.0);
+        let broken = ObjectPose { size_m: 0.0, ..start };
+        assert_eq!(refiner.refine(&mut sdf, &points, &broken).pose, broken);
+        // NaN points are outliers, never NaN poses.
+        let mut nan_points = points.clone();
+        for p in nan_points.iter_mut().step_by(3) {
+            *p = Point3::new(f32::NAN, 0.0, 0.8);
+        }
+        let out = refiner.refine(&mut sdf, &nan_points, &start);
+        assert!(out.pose.translation_m.iter().all(|v| v.is_finite()) && out.final_cost.is_finite());
+    }
+
+    #[test]
+    fn bad_configs_are_rejected() {
+        let d = RefineConfig::default();
+        let bad = [
+            RefineConfig { huber: 0.2, ..d },
+            RefineConfig { truncation: f32::NAN, ..d },
+            RefineConfig { min_step: -1.0, ..d },
+            RefineConfig { min_inliers: 6, refine_size: true, ..d },
+        ];
+        for c in bad {
+            assert!(PoseRefiner::new(c, 500).is_err(), "{c:?}");
+        }
+        assert_eq!(
+            PoseRefiner::new(d, 10).unwrap_err(),
+            RefineConfigError::Capacity { max_points: 10, min_points: 30 }
+        );
+    }
+}
