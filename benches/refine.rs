@@ -173,7 +173,10 @@ fn report() {
         times.sort();
         let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
         let rate = macs.map_or(String::new(), |m| {
-            format!(", {:.2} GMAC/s at p50", m as f64 / at(0.5).as_secs_f64() / 1e9)
+            format!(
+                ", {:.2} GMAC/s at p50",
+                m as f64 / at(0.5).as_secs_f64() / 1e9
+            )
         });
         println!(
             "{name}: p50 {:?}, p99 {:?} over {} calls{rate}",

@@ -158,7 +158,8 @@ mod tests {
             .collect();
         let (mut out, mut scratch) = (vec![0u8; w * h], vec![0u8; w * h]);
         for iterations in 0..4 {
-            let kept = erode_mask(|i| mask[i] != 0, w, h, iterations, &mut out, &mut scratch).unwrap();
+            let kept =
+                erode_mask(|i| mask[i] != 0, w, h, iterations, &mut out, &mut scratch).unwrap();
             let mut want = mask.clone();
             crate::world::detector::erode(&mut want, w, h, iterations).unwrap();
             assert_eq!(out, want, "{iterations} iterations");
@@ -167,10 +168,17 @@ mod tests {
         // Column 0 is set in the input, never in the eroded mask.
         assert!(mask[8 * w] != 0 && out[8 * w] == 0);
         let full = |_| true;
-        assert_eq!(erode_mask(full, 3, 3, 1, &mut out[..9], &mut scratch[..9]), Ok(1));
+        assert_eq!(
+            erode_mask(full, 3, 3, 1, &mut out[..9], &mut scratch[..9]),
+            Ok(1)
+        );
         assert!(matches!(
             erode_mask(full, 3, 3, 1, &mut out[..8], &mut scratch[..9]),
-            Err(ObjectPointsError::BufferSize { expected: 9, got: 8, .. })
+            Err(ObjectPointsError::BufferSize {
+                expected: 9,
+                got: 8,
+                ..
+            })
         ));
     }
 
@@ -205,7 +213,13 @@ mod tests {
         );
         let mut rng = Rng::new(5);
         let canonical: Vec<Point3<f32>> = (0..200)
-            .map(|_| Point3::new(rng.range(-0.4, 0.4), rng.range(-0.3, 0.3), rng.range(-0.2, 0.2)))
+            .map(|_| {
+                Point3::new(
+                    rng.range(-0.4, 0.4),
+                    rng.range(-0.3, 0.3),
+                    rng.range(-0.2, 0.2),
+                )
+            })
             .collect();
         let camera: Vec<_> = canonical.iter().map(|p| pose.transform_point(p)).collect();
         let mut dist2 = vec![0.0; camera.len()];
@@ -214,7 +228,10 @@ mod tests {
         latentnet_input(&camera, &pose, 64, &mut dist2, &mut idx, &mut out).unwrap();
         let mut want = Vec::new();
         farthest_point_sampling(&canonical, 64, &mut dist2, &mut want);
-        assert_eq!(idx, want, "sampling in the camera frame picks the canonical choice");
+        assert_eq!(
+            idx, want,
+            "sampling in the camera frame picks the canonical choice"
+        );
         for (row, &i) in out.chunks_exact(3).zip(&want) {
             let p = Point3::new(row[0], row[1], row[2]);
             assert!((p - canonical[i]).norm() < 1e-5);

@@ -100,7 +100,10 @@ pub enum RefineConfigError {
     TooFewInliers(usize),
     /// `max_points` passed to [`PoseRefiner::new`] is below `min_points`.
     #[error("refiner max_points {max_points} is below min_points {min_points}")]
-    Capacity { max_points: usize, min_points: usize },
+    Capacity {
+        max_points: usize,
+        min_points: usize,
+    },
 }
 
 impl RefineConfig {
@@ -231,7 +234,8 @@ impl PoseRefiner {
         }
         let cfg = self.config;
         let stride = points_camera.len() as f64 / n as f64;
-        let pick = |i: usize| points_camera[((i as f64 * stride) as usize).min(points_camera.len() - 1)];
+        let pick =
+            |i: usize| points_camera[((i as f64 * stride) as usize).min(points_camera.len() - 1)];
 
         let mut pose_now = *pose;
         transform(&pose_now, n, pick, &mut self.current.q);
@@ -271,9 +275,7 @@ impl PoseRefiner {
                 outcome.pose = pose_now;
                 outcome.final_cost = cost;
                 outcome.inlier_fraction = trial_inliers as f32 / n as f32;
-                if step.norm() < f64::from(cfg.min_step)
-                    || decrease < cfg.min_relative_decrease
-                {
+                if step.norm() < f64::from(cfg.min_step) || decrease < cfg.min_relative_decrease {
                     outcome.converged = true;
                     break;
                 }
@@ -361,7 +363,7 @@ fn normal_equations(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (Mat, Vec7)
             -f64::from(g.dot(&q)),
         ]);
         let w = f64::from(w);
-        h.syger(w, &j, &j, 1.0);
+        h.ger(w, &j, &j, 1.0);
         b.axpy(w * f64::from(r), &j, 1.0);
     }
     (h, b)
@@ -461,7 +463,10 @@ mod tests {
         let dt = (got.translation_m - truth.translation_m).norm() * 1e3;
         let dr = rotation_angle_deg(&got.rotation, &truth.rotation);
         let ds = (got.size_m / truth.size_m - 1.0).abs();
-        assert!(dt < mm && dr < deg && ds < size, "{dt:.2} mm, {dr:.3}°, size {ds:.4}");
+        assert!(
+            dt < mm && dr < deg && ds < size,
+            "{dt:.2} mm, {dr:.3}°, size {ds:.4}"
+        );
     }
 
     #[test]
@@ -501,7 +506,12 @@ mod tests {
             let p = if i % 2 == 0 {
                 centre + Vector3::new(rng.range(-0.15, 0.15), rng.range(-0.15, 0.15), 0.1)
             } else {
-                centre + Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.1, 0.1))
+                centre
+                    + Vector3::new(
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.1, 0.1),
+                    )
             };
             points.push(Point3::from(p));
         }
@@ -510,7 +520,10 @@ mod tests {
         let mut refiner = PoseRefiner::new(RefineConfig::default(), 500).unwrap();
         let out = refiner.refine(&mut sdf, &points, &start);
         assert_close(&out.pose, &truth, 4.0, 1.5, 1e-6);
-        assert!(out.inlier_fraction < 0.9, "background counted as object: {out:?}");
+        assert!(
+            out.inlier_fraction < 0.9,
+            "background counted as object: {out:?}"
+        );
     }
 
     #[test]
@@ -530,7 +543,10 @@ mod tests {
         let none = refiner.refine(&mut sdf, &points, &far);
         assert_eq!(none.pose, far);
         assert!(!none.converged && none.inlier_fraction == 0.0 && none.initial_cost > 0.0);
-        let broken = ObjectPose { size_m: 0.0, ..start };
+        let broken = ObjectPose {
+            size_m: 0.0,
+            ..start
+        };
         assert_eq!(refiner.refine(&mut sdf, &points, &broken).pose, broken);
         // NaN points are outliers, never NaN poses.
         let mut nan_points = points.clone();
@@ -546,16 +562,29 @@ mod tests {
         let d = RefineConfig::default();
         let bad = [
             RefineConfig { huber: 0.2, ..d },
-            RefineConfig { truncation: f32::NAN, ..d },
-            RefineConfig { min_step: -1.0, ..d },
-            RefineConfig { min_inliers: 6, refine_size: true, ..d },
+            RefineConfig {
+                truncation: f32::NAN,
+                ..d
+            },
+            RefineConfig {
+                min_step: -1.0,
+                ..d
+            },
+            RefineConfig {
+                min_inliers: 6,
+                refine_size: true,
+                ..d
+            },
         ];
         for c in bad {
             assert!(PoseRefiner::new(c, 500).is_err(), "{c:?}");
         }
         assert_eq!(
             PoseRefiner::new(d, 10).unwrap_err(),
-            RefineConfigError::Capacity { max_points: 10, min_points: 30 }
+            RefineConfigError::Capacity {
+                max_points: 10,
+                min_points: 30
+            }
         );
     }
 }

@@ -161,7 +161,11 @@ mod tests {
                 sdf.evaluate(&[p + e], &mut fp, None);
                 sdf.evaluate(&[p - e], &mut fm, None);
                 let fd = (fp[0] - fm[0]) / (2.0 * h);
-                assert!((fd - g[j][k]).abs() < 1e-2, "point {p:?} axis {k}: {fd} vs {}", g[j][k]);
+                assert!(
+                    (fd - g[j][k]).abs() < 1e-2,
+                    "point {p:?} axis {k}: {fd} vs {}",
+                    g[j][k]
+                );
             }
         }
     }
@@ -189,9 +193,9 @@ mod tests {
             half_extents: Vector3::new(0.3, 0.2, 0.1),
         };
         let pts = [
-            Point3::new(0.5, 0.0, 0.0),    // outside a face: 0.2
-            Point3::new(0.4, 0.4, 0.0),    // outside an edge: √(0.1² + 0.2²)
-            Point3::new(0.0, 0.0, 0.05),   // inside, nearest the z faces: −0.05
+            Point3::new(0.5, 0.0, 0.0),     // outside a face: 0.2
+            Point3::new(0.4, 0.4, 0.0),     // outside an edge: √(0.1² + 0.2²)
+            Point3::new(0.0, 0.0, 0.05),    // inside, nearest the z faces: −0.05
             Point3::new(-0.25, 0.1, -0.02), // inside, nearest the −x face: −0.05
         ];
         let mut f = [0.0; 4];

@@ -262,11 +262,7 @@ impl SdfMlp {
                 }
             };
             layers.push(DenseLayer {
-                weight: slice(
-                    spec.weight_offset,
-                    spec.inputs * spec.outputs,
-                    "weight",
-                )?,
+                weight: slice(spec.weight_offset, spec.inputs * spec.outputs, "weight")?,
                 bias: slice(spec.bias_offset, spec.outputs, "bias")?,
                 inputs: spec.inputs,
                 outputs: spec.outputs,
@@ -547,11 +543,7 @@ impl SdfEvaluator {
                 folded_bias: layer.bias.clone(),
             });
         }
-        let widest = layers
-            .iter()
-            .map(|p| p.rows.max(p.cols))
-            .max()
-            .unwrap_or(0);
+        let widest = layers.iter().map(|p| p.rows.max(p.cols)).max().unwrap_or(0);
         let acts = layers
             .iter()
             .map(|p| vec![0.0; (p.rows + 3) * BLOCK])
@@ -819,13 +811,23 @@ mod tests {
             eval.set_latent(&z).unwrap();
             let n = BLOCK + 7; // one full block and a partial one
             let pts: Vec<_> = (0..n)
-                .map(|_| Point3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(-0.5, 0.5)))
+                .map(|_| {
+                    Point3::new(
+                        rng.range(-0.5, 0.5),
+                        rng.range(-0.5, 0.5),
+                        rng.range(-0.5, 0.5),
+                    )
+                })
                 .collect();
             let (mut f, mut g) = (vec![0.0; n], vec![Vector3::zeros(); n]);
             eval.evaluate(&pts, &mut f, Some(&mut g));
             for j in 0..n {
                 let (rf, rg) = reference(&mlp, &z, &pts[j]);
-                assert!((f[j] as f64 - rf).abs() < 1e-5, "point {j}: {} vs {rf}", f[j]);
+                assert!(
+                    (f[j] as f64 - rf).abs() < 1e-5,
+                    "point {j}: {} vs {rf}",
+                    f[j]
+                );
                 for k in 0..3 {
                     assert!((g[j][k] as f64 - rg[k]).abs() < 1e-5, "point {j} axis {k}");
                 }
@@ -844,11 +846,17 @@ mod tests {
         let mut eval = SdfEvaluator::new(&mlp);
         assert_eq!(
             eval.set_latent(&[0.0; 3]),
-            Err(LatentError::Length { expected: 64, got: 3 })
+            Err(LatentError::Length {
+                expected: 64,
+                got: 3
+            })
         );
         let mut z = vec![0.0; 64];
         z[9] = f32::NAN;
-        assert_eq!(eval.set_latent(&z), Err(LatentError::NonFinite { index: 9 }));
+        assert_eq!(
+            eval.set_latent(&z),
+            Err(LatentError::NonFinite { index: 9 })
+        );
         // deepsdf.py: 82,816 MAC a point, of which 16,384 multiply the latent.
         assert_eq!(eval.macs_per_point(false), 82_816 - 16_384);
         assert_eq!(eval.macs_per_point(true), 2 * (82_816 - 16_384));
@@ -888,10 +896,19 @@ mod tests {
             let (mut f, mut g) = (vec![0.0; pts.len()], vec![Vector3::zeros(); pts.len()]);
             eval.evaluate(&pts, &mut f, Some(&mut g));
             for (i, j) in (start..end).enumerate() {
-                assert!((f[i] - output.data[j]).abs() < 1e-5, "row {j}: {} vs {}", f[i], output.data[j]);
+                assert!(
+                    (f[i] - output.data[j]).abs() < 1e-5,
+                    "row {j}: {} vs {}",
+                    f[i],
+                    output.data[j]
+                );
                 for k in 0..3 {
                     let want = gradient.data[3 * j + k];
-                    assert!((g[i][k] - want).abs() < 1e-5, "row {j} axis {k}: {} vs {want}", g[i][k]);
+                    assert!(
+                        (g[i][k] - want).abs() < 1e-5,
+                        "row {j} axis {k}: {} vs {want}",
+                        g[i][k]
+                    );
                 }
                 checked += 1;
             }
@@ -910,12 +927,36 @@ mod tests {
         let bin = dir.join("sdf_decoder.weights.bin");
         let cases: Vec<(String, Vec<u8>, &str)> = vec![
             (header.clone(), data.clone(), ""),
-            (header.replace("\"version\": 1", "\"version\": 2"), data.clone(), "not a icaps-sdf-mlp v1 header"),
+            (
+                header.replace("\"version\": 1", "\"version\": 2"),
+                data.clone(),
+                "not a icaps-sdf-mlp v1 header",
+            ),
             (header.clone(), data[..data.len() - 4].to_vec(), "floats"),
-            (header.clone(), { let mut d = data.clone(); d[100] ^= 1; d }, "SHA-256"),
-            (header.replace("\"in\": 195", "\"in\": 194"), data.clone(), "layer 2"),
-            (header.replace("\"float32\"", "\"float16\""), data.clone(), "float32 little-endian"),
-            (header.replace("sdf_decoder.weights.bin", "../x.bin"), data.clone(), "plain file name"),
+            (
+                header.clone(),
+                {
+                    let mut d = data.clone();
+                    d[100] ^= 1;
+                    d
+                },
+                "SHA-256",
+            ),
+            (
+                header.replace("\"in\": 195", "\"in\": 194"),
+                data.clone(),
+                "layer 2",
+            ),
+            (
+                header.replace("\"float32\"", "\"float16\""),
+                data.clone(),
+                "float32 little-endian",
+            ),
+            (
+                header.replace("sdf_decoder.weights.bin", "../x.bin"),
+                data.clone(),
+                "plain file name",
+            ),
         ];
         for (h, d, want) in cases {
             std::fs::write(&json, &h).unwrap();
@@ -924,7 +965,10 @@ mod tests {
                 Ok(_) => assert!(want.is_empty(), "{want:?} was accepted"),
                 Err(e) => {
                     let msg = e.to_string();
-                    assert!(!want.is_empty() && msg.contains(want), "{msg:?} should contain {want:?}");
+                    assert!(
+                        !want.is_empty() && msg.contains(want),
+                        "{msg:?} should contain {want:?}"
+                    );
                     assert!(msg.contains(dir.to_str().unwrap()), "{msg} names no file");
                 }
             }
@@ -937,13 +981,34 @@ mod tests {
         let mut rng = Rng::new(1);
         let good = SdfMlp::with_random_weights(4, 6, 3, Some(2), 0.1, &mut rng).unwrap();
         let cases: Vec<(Box<dyn Fn(&mut Vec<DenseLayer>)>, &str)> = vec![
-            (Box::new(|l| l[1].input = LayerInput::NetworkInput), "reads the network input alone"),
-            (Box::new(|l| l[0].input = LayerInput::Previous), "layer 0 must read"),
-            (Box::new(|l| l[2].input = LayerInput::Previous), "has 13 inputs, expected 6"),
-            (Box::new(|l| l[1].activation = Activation::Linear), "expected Relu"),
-            (Box::new(|l| l[3].activation = Activation::Relu), "expected Linear"),
-            (Box::new(|l| l[1].bias.pop().map(drop).unwrap_or(())), "bias of 5 values"),
-            (Box::new(|l| l[1].weight[3] = f32::INFINITY), "value 3 is not finite"),
+            (
+                Box::new(|l| l[1].input = LayerInput::NetworkInput),
+                "reads the network input alone",
+            ),
+            (
+                Box::new(|l| l[0].input = LayerInput::Previous),
+                "layer 0 must read",
+            ),
+            (
+                Box::new(|l| l[2].input = LayerInput::Previous),
+                "has 13 inputs, expected 6",
+            ),
+            (
+                Box::new(|l| l[1].activation = Activation::Linear),
+                "expected Relu",
+            ),
+            (
+                Box::new(|l| l[3].activation = Activation::Relu),
+                "expected Linear",
+            ),
+            (
+                Box::new(|l| l[1].bias.pop().map(drop).unwrap_or(())),
+                "bias of 5 values",
+            ),
+            (
+                Box::new(|l| l[1].weight[3] = f32::INFINITY),
+                "value 3 is not finite",
+            ),
             (Box::new(|l| l.clear()), "no layers"),
         ];
         for (edit, want) in cases {

@@ -25,7 +25,14 @@ pub const CANONICAL_HALF_EXTENT: f32 = 0.6;
 
 /// The six tetrahedra of a cube, as corner numbers (bit 0 = +x, bit 1 = +y, bit 2 = +z).
 const TETRAHEDRA: [[usize; 4]; 6] = {
-    let orders = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
+    let orders = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
     let mut out = [[0usize; 4]; 6];
     let mut t = 0;
     while t < 6 {
@@ -131,7 +138,10 @@ pub fn extract_surface(sdf: &mut impl Sdf, resolution: usize) -> Mesh {
 }
 
 /// The grid indices of a tetrahedron's corners with a negative value, and the others.
-fn split_by_sign(g: &[usize; 4], values: &[f32]) -> (heapless::Vec<usize, 4>, heapless::Vec<usize, 4>) {
+fn split_by_sign(
+    g: &[usize; 4],
+    values: &[f32],
+) -> (heapless::Vec<usize, 4>, heapless::Vec<usize, 4>) {
     let mut inside = heapless::Vec::new();
     let mut outside = heapless::Vec::new();
     for &c in g {
@@ -166,7 +176,11 @@ mod tests {
         let resolution = 40;
         let step = 1.2 / resolution as f32;
         let mesh = extract_surface(&mut s, resolution);
-        assert!(mesh.triangles.len() > 1000, "{} triangles", mesh.triangles.len());
+        assert!(
+            mesh.triangles.len() > 1000,
+            "{} triangles",
+            mesh.triangles.len()
+        );
         check_closed_oriented(&mesh).unwrap();
         // Linear interpolation along a grid edge of the exact SDF: off by ≲ step²/(2r) = 0.0015.
         for v in &mesh.vertices {
@@ -193,7 +207,12 @@ mod tests {
         check_closed_oriented(&mesh).unwrap();
         let e = extents(&mesh);
         for k in 0..3 {
-            assert!((e[k] - 2.0 * half[k]).abs() < step, "extent {k}: {} vs {}", e[k], 2.0 * half[k]);
+            assert!(
+                (e[k] - 2.0 * half[k]).abs() < step,
+                "extent {k}: {} vs {}",
+                e[k],
+                2.0 * half[k]
+            );
         }
         let mut f = vec![0.0; mesh.vertices.len()];
         b.evaluate(&mesh.vertices, &mut f, None);
@@ -217,6 +236,9 @@ mod tests {
         };
         assert!(extract_surface(&mut far, 8).triangles.is_empty());
         assert!(extract_surface(&mut far, 0).vertices.is_empty());
-        assert_eq!(extents(&Mesh::new(Vec::new(), Vec::new())), Vector3::zeros());
+        assert_eq!(
+            extents(&Mesh::new(Vec::new(), Vec::new())),
+            Vector3::zeros()
+        );
     }
 }
