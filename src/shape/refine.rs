@@ -18,6 +18,15 @@
 //! and a quadratic is the right model. Each Gauss-Newton step solves the IRLS normal equations
 //! with weights `w = 1` (`|r| ≤ k`), `k/|r|` (`k < |r| < δ`), `0` (`|r| ≥ δ`).
 //!
+//! # Visibility gate (beyond the paper)
+//! A depth point lies on a surface that faces the camera. Objects with thin walls (a mug's wall
+//! is 0.02–0.04 canonical units) give the plain objective wrong minima: after a pose error of a
+//! few wall thicknesses, points of the inner wall settle on the outer side of the wall behind
+//! them. On the test mug, 3 cm / 8° off, the plain objective stops at 7.5 mm / 1.9° whatever the
+//! iteration count; dropping the points whose SDF gradient points away from the camera (cosine
+//! with the viewing ray above [`RefineConfig::visibility_cos`], default 0.5) reaches 0.1 mm /
+//! 0.1° in 10 steps. Gated points count as outliers in the cost.
+//!
 //! # Parameters and update
 //! `ξ = (ω, v, σ)`: a rotation vector `ω` (rad), a translation `v` (canonical units) and the log
 //! size change `σ` (only with [`RefineConfig::refine_size`]), all in the **object's canonical
@@ -58,6 +67,11 @@ pub struct RefineConfig {
     pub huber: f32,
     /// Refine the size `s` (as `log s`) with the pose.
     pub refine_size: bool,
+    /// Visibility gate: a point counts only while the cosine between its SDF gradient and its
+    /// viewing ray (camera to point) is at most this. A visible surface faces the camera
+    /// (cosine ≤ 0); 0.5 leaves room for a pose error of tens of degrees and for silhouettes.
+    /// 1 disables the gate.
+    pub visibility_cos: f32,
     /// Fewer camera points than this: the pose is returned unchanged.
     pub min_points: usize,
     /// Fewer points inside the band `|r| < δ` at the start: the pose is returned unchanged.
@@ -73,10 +87,11 @@ pub struct RefineConfig {
 impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
-            iterations: 8,
+            iterations: 10,
             truncation: 0.1,
             huber: 0.01,
             refine_size: false,
+            visibility_cos: 0.5,
             min_points: 30,
             min_inliers: 20,
             initial_damping: 1e-3,
@@ -92,8 +107,9 @@ pub enum RefineConfigError {
     /// `truncation` is not finite and > 0, or `huber` is not in `(0, truncation)`.
     #[error("refinement truncation {truncation} must be > 0 and huber {huber} in (0, truncation)")]
     Kernel { truncation: f32, huber: f32 },
-    /// `initial_damping`, `min_step` or `min_relative_decrease` is negative or not finite.
-    #[error("refinement damping and stopping thresholds must be finite and >= 0")]
+    /// `initial_damping`, `min_step` or `min_relative_decrease` is negative or not finite, or
+    /// `visibility_cos` is not finite.
+    #[error("refinement damping, stopping and visibility thresholds must be finite (and >= 0)")]
     Thresholds,
     /// `min_inliers` is below the number of parameters (6, or 7 with the size).
     #[error("refinement min_inliers {0} is below the number of parameters")]
@@ -120,7 +136,11 @@ impl RefineConfig {
             });
         }
         let ok = |v: f32| v.is_finite() && v >= 0.0;
-        if !(ok(self.initial_damping) && ok(self.min_step) && ok(self.min_relative_decrease)) {
+        if !(ok(self.initial_damping)
+            && ok(self.min_step)
+            && ok(self.min_relative_decrease)
+            && self.visibility_cos.is_finite())
+        {
             return Err(RefineConfigError::Thresholds);
         }
         let params = if self.refine_size { 7 } else { 6 };
@@ -161,6 +181,8 @@ const MAX_DAMPING: f64 = 1e4;
 /// Canonical points, SDF values and gradients at one pose.
 #[derive(Debug, Clone)]
 struct Evaluation {
+    /// The camera centre in the canonical frame, `−Rᵀt/s`.
+    camera: Point3<f32>,
     q: Vec<Point3<f32>>,
     f: Vec<f32>,
     g: Vec<Vector3<f32>>,
@@ -190,6 +212,7 @@ impl PoseRefiner {
             });
         }
         let buffers = || Evaluation {
+            camera: Point3::origin(),
             q: vec![Point3::origin(); max_points],
             f: vec![0.0; max_points],
             g: vec![Vector3::zeros(); max_points],
@@ -238,9 +261,9 @@ impl PoseRefiner {
             |i: usize| points_camera[((i as f64 * stride) as usize).min(points_camera.len() - 1)];
 
         let mut pose_now = *pose;
-        transform(&pose_now, n, pick, &mut self.current.q);
+        transform(&pose_now, n, pick, &mut self.current);
         evaluate(sdf, &mut self.current, n);
-        let (mut cost, inliers) = cost_of(&self.current.f[..n], &cfg);
+        let (mut cost, inliers) = cost_of(&self.current, n, &cfg);
         outcome.initial_cost = cost;
         outcome.final_cost = cost;
         outcome.inlier_fraction = inliers as f32 / n as f32;
@@ -264,9 +287,9 @@ impl PoseRefiner {
                 lambda *= 10.0;
                 continue;
             }
-            transform(&trial, n, pick, &mut self.candidate.q);
+            transform(&trial, n, pick, &mut self.candidate);
             evaluate(sdf, &mut self.candidate, n);
-            let (trial_cost, trial_inliers) = cost_of(&self.candidate.f[..n], &cfg);
+            let (trial_cost, trial_inliers) = cost_of(&self.candidate, n, &cfg);
             if trial_cost.is_finite() && trial_cost < cost {
                 let decrease = (cost - trial_cost) / cost.max(f32::MIN_POSITIVE);
                 pose_now = trial;
@@ -293,16 +316,12 @@ impl PoseRefiner {
     }
 }
 
-/// `q_i = Rᵀ(p_i − t)/s` (eq. 6) for the `n` picked points.
-fn transform(
-    pose: &ObjectPose,
-    n: usize,
-    pick: impl Fn(usize) -> Point3<f32>,
-    q: &mut [Point3<f32>],
-) {
+/// `q_i = Rᵀ(p_i − t)/s` (eq. 6) for the `n` picked points, and the camera centre.
+fn transform(pose: &ObjectPose, n: usize, pick: impl Fn(usize) -> Point3<f32>, e: &mut Evaluation) {
     let rt = pose.rotation_matrix().transpose();
     let inv_s = 1.0 / pose.size_m;
-    for (i, q) in q[..n].iter_mut().enumerate() {
+    e.camera = Point3::from(rt * (-pose.translation_m) * inv_s);
+    for (i, q) in e.q[..n].iter_mut().enumerate() {
         *q = Point3::from(rt * (pick(i).coords - pose.translation_m) * inv_s);
     }
 }
@@ -324,32 +343,49 @@ fn rho(r: f32, cfg: &RefineConfig) -> f32 {
     }
 }
 
-/// Mean `ρ` and the number of points inside the band. A NaN residual counts as an outlier.
-fn cost_of(f: &[f32], cfg: &RefineConfig) -> (f32, usize) {
-    let mut sum = 0.0f64;
-    let mut inliers = 0;
-    for &r in f {
-        if r.abs() < cfg.truncation {
-            inliers += 1;
-            sum += f64::from(rho(r, cfg));
-        } else {
-            sum += f64::from(cfg.truncation - 0.5 * cfg.huber);
-        }
+/// Whether point `i` informs the fit: a finite residual inside the band `|r| < δ`, a finite
+/// gradient, and a matched surface that does not face away from the camera (see
+/// [`RefineConfig::visibility_cos`]).
+fn is_inlier(e: &Evaluation, i: usize, cfg: &RefineConfig) -> bool {
+    let (r, g) = (e.f[i], e.g[i]);
+    // `!(|r| < δ)` also drops NaN residuals.
+    if !(r.abs() < cfg.truncation) || !g.iter().all(|v| v.is_finite()) {
+        return false;
     }
-    ((sum / f.len().max(1) as f64) as f32, inliers)
+    // A depth point lies on a surface seen from the camera, whose outward normal (the SDF
+    // gradient) points back along the viewing ray: cos(g, q − c) ≤ 0. A point that the SDF
+    // pulls towards a clearly back-facing surface (the far side of a thin wall after a large
+    // pose error) is a wrong match.
+    let d = e.q[i] - e.camera;
+    g.dot(&d) <= cfg.visibility_cos * g.norm() * d.norm()
 }
 
-/// IRLS normal equations `H = Σ w J Jᵀ`, `b = Σ w J r` (accumulated in f64).
+/// Mean `ρ` over the `n` points (outliers cost the ceiling `δ − k/2`) and the inlier count.
+fn cost_of(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (f32, usize) {
+    let ceiling = f64::from(cfg.truncation - 0.5 * cfg.huber);
+    let mut sum = 0.0f64;
+    let mut inliers = 0;
+    for i in 0..n {
+        if is_inlier(e, i, cfg) {
+            inliers += 1;
+            sum += f64::from(rho(e.f[i], cfg));
+        } else {
+            sum += ceiling;
+        }
+    }
+    ((sum / n.max(1) as f64) as f32, inliers)
+}
+
+/// IRLS normal equations `H = Σ w J Jᵀ`, `b = Σ w J r` over the inliers (accumulated in f64).
 fn normal_equations(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (Mat, Vec7) {
     let mut h = Mat::zeros();
     let mut b = Vec7::zeros();
     for i in 0..n {
-        let r = e.f[i];
-        let a = r.abs();
-        // `!(a < δ)` also drops NaN residuals.
-        if !(a < cfg.truncation) || !e.g[i].iter().all(|v| v.is_finite()) {
+        if !is_inlier(e, i, cfg) {
             continue;
         }
+        let r = e.f[i];
+        let a = r.abs();
         let w = if a <= cfg.huber { 1.0 } else { cfg.huber / a };
         let (q, g) = (e.q[i].coords, e.g[i]);
         let rot = q.cross(&g);
@@ -478,7 +514,7 @@ mod tests {
         let out = refiner.refine(&mut sdf, &points, &start);
         assert_close(&out.pose, &truth, 2.0, 0.5, 1e-6);
         assert!(out.final_cost < 0.05 * out.initial_cost, "{out:?}");
-        assert!(out.inlier_fraction > 0.99 && out.iterations <= 8, "{out:?}");
+        assert!(out.inlier_fraction > 0.99 && out.iterations <= 10, "{out:?}");
     }
     #[test]
     fn pose_and_size_converge_from_5_percent_off() {

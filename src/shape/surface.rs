@@ -124,8 +124,12 @@ pub fn extract_surface(sdf: &mut impl Sdf, resolution: usize) -> Mesh {
                     let outward = centre(&outside) - centre(&inside);
                     for face in faces {
                         let mut tri = face.map(|(a, b)| crossing(a, b, &mut vertices));
-                        let [p0, p1, p2] = tri.map(|v| vertices[v as usize]);
-                        if (p1 - p0).cross(&(p2 - p0)).dot(&outward) < 0.0 {
+                        // Orientation from the edge midpoints: the same winding as the
+                        // crossings, and never degenerate (a crossing at a zero-valued corner
+                        // can make the interpolated triangle flat).
+                        let [m0, m1, m2] =
+                            face.map(|(a, b)| Point3::from((points[a].coords + points[b].coords) * 0.5));
+                        if (m1 - m0).cross(&(m2 - m0)).dot(&outward) < 0.0 {
                             tri.swap(1, 2);
                         }
                         triangles.push(tri);
@@ -199,6 +203,7 @@ mod tests {
 
     #[test]
     fn box_extents_within_a_grid_step_and_written_as_ply() {
+        // Faces on grid planes, to exercise zero-valued corners.
         let half = Vector3::new(0.3, 0.2, 0.1);
         let mut b = BoxSdf { half_extents: half };
         let resolution = 48;
