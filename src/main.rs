@@ -324,7 +324,11 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 kit.codebook.len(),
                 kit.codebook.code_dim(),
                 if kit.codebook_build_s > 0.0 {
-                    format!("built in {:.1} s and cached in {}", kit.codebook_build_s, opts.cache.display())
+                    format!(
+                        "built in {:.1} s and cached in {}",
+                        kit.codebook_build_s,
+                        opts.cache.display()
+                    )
                 } else {
                     format!("loaded from the cache in {}", opts.cache.display())
                 }

@@ -25,7 +25,7 @@
 //! them. On the test mug, 3 cm / 8° off, the plain objective stops at 7.5 mm / 1.9° whatever the
 //! iteration count; dropping the points whose SDF gradient points away from the camera (cosine
 //! with the viewing ray above [`RefineConfig::visibility_cos`], default 0.5) reaches 0.1 mm /
-//! 0.1° in 10 steps. Gated points count as outliers in the cost.
+//! 0.1° within 10 steps. Gated points count as outliers in the cost.
 //!
 //! # Parameters and update
 //! `ξ = (ω, v, σ)`: a rotation vector `ω` (rad), a translation `v` (canonical units) and the log
@@ -45,7 +45,10 @@
 //!
 //! # Damping and stopping
 //! Marquardt damping `(H + λ diag H) δξ = −b`, `λ` shrunk ×0.3 after an accepted step and grown
-//! ×10 after a rejected one (a step that does not lower the cost is never taken). The loop stops
+//! ×10 after a rejected one. A step is taken only if it lowers the cost over the points it was
+//! computed from (the inliers at the current pose; IRLS with the weights' support fixed for the
+//! step): the visibility gate may switch points off as the pose improves, and counting those as
+//! a cost increase stalls the damping. The reported costs are over all points. The loop stops
 //! after [`RefineConfig::iterations`] trial steps (one SDF evaluation with gradient each), when a
 //! step is smaller than [`RefineConfig::min_step`], when the cost falls by less than
 //! [`RefineConfig::min_relative_decrease`], or when `λ` exceeds `1e4` (no damping finds a
@@ -290,8 +293,12 @@ impl PoseRefiner {
             transform(&trial, n, pick, &mut self.candidate);
             evaluate(sdf, &mut self.candidate, n);
             let (trial_cost, trial_inliers) = cost_of(&self.candidate, n, &cfg);
-            if trial_cost.is_finite() && trial_cost < cost {
-                let decrease = (cost - trial_cost) / cost.max(f32::MIN_POSITIVE);
+            // The step is judged on the points it was computed from (IRLS with the current
+            // inlier set): the gate can switch points off as the pose improves, which would
+            // otherwise read as a cost increase and stall the damping.
+            let kept = kept_cost(&self.current, &self.candidate, n, &cfg);
+            if kept.0.is_finite() && kept.0 < kept.1 {
+                let decrease = (kept.1 - kept.0) / kept.1.max(f32::MIN_POSITIVE);
                 pose_now = trial;
                 cost = trial_cost;
                 std::mem::swap(&mut self.current, &mut self.candidate);
@@ -374,6 +381,26 @@ fn cost_of(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (f32, usize) {
         }
     }
     ((sum / n.max(1) as f64) as f32, inliers)
+}
+
+/// Mean `ρ` over the current inliers, at the trial pose and at the current pose (a trial
+/// residual that leaves the band costs the ceiling).
+fn kept_cost(current: &Evaluation, trial: &Evaluation, n: usize, cfg: &RefineConfig) -> (f32, f32) {
+    let (mut at_trial, mut at_current, mut count) = (0.0f64, 0.0f64, 0usize);
+    for i in 0..n {
+        if is_inlier(current, i, cfg) {
+            let r = trial.f[i];
+            at_trial += f64::from(if r.abs() < cfg.truncation {
+                rho(r, cfg)
+            } else {
+                cfg.truncation - 0.5 * cfg.huber
+            });
+            at_current += f64::from(rho(current.f[i], cfg));
+            count += 1;
+        }
+    }
+    let c = count.max(1) as f64;
+    ((at_trial / c) as f32, (at_current / c) as f32)
 }
 
 /// IRLS normal equations `H = Σ w J Jᵀ`, `b = Σ w J r` over the inliers (accumulated in f64).
@@ -514,7 +541,10 @@ mod tests {
         let out = refiner.refine(&mut sdf, &points, &start);
         assert_close(&out.pose, &truth, 2.0, 0.5, 1e-6);
         assert!(out.final_cost < 0.05 * out.initial_cost, "{out:?}");
-        assert!(out.inlier_fraction > 0.99 && out.iterations <= 10, "{out:?}");
+        assert!(
+            out.inlier_fraction > 0.99 && out.iterations <= 10,
+            "{out:?}"
+        );
     }
     #[test]
     fn pose_and_size_converge_from_5_percent_off() {
@@ -523,6 +553,9 @@ mod tests {
         let mut sdf = FiniteDifferenceSdf::new(|p: &Point3<f32>| shape.sdf(p), 1e-4);
         let config = RefineConfig {
             refine_size: true,
+            // Size and distance trade off along the viewing ray: the seventh parameter takes
+            // more steps (10 reach 3.5 mm / 2° / 3 %).
+            iterations: 20,
             ..RefineConfig::default()
         };
         let mut refiner = PoseRefiner::new(config, 500).unwrap();

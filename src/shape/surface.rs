@@ -127,8 +127,9 @@ pub fn extract_surface(sdf: &mut impl Sdf, resolution: usize) -> Mesh {
                         // Orientation from the edge midpoints: the same winding as the
                         // crossings, and never degenerate (a crossing at a zero-valued corner
                         // can make the interpolated triangle flat).
-                        let [m0, m1, m2] =
-                            face.map(|(a, b)| Point3::from((points[a].coords + points[b].coords) * 0.5));
+                        let [m0, m1, m2] = face.map(|(a, b)| {
+                            Point3::from((points[a].coords + points[b].coords) * 0.5)
+                        });
                         if (m1 - m0).cross(&(m2 - m0)).dot(&outward) < 0.0 {
                             tri.swap(1, 2);
                         }

@@ -66,7 +66,12 @@ pub fn mask_statistics(
             break;
         }
     }
-    Some(((su / n as f64) as f32, (sv / n as f64) as f32, median_mm * 1e-3, n))
+    Some((
+        (su / n as f64) as f32,
+        (sv / n as f64) as f32,
+        median_mm * 1e-3,
+        n,
+    ))
 }
 
 /// Draw `out.len()` hypotheses for a detection whose masked pixels are centred at `(cu, cv)`

@@ -297,9 +297,11 @@ impl Tracker {
         self.observe_hypotheses(depth, n)?;
         let t2 = std::time::Instant::now();
         self.filter.update();
-        let e = self
-            .filter
-            .estimate(&self.k, self.codebook.grid(), self.category.is_y_symmetric());
+        let e = self.filter.estimate(
+            &self.k,
+            self.codebook.grid(),
+            self.category.is_y_symmetric(),
+        );
         self.filter.resample(&mut self.rng);
         if e.is_some() {
             self.last = e;
