@@ -176,12 +176,30 @@ pub fn make_tracker(
     for _ in 0..threads.clamp(1, 2) {
         encoders.push(kit.models.encoder.fork()?);
     }
+    let shape = if params.shape.refine_every_frames > 0 {
+        let mlp = crate::shape::sdf_mlp::SdfMlp::load(&kit.models.sdf_weights).map_err(|e| {
+            crate::nn::ModelError::Manifest {
+                path: kit.models.sdf_weights.clone(),
+                message: e.to_string(),
+            }
+        })?;
+        Some(crate::tracker::refine::ShapeStage::new(
+            params.shape,
+            &k,
+            kit.models.latentnet.fork()?,
+            mlp,
+            kit.models.manifest.category.is_y_symmetric(),
+        )?)
+    } else {
+        None
+    };
     Ok(Tracker::new(
         kit.models.manifest.category,
         k,
         params,
         kit.codebook.clone(),
         encoders,
+        shape,
     ))
 }
 
@@ -318,7 +336,10 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
                 }),
             };
             if let Some(pose) = pose {
-                let extents = kit.extents_m(pose.size_m);
+                let extents = match outcome.and_then(|o| o.extents) {
+                    Some(e) => e.map(|v| v * pose.size_m),
+                    None => kit.extents_m(pose.size_m),
+                };
                 let mut p =
                     Prediction::new(scene, frame, *instance as u32, *category, &pose, extents);
                 p.time_ms = Some(ms);
@@ -341,6 +362,7 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
         encode_ms: median(|t| t.encode_ms),
         similarity_ms: median(|t| t.similarity_ms),
         filter_ms: median(|t| t.filter_ms),
+        refine_ms: median(|t| t.refine_ms),
         total_ms: median(|t| t.total_ms),
     };
     Ok(summary)

@@ -117,6 +117,18 @@ pub struct LatentNet {
 }
 
 impl LatentNet {
+    /// Another LatentNet on the same plan with its own state (for another tracker).
+    ///
+    /// # Errors
+    /// See [`Net::fork`].
+    pub fn fork(&self) -> Result<LatentNet, ModelError> {
+        Ok(LatentNet {
+            net: self.net.fork()?,
+            points: self.points,
+            latent_dim: self.latent_dim,
+        })
+    }
+
     /// Points per call.
     pub fn points(&self) -> usize {
         self.points

@@ -8,6 +8,7 @@
 
 pub mod init;
 pub mod observe;
+pub mod refine;
 
 use crate::Category;
 use crate::codebook::Codebook;
@@ -18,6 +19,7 @@ use crate::nn::ModelError;
 use crate::rng::Rng;
 use init::{InitParams, MaskScratch, draw_hypotheses, mask_statistics};
 use observe::Observer;
+use refine::{ShapeParams, ShapeStage};
 
 /// A detection of the frame: its box `[x0, y0, x1, y1]` (pixels) and mask (`mask[i] == id`
 /// for the object's pixels, row-major over the depth image).
@@ -45,6 +47,10 @@ pub struct TrackerParams {
     pub filter: FilterParams,
     pub init: InitParams,
     pub lost: LostParams,
+    pub shape: ShapeParams,
+    /// The frame budget, milliseconds: a keyframe whose refinement would not fit after the
+    /// filter step is postponed to the next frame (and the output says so). 0: no budget.
+    pub frame_budget_ms: f32,
     pub seed: u64,
 }
 
@@ -91,6 +97,23 @@ impl TrackerParams {
                 frames_to_lose: 8,
                 min_box_iou: 0.1,
             },
+            shape: ShapeParams {
+                refine_every_frames: 10,
+                rounds: 2,
+                points: 400,
+                mask_erosion_px: 2,
+                extents_resolution: 12,
+                refine: crate::shape::refine::RefineConfig {
+                    iterations: 8,
+                    refine_size: true,
+                    ..Default::default()
+                },
+                max_shift_sizes: 0.3,
+                max_turn_deg: 30.0,
+                max_size_change: 1.5,
+                min_inlier_fraction: 0.5,
+            },
+            frame_budget_ms: 0.0,
             seed: 1,
         }
     }
@@ -116,6 +139,8 @@ pub struct StageTimes {
     pub similarity_ms: f32,
     /// Motion model, update, estimate and resampling.
     pub filter_ms: f32,
+    /// Shape and pose refinement (0 on frames without).
+    pub refine_ms: f32,
     pub total_ms: f32,
 }
 
@@ -132,6 +157,13 @@ pub struct TrackOutput {
     /// The detection the track used this frame (index into the given slice).
     pub detection: Option<usize>,
     pub times: StageTimes,
+    /// This frame was a keyframe and the shape and pose were refined.
+    pub refined: bool,
+    /// A keyframe's refinement was postponed because it would not fit the frame budget.
+    pub skipped_refinement: bool,
+    /// Box side lengths of the decoded shape, canonical units (×`size_m` for metres); `None`
+    /// before the first refinement.
+    pub extents: Option<[f32; 3]>,
 }
 
 /// A tracker of one object of one category.
@@ -151,6 +183,21 @@ pub struct Tracker {
     times: StageTimes,
     /// The largest visible extent (box diagonal lower bound) the object's masks showed, m.
     size_floor_m: f32,
+    shape: Option<ShapeStage>,
+    frames_since_refine: u32,
+    /// The refined pose of the last keyframe, reported until the filter moves on.
+    refined_pose: Option<ObjectPose>,
+    extents: Option<[f32; 3]>,
+    /// Running estimate of a refinement's cost, milliseconds (for the budget).
+    refine_cost_ms: f32,
+    refined_now: bool,
+    skipped_now: bool,
+    /// The filter's bias measured at the last accepted keyframe: `camera_from_object` of the
+    /// refinement is `bias_rotation · R_filter` and `t_filter + bias_translation`. The
+    /// auto-encoder's estimate is biased by a few degrees and centimetres in a way that changes
+    /// slowly with the view, so the output between keyframes is the filter's corrected by it.
+    bias: Option<(nalgebra::UnitQuaternion<f32>, nalgebra::Vector3<f32>)>,
+    refined_size_m: Option<f32>,
 }
 
 /// Intersection over union of two `[x0, y0, x1, y1]` boxes.
@@ -172,6 +219,7 @@ impl Tracker {
         params: TrackerParams,
         codebook: Codebook,
         encoders: Vec<crate::nn::Encoder>,
+        shape: Option<ShapeStage>,
     ) -> Tracker {
         let rows = params.filter.particles.max(params.init.hypotheses);
         let observer = Observer::new(encoders, codebook.header.side_per_size, rows);
@@ -190,6 +238,15 @@ impl Tracker {
             last: None,
             times: StageTimes::default(),
             size_floor_m: 0.0,
+            shape,
+            frames_since_refine: 0,
+            refined_pose: None,
+            extents: None,
+            refine_cost_ms: 0.0,
+            refined_now: false,
+            skipped_now: false,
+            bias: None,
+            refined_size_m: None,
         }
     }
 
@@ -278,6 +335,11 @@ impl Tracker {
         }
         self.state = TrackState::Tracking;
         self.misses = 0;
+        // The first keyframe: the size (which the auto-encoder barely sees) and the shape.
+        self.refined_pose = None;
+        self.extents = None;
+        self.bias = None;
+        self.refine_keyframe(depth, detection, true)?;
         Ok(true)
     }
 
@@ -319,6 +381,7 @@ impl Tracker {
             encode_ms: o.encode_ms,
             similarity_ms: o.similarity_ms,
             filter_ms,
+            refine_ms: 0.0,
             total_ms: t0.elapsed().as_secs_f32() * 1e3,
         };
         Ok(e)
@@ -337,6 +400,8 @@ impl Tracker {
     ) -> Result<TrackOutput, ModelError> {
         let mut initialised = false;
         let mut used = None;
+        self.refined_now = false;
+        self.skipped_now = false;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
                 // The detection nearest the last estimate, else the first (the caller puts the
@@ -381,15 +446,96 @@ impl Tracker {
                 if self.misses >= self.params.lost.frames_to_lose {
                     self.state = TrackState::Lost;
                 }
+                self.frames_since_refine += 1;
+                let k_every = self.params.shape.refine_every_frames;
+                if let Some(i) = used
+                    && k_every > 0
+                    && self.frames_since_refine >= k_every
+                    && self.state == TrackState::Tracking
+                {
+                    let budget = self.params.frame_budget_ms;
+                    let spent = self.times.total_ms;
+                    if budget > 0.0 && spent + self.refine_cost_ms > budget {
+                        self.skipped_now = true;
+                    } else {
+                        self.refine_keyframe(depth, &detections[i], false)?;
+                    }
+                } else {
+                    self.refined_pose = None;
+                }
             }
         }
         Ok(self.output(initialised, used))
     }
 
+    /// Refine the current estimate against `detection`'s points and feed the result back: the
+    /// particles move by the refined translation, take the refined size, and the rotation mean
+    /// anchors at the refined rotation.
+    fn refine_keyframe(
+        &mut self,
+        depth: DepthView<'_>,
+        detection: &ObjectMask<'_>,
+        search_size: bool,
+    ) -> Result<(), ModelError> {
+        let (Some(stage), Some(e)) = (self.shape.as_mut(), self.last) else {
+            return Ok(());
+        };
+        let t0 = std::time::Instant::now();
+        let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
+        let outcome = stage.refine(&self.k, depth.depth_mm, detection, &pose, search_size)?;
+        let ms = t0.elapsed().as_secs_f32() * 1e3;
+        self.times.refine_ms = ms;
+        self.times.total_ms += ms;
+        self.refine_cost_ms = if self.refine_cost_ms > 0.0 {
+            0.8 * self.refine_cost_ms + 0.2 * ms
+        } else {
+            ms
+        };
+        self.frames_since_refine = 0;
+        let Some(o) = outcome else {
+            return Ok(());
+        };
+        self.refined_now = true;
+        self.extents = Some(o.extents);
+        let refined = o.pose;
+        if self.params.shape.refine.refine_size {
+            let s = refined.size_m;
+            self.filter.set_sizes(s);
+            self.filter.set_size_window(0.95 * s, 1.05 * s);
+            self.size_floor_m = self.size_floor_m.min(0.95 * s);
+        }
+        self.refined_size_m = Some(refined.size_m);
+        self.bias = Some((
+            refined.rotation * e.rotation.inverse(),
+            refined.translation_m - e.translation_m,
+        ));
+        self.refined_pose = Some(refined);
+        Ok(())
+    }
+
+    /// The size of the last accepted refinement, if any since the track started.
+    fn refined_size(&self) -> Option<f32> {
+        self.bias.and(self.refined_size_m)
+    }
+
+    /// The decoded surface of the current shape latent (canonical frame), for export.
+    pub fn surface(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+        self.shape.as_mut()?.surface(resolution)
+    }
+
+    /// The current shape latent.
+    pub fn latent(&self) -> Option<&[f32]> {
+        self.shape.as_ref()?.latent()
+    }
+
     fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {
-        let pose = self
-            .last
-            .map(|e| ObjectPose::new(e.rotation, e.translation_m, e.mean.s));
+        let pose = self.refined_pose.or(self.last.map(|e| {
+            let size = self.refined_size().unwrap_or(e.mean.s);
+            match self.bias {
+                Some((r, t)) => ObjectPose::new(r * e.rotation, e.translation_m + t, size),
+                None => ObjectPose::new(e.rotation, e.translation_m, size),
+            }
+        }));
         TrackOutput {
             state: self.state,
             pose: if self.state == TrackState::Waiting {
@@ -401,6 +547,9 @@ impl Tracker {
             initialised,
             detection,
             times: self.times,
+            refined: self.refined_now,
+            skipped_refinement: self.skipped_now,
+            extents: self.extents,
         }
     }
 }

@@ -1,0 +1,317 @@
+//! Shape and pose, in rounds (paper §III-C/D, eq. 6–10), on keyframes: the object's points from
+//! the eroded detection mask are moved into the estimated object frame, LatentNet predicts the
+//! shape latent, and the pose (and size) is refined against the decoded SDF; `rounds` times.
+
+use super::ObjectMask;
+use crate::geometry::{Intrinsics, ObjectPose};
+use crate::nn::{LatentNet, ModelError};
+use crate::shape::object_points::{backproject_mask, erode_mask, latentnet_input};
+use crate::shape::points::farthest_point_sampling;
+use crate::shape::refine::{PoseRefiner, RefineConfig, RefineOutcome};
+use crate::shape::sdf::Sdf;
+use crate::shape::sdf_mlp::{SdfEvaluator, SdfMlp};
+use crate::shape::surface::{extents, extract_surface};
+use nalgebra::Point3;
+
+/// When and how the shape and pose are refined.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeParams {
+    /// Refine every K-th frame (1 = every frame, 0 = never).
+    pub refine_every_frames: u32,
+    /// Rounds of (LatentNet → pose refinement) per keyframe.
+    pub rounds: usize,
+    /// Camera points the refinement uses (farthest-point sampled from the eroded mask).
+    pub points: usize,
+    /// 3×3-cross erosions of the detection mask before back-projection (reference: 2).
+    pub mask_erosion_px: u32,
+    /// Grid resolution of the surface the 3D box extents are measured on.
+    pub extents_resolution: usize,
+    /// The Levenberg–Marquardt refiner's parameters (its `refine_size` refines the size).
+    pub refine: RefineConfig,
+    /// A refined pose is rejected (the filter's kept) when it moves the centre by more than
+    /// this many object sizes, turns by more than `max_turn_deg`, changes the size by more than
+    /// the factor `max_size_change`, or keeps fewer than `min_inlier_fraction` of the points in
+    /// the SDF's band: a refinement that far is a wrong local minimum, not a correction.
+    pub max_shift_sizes: f32,
+    pub max_turn_deg: f32,
+    pub max_size_change: f32,
+    pub min_inlier_fraction: f32,
+}
+
+/// Size factors tried on the first keyframe of a track, before the refinement (the filter's
+/// size is only a lower bound from the mask then, and the SDF's band is narrow).
+pub const SIZE_SEARCH: [f32; 6] = [0.9, 1.0, 1.12, 1.25, 1.4, 1.6];
+
+/// What a keyframe's refinement did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeOutcome {
+    pub pose: ObjectPose,
+    /// The last round's refiner result.
+    pub last: RefineOutcome,
+    /// Box side lengths of the decoded shape, canonical units (box diagonal 1 for the truth).
+    pub extents: [f32; 3],
+    /// Points used.
+    pub points: usize,
+}
+
+/// The networks and buffers of the shape stage (allocated at construction).
+#[derive(Debug)]
+pub struct ShapeStage {
+    params: ShapeParams,
+    latentnet: LatentNet,
+    mlp: SdfMlp,
+    evaluator: SdfEvaluator,
+    refiner: PoseRefiner,
+    /// The same refiner with the size fixed (after a size search, the pose first).
+    pose_refiner: PoseRefiner,
+    y_symmetric: bool,
+    latent: Vec<f32>,
+    has_latent: bool,
+    eroded: Vec<u8>,
+    scratch: Vec<u8>,
+    cloud: Vec<Point3<f32>>,
+    sampled: Vec<Point3<f32>>,
+    dist2: Vec<f32>,
+    indices: Vec<usize>,
+    net_input: Vec<f32>,
+}
+
+impl ShapeStage {
+    /// A shape stage for images of `k`'s size.
+    ///
+    /// # Errors
+    /// The refiner's configuration is out of range, or LatentNet and the decoder disagree on
+    /// the latent size.
+    pub fn new(
+        params: ShapeParams,
+        k: &Intrinsics,
+        latentnet: LatentNet,
+        mlp: SdfMlp,
+        y_symmetric: bool,
+    ) -> Result<ShapeStage, ModelError> {
+        let bad = |message: String| ModelError::Shape {
+            path: "shape stage".into(),
+            message,
+        };
+        if latentnet.latent_dim() != mlp.latent_dim() {
+            return Err(bad(format!(
+                "LatentNet gives {} values, the SDF decoder takes {}",
+                latentnet.latent_dim(),
+                mlp.latent_dim()
+            )));
+        }
+        let cap = params.points.max(params.refine.min_points);
+        let refiner = PoseRefiner::new(params.refine, cap).map_err(|e| bad(e.to_string()))?;
+        let pose_only = RefineConfig {
+            refine_size: false,
+            ..params.refine
+        };
+        let pose_refiner = PoseRefiner::new(pose_only, cap).map_err(|e| bad(e.to_string()))?;
+        let pixels = k.pixel_count();
+        let n_in = latentnet.points();
+        Ok(ShapeStage {
+            params,
+            evaluator: SdfEvaluator::new(&mlp),
+            refiner,
+            pose_refiner,
+            y_symmetric,
+            latent: vec![0.0; mlp.latent_dim()],
+            has_latent: false,
+            eroded: vec![0; pixels],
+            scratch: vec![0; pixels],
+            cloud: Vec::with_capacity(pixels),
+            sampled: Vec::with_capacity(params.points.max(n_in)),
+            dist2: vec![0.0; pixels],
+            indices: Vec::with_capacity(params.points.max(n_in)),
+            net_input: vec![0.0; n_in * 3],
+            latentnet,
+            mlp,
+        })
+    }
+
+    pub fn params(&self) -> &ShapeParams {
+        &self.params
+    }
+
+    /// The last predicted latent, if any.
+    pub fn latent(&self) -> Option<&[f32]> {
+        self.has_latent.then_some(&self.latent[..])
+    }
+
+    /// Mean truncated |SDF| of the sampled points at `pose` (canonical units; outliers count
+    /// as the truncation). Allocation-free.
+    fn cost_at(&mut self, pose: &ObjectPose) -> f32 {
+        let delta = self.params.refine.truncation;
+        let n = self.sampled.len();
+        if n == 0 {
+            return delta;
+        }
+        let mut total = 0.0;
+        for chunk in self.sampled.chunks(64) {
+            let mut q = [Point3::origin(); 64];
+            let mut f = [0.0f32; 64];
+            for (o, p) in q.iter_mut().zip(chunk) {
+                *o = pose.inverse_transform_point(p);
+            }
+            self.evaluator.evaluate(&q[..chunk.len()], &mut f[..chunk.len()], None);
+            total += f[..chunk.len()].iter().map(|v| v.abs().min(delta)).sum::<f32>();
+        }
+        total / n as f32
+    }
+
+    /// Refine `pose` against the object's points in `detection`'s mask: `rounds` times LatentNet
+    /// then Levenberg–Marquardt; with `search_size` (a new track) the size is first chosen
+    /// among [`SIZE_SEARCH`] factors by the SDF cost. `None` when the eroded mask has too few
+    /// valid points or the result fails the sanity limits of [`ShapeParams`].
+    ///
+    /// Allocation-free except for the extents' surface extraction (a small grid); called on
+    /// keyframes on the tracker thread.
+    ///
+    /// # Errors
+    /// LatentNet fails.
+    pub fn refine(
+        &mut self,
+        k: &Intrinsics,
+        depth_mm: &[u16],
+        detection: &ObjectMask<'_>,
+        pose: &ObjectPose,
+        search_size: bool,
+    ) -> Result<Option<ShapeOutcome>, ModelError> {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let id = detection.id;
+        let mask = detection.mask;
+        if mask.len() != w * h || depth_mm.len() != w * h {
+            return Ok(None);
+        }
+        let eroded = erode_mask(
+            |i| mask[i] == id,
+            w,
+            h,
+            self.params.mask_erosion_px,
+            &mut self.eroded,
+            &mut self.scratch,
+        );
+        self.cloud.clear();
+        if eroded.is_err() || backproject_mask(k, depth_mm, &self.eroded, &mut self.cloud).is_err()
+        {
+            return Ok(None);
+        }
+        if self.cloud.len() < self.params.refine.min_points {
+            return Ok(None);
+        }
+        // The refinement's points: farthest-point sampled, so thin parts keep their share.
+        farthest_point_sampling(
+            &self.cloud,
+            self.params.points,
+            &mut self.dist2,
+            &mut self.indices,
+        );
+        self.sampled.clear();
+        self.sampled
+            .extend(self.indices.iter().map(|&i| self.cloud[i]));
+        let start = *pose;
+        let mut pose = *pose;
+        let mut last = None;
+        for round in 0..self.params.rounds.max(1) {
+            if latentnet_input(
+                &self.cloud,
+                &pose,
+                self.latentnet.points(),
+                &mut self.dist2,
+                &mut self.indices,
+                &mut self.net_input,
+            )
+            .is_err()
+            {
+                break;
+            }
+            self.latentnet.predict(&self.net_input, &mut self.latent)?;
+            if self.evaluator.set_latent(&self.latent).is_err() {
+                break;
+            }
+            self.has_latent = true;
+            let searched = search_size && round == 0;
+            if searched {
+                // The filter's size is only the mask's lower bound on a new track: choose the
+                // size by the SDF cost first, keeping the visible surface in place (the centre
+                // moves back along the viewing ray as the size grows).
+                let base = pose;
+                let mut best = (f32::INFINITY, pose);
+                for f in SIZE_SEARCH {
+                    let mut p = base;
+                    p.size_m = base.size_m * f;
+                    let dz = (f - 1.0) * base.size_m * 0.3;
+                    p.translation_m += base.translation_m.normalize() * dz;
+                    let c = self.cost_at(&p);
+                    if c < best.0 {
+                        best = (c, p);
+                    }
+                }
+                pose = best.1;
+            }
+            // Scale and distance trade off along the viewing ray, and an unbounded size collapses
+            // the points onto the surface: right after a size search only the pose is refined.
+            let refiner = if searched {
+                &mut self.pose_refiner
+            } else {
+                &mut self.refiner
+            };
+            let outcome = refiner.refine(&mut self.evaluator, &self.sampled, &pose);
+            if outcome.final_cost <= outcome.initial_cost {
+                pose = outcome.pose;
+            }
+            last = Some(outcome);
+        }
+        let Some(last) = last else {
+            return Ok(None);
+        };
+        let p = &self.params;
+        let shift = (pose.translation_m - start.translation_m).norm() / start.size_m.max(1e-3);
+        let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
+            &pose.rotation,
+            &start.rotation,
+            self.y_symmetric,
+        ) as f32;
+        let ratio = pose.size_m / start.size_m.max(1e-6);
+        let size_limit = if search_size {
+            p.max_size_change.max(SIZE_SEARCH[SIZE_SEARCH.len() - 1])
+        } else {
+            p.max_size_change
+        };
+        if !(shift <= p.max_shift_sizes
+            && turn <= p.max_turn_deg
+            && ratio <= size_limit
+            && ratio >= 1.0 / size_limit
+            && last.inlier_fraction >= p.min_inlier_fraction)
+        {
+            if std::env::var_os("ICAPS_DEBUG").is_some() {
+                eprintln!("reject: shift {shift:.2} turn {turn:.1} ratio {ratio:.2} inliers {:.2} cost {:.4}->{:.4} it {}", last.inlier_fraction, last.initial_cost, last.final_cost, last.iterations);
+            }
+            return Ok(None);
+        }
+        if std::env::var_os("ICAPS_DEBUG").is_some() {
+            eprintln!("accept: shift {shift:.2} turn {turn:.1} ratio {ratio:.2} inliers {:.2} cost {:.4}->{:.4} it {}", last.inlier_fraction, last.initial_cost, last.final_cost, last.iterations);
+        }
+        let e = extents(&extract_surface(
+            &mut self.evaluator,
+            self.params.extents_resolution,
+        ));
+        Ok(Some(ShapeOutcome {
+            pose,
+            last,
+            extents: [e.x, e.y, e.z],
+            points: self.sampled.len(),
+        }))
+    }
+
+    /// The decoded surface of the current latent at `resolution` (canonical frame), for PLY
+    /// export and pictures. `None` before the first refinement. Allocates.
+    pub fn surface(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+        if !self.has_latent {
+            return None;
+        }
+        let mut evaluator = SdfEvaluator::new(&self.mlp);
+        evaluator.set_latent(&self.latent).ok()?;
+        Some(extract_surface(&mut evaluator, resolution))
+    }
+}
