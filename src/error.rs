@@ -26,6 +26,15 @@ pub enum Error {
     /// A network could not be loaded or run.
     #[error(transparent)]
     Model(#[from] crate::nn::ModelError),
+    /// A depth source failed in a way that is not transient (a lost device or recording).
+    #[error(transparent)]
+    Source(#[from] crate::source::SourceError),
+    /// A pose sink could not write.
+    #[error(transparent)]
+    Sink(#[from] crate::sink::SinkError),
+    /// A configuration file was rejected.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// A file outside the stages above could not be read or written.
     #[error("{path}: {source}")]
     Io {

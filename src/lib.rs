@@ -13,6 +13,11 @@
 //! - [`dataset`]: our sequences on disk in the NOCS-REAL275 layout, and a reader for the real one.
 //! - [`eval`]: the paper's yardstick (5°5cm, IoU25, rotation and translation error, Chamfer).
 //! - [`viz`]: pictures of frames, masks and boxes.
+//! - [`frame`], [`source`], [`pipeline`], [`sink`]: the real-time plumbing. A [`source`] fills
+//!   preallocated [`frame::DepthFrame`]s on a capture thread, the [`pipeline::FrameExchange`]
+//!   hands them lock-free to the tracker thread (latest frame wins), and the reports go to the
+//!   [`sink`]s, with per-stage [`pipeline::Telemetry`].
+//! - [`config`]: `firmware_config/*.toml`, validated into SI values.
 //!
 //! Conventions used everywhere: camera frame OpenCV (x right, y down, z forward); depth files
 //! u16 millimetres with 0 = no data, f32 metres in memory; object frame NOCS canonical (box
@@ -21,16 +26,21 @@
 
 pub mod app;
 pub mod category;
+pub mod config;
 pub mod datagen;
 pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod filter;
+pub mod frame;
 pub mod geometry;
 pub mod nn;
 pub mod npy;
+pub mod pipeline;
 pub mod rng;
 pub mod shape;
+pub mod sink;
+pub mod source;
 pub mod viz;
 pub mod world;
 

@@ -93,6 +93,11 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f32,
     },
+    /// Check configuration files.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
+    },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
         #[arg(long)]
@@ -108,6 +113,15 @@ enum Command {
         /// Output PNG.
         #[arg(long)]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ConfigCommand {
+    /// Load and validate a tracker or camera file and print the resolved values (SI units).
+    Check {
+        /// The file, e.g. firmware_config/tracker.toml or firmware_config/cameras/*.toml.
+        file: PathBuf,
     },
 }
 
@@ -210,6 +224,13 @@ fn run(cli: Cli) -> icaps::Result<()> {
             };
             let n = app::oracle::run(&dataset, &p, &out)?;
             println!("wrote {n} ground-truth predictions to {}", out.display());
+            Ok(())
+        }
+        Command::Config {
+            command: ConfigCommand::Check { file },
+        } => {
+            print!("{}", app::config::check(&file)?);
+            println!("# {}: OK", file.display());
             Ok(())
         }
         Command::View {

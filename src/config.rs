@@ -1,0 +1,901 @@
+//! The tracker configuration: human-edited TOML in `firmware_config/`, validated into SI values.
+//!
+//! Two stages, as STYLE.md asks:
+//! 1. a serde mirror of the file (`#[serde(deny_unknown_fields)]`, units in the key names:
+//!    `_mm`, `_deg`, `_ms`, `_px`), so a typo in a key is rejected with the key's name;
+//! 2. validation of every range and cross-field rule into [`Config`], whose fields are SI
+//!    (metres, radians, seconds) except counts and pixels.
+//!
+//! Every error names the file and the key (`filter.particles`), and for parse errors the line.
+//! The shipped defaults are `firmware_config/tracker.toml` ([`Config::shipped`]); cameras are
+//! `firmware_config/cameras/*.toml` ([`CameraConfig`]).
+
+use crate::Category;
+use crate::geometry::Intrinsics;
+use crate::pipeline::{DropPolicy, PipelineConfig};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Display;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+/// The shipped tracker defaults, compiled in.
+const SHIPPED_TRACKER: &str = include_str!("../firmware_config/tracker.toml");
+
+/// Largest image side accepted for a camera, pixels.
+const MAX_SIDE_PX: u32 = 16_384;
+
+/// Why a configuration file was rejected. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML, or a key is unknown, missing or of the wrong type.
+    #[error("{path}:{line}: key `{key}`: {message}")]
+    Parse {
+        path: PathBuf,
+        /// The key, with its table (`filter.particles`), as far as it can be told.
+        key: String,
+        /// 1-based line of the problem.
+        line: usize,
+        message: String,
+    },
+    /// A value is out of range or inconsistent with another key.
+    #[error("{path}: key `{key}`: {message}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// The key the error is about (empty for I/O errors).
+    pub fn key(&self) -> &str {
+        match self {
+            ConfigError::Io { .. } => "",
+            ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => key,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Stage 1: the file as written.
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrackerToml {
+    seed: u64,
+    filter: FilterToml,
+    codebook: CodebookToml,
+    shape: ShapeToml,
+    lost: LostToml,
+    budget: BudgetToml,
+    pipeline: PipelineToml,
+    category: BTreeMap<String, CategoryToml>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FilterToml {
+    particles: usize,
+    init_hypotheses: usize,
+    init_steps: u32,
+    init_uv_noise_px: f32,
+    init_depth_offset_mm: [f32; 2],
+    uv_noise_px: f32,
+    z_noise_mm: f32,
+    size_noise_mm: f32,
+    rotation_diffusion: u32,
+    velocity_gain: f32,
+    likelihood_sigma: f32,
+    init_likelihood_sigma: f32,
+    detection_prior_fraction: f32,
+    detection_prior_uv_noise_px: f32,
+    rotation_top_k: usize,
+    rotation_gate_deg: f32,
+    rotation_weight_sigma_deg: f32,
+    posterior_floor: f32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CodebookToml {
+    grid_level: u32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShapeToml {
+    refine_every_frames: u32,
+    rounds: u32,
+    gauss_newton_iterations: u32,
+    points: usize,
+    latent_points: usize,
+    mask_erosion_px: u32,
+    refine_size: bool,
+    start_after_frames: u32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LostToml {
+    min_similarity: f32,
+    frames_to_lose: u32,
+    min_mask_overlap: f32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BudgetToml {
+    frame_ms: f32,
+    refine_ms: f32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PipelineToml {
+    queue_frames: usize,
+    drop_policy: DropPolicy,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CategoryToml {
+    size_prior_mm: f32,
+    size_min_mm: f32,
+    size_max_mm: f32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraToml {
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width_px: u32,
+    height_px: u32,
+    depth_unit_mm: f32,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Stage 2: the validated configuration the code uses.
+
+/// The validated tracker configuration (SI units unless a name says otherwise).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Config {
+    /// Seed of every random generator of the tracker (recorded in outputs for replay).
+    pub seed: u64,
+    pub filter: FilterConfig,
+    pub codebook: CodebookConfig,
+    pub shape: ShapeConfig,
+    pub lost: LostConfig,
+    pub budget: BudgetConfig,
+    pub pipeline: PipelineConfig,
+    /// Size priors, one per category in [`Category::ALL`] order.
+    pub categories: Vec<CategoryPrior>,
+}
+
+/// The Rao-Blackwellised particle filter (`[filter]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FilterConfig {
+    /// Particles tracked per object.
+    pub particles: usize,
+    /// Hypotheses drawn around the first detection; the best `particles` survive.
+    pub init_hypotheses: usize,
+    /// Filter steps run on the first frame to settle the initial hypotheses.
+    pub init_steps: u32,
+    /// Spread of the initial box centre around the detection's, pixels.
+    pub init_uv_noise_px: f32,
+    /// Range `[near, far]` of the initial depth around the masked depth, metres.
+    pub init_depth_offset_m: [f32; 2],
+    /// Per-frame random walk of the image-plane centre, pixels.
+    pub uv_noise_px: f32,
+    /// Per-frame random walk of the depth, metres.
+    pub z_noise_m: f32,
+    /// Per-frame random walk of the size, metres.
+    pub size_noise_m: f32,
+    /// Rotation diffusion per frame, in rings of grid neighbours.
+    pub rotation_diffusion_rings: u32,
+    /// Share of the last frame's velocity carried into the motion prediction.
+    pub velocity_gain: f32,
+    /// Width of the code-similarity likelihood while tracking.
+    pub likelihood_sigma: f32,
+    /// Width of the code-similarity likelihood during initialisation.
+    pub init_likelihood_sigma: f32,
+    /// Share of particles redrawn around a fresh detection each frame.
+    pub detection_prior_fraction: f32,
+    /// Spread of those particles' centres around the detection's, pixels.
+    pub detection_prior_uv_noise_px: f32,
+    /// Rotations kept in each particle's sparse posterior.
+    pub rotation_top_k: usize,
+    /// Rotations further than this from the previous estimate are gated out, radians.
+    pub rotation_gate_rad: f32,
+    /// Width of the rotation weighting around the previous estimate, radians.
+    pub rotation_weight_sigma_rad: f32,
+    /// Smallest probability a rotation bin keeps (avoids a posterior that can never recover).
+    pub posterior_floor: f32,
+}
+
+/// The rotation codebook (`[codebook]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CodebookConfig {
+    /// Refinement level of the SO(3) rotation grid.
+    pub grid_level: u32,
+}
+
+/// Shape estimation and pose refinement (`[shape]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ShapeConfig {
+    /// Refine every this many frames (keyframes).
+    pub refine_every_frames: u32,
+    /// Latent / pose rounds per refinement.
+    pub rounds: u32,
+    /// Gauss-Newton iterations per round.
+    pub gauss_newton_iterations: u32,
+    /// Object points used by the SDF pose refinement.
+    pub points: usize,
+    /// Object points fed to the latent network.
+    pub latent_points: usize,
+    /// Erosion of the detection mask before back-projection, pixels.
+    pub mask_erosion_px: u32,
+    /// Whether refinement also adjusts the size.
+    pub refine_size: bool,
+    /// Frames of tracking before the first refinement.
+    pub start_after_frames: u32,
+}
+
+/// When a track counts as lost (`[lost]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LostConfig {
+    /// Best code similarity below which a frame counts against the track.
+    pub min_similarity: f32,
+    /// Consecutive bad frames after which the track is lost.
+    pub frames_to_lose: u32,
+    /// Overlap of the estimate's projection with a detection mask below which it counts as bad.
+    pub min_mask_overlap: f32,
+}
+
+/// Time budgets (`[budget]`), seconds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BudgetConfig {
+    /// One frame on the tracker thread.
+    pub frame_s: f32,
+    /// Refinement within a frame; skipped when it would not fit.
+    pub refine_s: f32,
+}
+
+impl BudgetConfig {
+    /// The frame budget as a duration.
+    pub fn frame(&self) -> Duration {
+        Duration::from_secs_f32(self.frame_s)
+    }
+
+    /// The refinement budget as a duration.
+    pub fn refine(&self) -> Duration {
+        Duration::from_secs_f32(self.refine_s)
+    }
+}
+
+/// A category's size prior (`[category.<name>]`), box diagonal in metres.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CategoryPrior {
+    pub category: Category,
+    /// The size a new track starts from.
+    pub size_prior_m: f32,
+    /// Sizes estimated outside `[size_min_m, size_max_m]` are clamped.
+    pub size_min_m: f32,
+    pub size_max_m: f32,
+}
+
+/// A depth camera (`firmware_config/cameras/*.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CameraConfig {
+    pub intrinsics: Intrinsics,
+    /// Metres per unit of the camera's raw depth values.
+    pub depth_unit_m: f32,
+}
+
+impl Config {
+    /// Read and validate a tracker configuration file.
+    ///
+    /// # Errors
+    /// [`ConfigError::Io`] when the file cannot be read; [`ConfigError::Parse`] for bad TOML
+    /// or an unknown, missing or mistyped key; [`ConfigError::Invalid`] for a value out of
+    /// range or inconsistent with another. Every error names the file and the key.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Config::from_toml(&text, path)
+    }
+
+    /// Parse and validate configuration text; `path` is what errors call the file.
+    ///
+    /// # Errors
+    /// As [`Config::load`], less the I/O.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let raw: TrackerToml = parse(text, path)?;
+        resolve(raw, &Checker { path })
+    }
+
+    /// The shipped defaults, `firmware_config/tracker.toml` (compiled in).
+    ///
+    /// # Errors
+    /// Only if the shipped file is broken (a test checks that it is not).
+    pub fn shipped() -> Result<Config, ConfigError> {
+        Config::from_toml(SHIPPED_TRACKER, Path::new("firmware_config/tracker.toml"))
+    }
+
+    /// The size prior of `category`.
+    pub fn prior(&self, category: Category) -> &CategoryPrior {
+        // `categories` holds all six in `Category::ALL` order (validation guarantees it).
+        &self.categories[category.index()]
+    }
+
+    /// The resolved configuration as TOML (SI units), for `icaps config check`.
+    ///
+    /// # Errors
+    /// Never for a validated config (every value is representable in TOML).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
+    }
+}
+
+impl CameraConfig {
+    /// Read and validate a camera file.
+    ///
+    /// # Errors
+    /// As [`Config::load`].
+    pub fn load(path: &Path) -> Result<CameraConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        CameraConfig::from_toml(&text, path)
+    }
+
+    /// Parse and validate camera text; `path` is what errors call the file.
+    ///
+    /// # Errors
+    /// As [`Config::load`], less the I/O.
+    pub fn from_toml(text: &str, path: &Path) -> Result<CameraConfig, ConfigError> {
+        let raw: CameraToml = parse(text, path)?;
+        let c = Checker { path };
+        let width = c.range("width_px", raw.width_px, 1, MAX_SIDE_PX)?;
+        let height = c.range("height_px", raw.height_px, 1, MAX_SIDE_PX)?;
+        let fx = c.positive("fx", raw.fx, 1e5)?;
+        let fy = c.positive("fy", raw.fy, 1e5)?;
+        let cx = c.range("cx", raw.cx, -0.5, width as f32 - 0.5)?;
+        let cy = c.range("cy", raw.cy, -0.5, height as f32 - 0.5)?;
+        let depth_unit_mm = c.positive("depth_unit_mm", raw.depth_unit_mm, 100.0)?;
+        Ok(CameraConfig {
+            intrinsics: Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width,
+                height,
+            },
+            depth_unit_m: depth_unit_mm / 1000.0,
+        })
+    }
+
+    /// The resolved camera as TOML (SI units), for `icaps config check`.
+    ///
+    /// # Errors
+    /// Never for a validated camera.
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
+    }
+}
+
+/// Deserialize `text`, turning serde's error into one that names the file, line and key.
+fn parse<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e: toml::de::Error| {
+        let offset = e.span().map_or(0, |s| s.start);
+        let (line, key) = key_at(text, offset, e.message());
+        ConfigError::Parse {
+            path: path.to_path_buf(),
+            key,
+            line,
+            message: e.message().trim().to_string(),
+        }
+    })
+}
+
+/// The 1-based line of byte `offset` in `text` and the dotted key there: the table of the last
+/// `[header]` at or before it, then the key of a `key = value` line or the field a "missing
+/// field" message names.
+fn key_at(text: &str, offset: usize, message: &str) -> (usize, String) {
+    let offset = offset.min(text.len());
+    let mut table = String::new();
+    let mut line_no = 1;
+    let mut key = None;
+    let mut start = 0;
+    for (i, line) in text.split_inclusive('\n').enumerate() {
+        let trimmed = line.trim();
+        if let Some(header) = trimmed.strip_prefix('[') {
+            let name = header.split(']').next().unwrap_or("");
+            table = name.trim_matches(['[', ' ']).to_string();
+        }
+        if offset < start + line.len() || start + line.len() == text.len() {
+            line_no = i + 1;
+            if !trimmed.starts_with('[')
+                && let Some((k, _)) = trimmed.split_once('=')
+            {
+                key = Some(k.trim().trim_matches('"').to_string());
+            }
+            break;
+        }
+        start += line.len();
+    }
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|m| m.split('`').next());
+    let leaf = missing.map(str::to_string).or(key);
+    let full = match (table.is_empty(), leaf) {
+        (true, Some(l)) => l,
+        (false, Some(l)) => format!("{table}.{l}"),
+        (true, None) => "(top level)".to_string(),
+        (false, None) => table,
+    };
+    (line_no, full)
+}
+
+/// Range checks whose errors name the file and the key.
+struct Checker<'a> {
+    path: &'a Path,
+}
+
+impl Checker<'_> {
+    fn invalid(&self, key: &str, message: String) -> ConfigError {
+        ConfigError::Invalid {
+            path: self.path.to_path_buf(),
+            key: key.to_string(),
+            message,
+        }
+    }
+
+    /// `value` in `[lo, hi]` (NaN never is).
+    fn range<T: PartialOrd + Display + Copy>(
+        &self,
+        key: &str,
+        value: T,
+        lo: T,
+        hi: T,
+    ) -> Result<T, ConfigError> {
+        if value >= lo && value <= hi {
+            Ok(value)
+        } else {
+            Err(self.invalid(key, format!("must be in [{lo}, {hi}], got {value}")))
+        }
+    }
+
+    /// `value` in `(0, hi]`.
+    fn positive(&self, key: &str, value: f32, hi: f32) -> Result<f32, ConfigError> {
+        if value > 0.0 && value <= hi {
+            Ok(value)
+        } else {
+            Err(self.invalid(key, format!("must be in (0, {hi}], got {value}")))
+        }
+    }
+
+    /// `value` in `[0, 1)`.
+    fn below_one(&self, key: &str, value: f32) -> Result<f32, ConfigError> {
+        if (0.0..1.0).contains(&value) {
+            Ok(value)
+        } else {
+            Err(self.invalid(key, format!("must be in [0, 1), got {value}")))
+        }
+    }
+}
+
+fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
+    let f = &raw.filter;
+    let particles = c.range("filter.particles", f.particles, 1, 10_000)?;
+    let init_hypotheses = c.range("filter.init_hypotheses", f.init_hypotheses, 1, 100_000)?;
+    if init_hypotheses < particles {
+        return Err(c.invalid(
+            "filter.init_hypotheses",
+            format!(
+                "must be at least filter.particles ({particles}): the best hypotheses become \
+                 the particles, got {init_hypotheses}"
+            ),
+        ));
+    }
+    let [near_mm, far_mm] = f.init_depth_offset_mm;
+    c.range("filter.init_depth_offset_mm", near_mm, -2000.0, 2000.0)?;
+    c.range("filter.init_depth_offset_mm", far_mm, -2000.0, 2000.0)?;
+    if near_mm >= far_mm {
+        return Err(c.invalid(
+            "filter.init_depth_offset_mm",
+            format!("must be [near, far] with near < far, got [{near_mm}, {far_mm}]"),
+        ));
+    }
+    let gate_deg = c.range("filter.rotation_gate_deg", f.rotation_gate_deg, 0.1, 180.0)?;
+    let sigma_deg = c.positive(
+        "filter.rotation_weight_sigma_deg",
+        f.rotation_weight_sigma_deg,
+        180.0,
+    )?;
+    if sigma_deg > gate_deg {
+        return Err(c.invalid(
+            "filter.rotation_weight_sigma_deg",
+            format!(
+                "must not exceed filter.rotation_gate_deg ({gate_deg}): the weighting would be \
+                 flat inside the gate, got {sigma_deg}"
+            ),
+        ));
+    }
+    let filter = FilterConfig {
+        particles,
+        init_hypotheses,
+        init_steps: c.range("filter.init_steps", f.init_steps, 1, 50)?,
+        init_uv_noise_px: c.range("filter.init_uv_noise_px", f.init_uv_noise_px, 0.0, 1000.0)?,
+        init_depth_offset_m: [near_mm / 1000.0, far_mm / 1000.0],
+        uv_noise_px: c.range("filter.uv_noise_px", f.uv_noise_px, 0.0, 1000.0)?,
+        z_noise_m: c.range("filter.z_noise_mm", f.z_noise_mm, 0.0, 1000.0)? / 1000.0,
+        size_noise_m: c.range("filter.size_noise_mm", f.size_noise_mm, 0.0, 1000.0)? / 1000.0,
+        rotation_diffusion_rings: c.range("filter.rotation_diffusion", f.rotation_diffusion, 0, 10)?,
+        velocity_gain: c.range("filter.velocity_gain", f.velocity_gain, 0.0, 1.0)?,
+        likelihood_sigma: c.positive("filter.likelihood_sigma", f.likelihood_sigma, 10.0)?,
+        init_likelihood_sigma: c.positive(
+            "filter.init_likelihood_sigma",
+            f.init_likelihood_sigma,
+            10.0,
+        )?,
+        detection_prior_fraction: c.range(
+            "filter.detection_prior_fraction",
+            f.detection_prior_fraction,
+            0.0,
+            1.0,
+        )?,
+        detection_prior_uv_noise_px: c.range(
+            "filter.detection_prior_uv_noise_px",
+            f.detection_prior_uv_noise_px,
+            0.0,
+            1000.0,
+        )?,
+        rotation_top_k: c.range("filter.rotation_top_k", f.rotation_top_k, 1, 100_000)?,
+        rotation_gate_rad: gate_deg.to_radians(),
+        rotation_weight_sigma_rad: sigma_deg.to_radians(),
+        posterior_floor: c.below_one("filter.posterior_floor", f.posterior_floor)?,
+    };
+
+    let codebook = CodebookConfig {
+        grid_level: c.range("codebook.grid_level", raw.codebook.grid_level, 0, 6)?,
+    };
+
+    let s = &raw.shape;
+    let shape = ShapeConfig {
+        refine_every_frames: c.range("shape.refine_every_frames", s.refine_every_frames, 1, 10_000)?,
+        rounds: c.range("shape.rounds", s.rounds, 1, 20)?,
+        gauss_newton_iterations: c.range(
+            "shape.gauss_newton_iterations",
+            s.gauss_newton_iterations,
+            1,
+            100,
+        )?,
+        points: c.range("shape.points", s.points, 8, 100_000)?,
+        latent_points: c.range("shape.latent_points", s.latent_points, 8, 100_000)?,
+        mask_erosion_px: c.range("shape.mask_erosion_px", s.mask_erosion_px, 0, 50)?,
+        refine_size: s.refine_size,
+        start_after_frames: c.range("shape.start_after_frames", s.start_after_frames, 0, 100_000)?,
+    };
+
+    let l = &raw.lost;
+    let lost = LostConfig {
+        min_similarity: c.range("lost.min_similarity", l.min_similarity, -1.0, 1.0)?,
+        frames_to_lose: c.range("lost.frames_to_lose", l.frames_to_lose, 1, 10_000)?,
+        min_mask_overlap: c.range("lost.min_mask_overlap", l.min_mask_overlap, 0.0, 1.0)?,
+    };
+
+    let frame_ms = c.positive("budget.frame_ms", raw.budget.frame_ms, 10_000.0)?;
+    let refine_ms = c.positive("budget.refine_ms", raw.budget.refine_ms, 10_000.0)?;
+    if refine_ms >= frame_ms {
+        return Err(c.invalid(
+            "budget.refine_ms",
+            format!(
+                "must be less than budget.frame_ms ({frame_ms}): refinement runs inside a frame, \
+                 got {refine_ms}"
+            ),
+        ));
+    }
+    let budget = BudgetConfig {
+        frame_s: frame_ms / 1000.0,
+        refine_s: refine_ms / 1000.0,
+    };
+
+    let pipeline = PipelineConfig {
+        queue_frames: c.range("pipeline.queue_frames", raw.pipeline.queue_frames, 1, 64)?,
+        frame_budget_ms: frame_ms,
+        drop_policy: raw.pipeline.drop_policy,
+    };
+
+    let mut priors: [Option<CategoryPrior>; 6] = Default::default();
+    for (name, p) in &raw.category {
+        let key = |leaf: &str| format!("category.{name}.{leaf}");
+        let category = Category::from_str(name)
+            .map_err(|e| c.invalid(&format!("category.{name}"), e.to_string()))?;
+        let min = c.positive(&key("size_min_mm"), p.size_min_mm, 5000.0)?;
+        let max = c.positive(&key("size_max_mm"), p.size_max_mm, 5000.0)?;
+        if min > max {
+            return Err(c.invalid(
+                &key("size_max_mm"),
+                format!("must be at least size_min_mm ({min}), got {max}"),
+            ));
+        }
+        let prior = c.range(&key("size_prior_mm"), p.size_prior_mm, min, max)?;
+        priors[category.index()] = Some(CategoryPrior {
+            category,
+            size_prior_m: prior / 1000.0,
+            size_min_m: min / 1000.0,
+            size_max_m: max / 1000.0,
+        });
+    }
+    let mut categories = Vec::with_capacity(Category::ALL.len());
+    for (category, prior) in Category::ALL.into_iter().zip(priors) {
+        let prior = prior.ok_or_else(|| {
+            c.invalid(
+                &format!("category.{category}"),
+                "missing: every category needs size_prior_mm, size_min_mm and size_max_mm"
+                    .to_string(),
+            )
+        })?;
+        categories.push(prior);
+    }
+
+    Ok(Config {
+        seed: raw.seed,
+        filter,
+        codebook,
+        shape,
+        lost,
+        budget,
+        pipeline,
+        categories,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::shapes::{self, Split};
+
+    fn shipped_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config")
+    }
+
+    #[test]
+    fn every_shipped_file_loads() {
+        let tracker = Config::load(&shipped_dir().join("tracker.toml")).unwrap();
+        assert_eq!(tracker, Config::shipped().unwrap());
+        assert_eq!(tracker.filter.particles, 100);
+        assert_eq!(tracker.pipeline, PipelineConfig::default());
+        assert!((tracker.filter.z_noise_m - 0.015).abs() < 1e-7);
+        assert!((tracker.filter.rotation_gate_rad - 25f32.to_radians()).abs() < 1e-7);
+        assert_eq!(tracker.filter.init_depth_offset_m, [-0.25, 0.05]);
+        assert!((tracker.budget.frame_s - 0.033).abs() < 1e-7);
+        for c in Category::ALL {
+            assert_eq!(tracker.prior(c).category, c);
+        }
+        let mut cameras = 0;
+        for entry in std::fs::read_dir(shipped_dir().join("cameras")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let cam = CameraConfig::load(&path).unwrap();
+                assert_eq!((cam.intrinsics.width, cam.intrinsics.height), (640, 480));
+                assert_eq!(cam.depth_unit_m, 0.001);
+                cameras += 1;
+            }
+        }
+        assert_eq!(cameras, 3);
+        let nocs = CameraConfig::load(&shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
+        assert_eq!(nocs.intrinsics, Intrinsics::NOCS_REAL);
+    }
+
+    #[test]
+    fn resolved_config_prints_and_names_si_keys() {
+        let text = Config::shipped().unwrap().to_toml().unwrap();
+        for needle in [
+            "z_noise_m = 0.015",
+            "rotation_diffusion_rings = 1",
+            "drop_policy = \"latest_wins\"",
+            "[[categories]]",
+        ] {
+            assert!(text.contains(needle), "`{needle}` not in\n{text}");
+        }
+    }
+
+    /// One rejected edit of the shipped file: replace `from` by `to`; the error must name
+    /// `key` and contain `message`.
+    struct Case {
+        from: &'static str,
+        to: &'static str,
+        key: &'static str,
+        message: &'static str,
+    }
+
+    const fn case(
+        from: &'static str,
+        to: &'static str,
+        key: &'static str,
+        message: &'static str,
+    ) -> Case {
+        Case {
+            from,
+            to,
+            key,
+            message,
+        }
+    }
+
+    #[test]
+    fn every_rejection_names_the_file_and_the_key() {
+        let cases = [
+            // Stage 1: keys and types.
+            case("particles = 100", "partcles = 100", "filter.partcles", "unknown field"),
+            case("seed = 1", "seed = 1\nmode = 2", "mode", "unknown field"),
+            case("[lost]", "[lots]", "lots", "unknown field"),
+            case("particles = 100", "", "filter.particles", "missing field"),
+            case("particles = 100", "particles = -5", "filter.particles", "invalid value"),
+            case("particles = 100", "particles = 1.5", "filter.particles", "invalid type"),
+            case("refine_size = true", "refine_size = 1", "shape.refine_size", "invalid type"),
+            case("\"latest_wins\"", "\"newest\"", "pipeline.drop_policy", "unknown variant"),
+            case(
+                "init_depth_offset_mm = [-250.0, 50.0]",
+                "init_depth_offset_mm = [-250.0]",
+                "filter.init_depth_offset_mm",
+                "invalid length",
+            ),
+            case("size_prior_mm = 270", "size_prior_m = 0.27", "category.bottle.size_prior_m", "unknown field"),
+            // Stage 2: ranges.
+            case("particles = 100", "particles = 0", "filter.particles", "[1, 10000]"),
+            case("particles = 100", "particles = 20000", "filter.particles", "got 20000"),
+            case("init_steps = 3", "init_steps = 0", "filter.init_steps", "[1, 50]"),
+            case("init_uv_noise_px = 20.0", "init_uv_noise_px = -1.0", "filter.init_uv_noise_px", "got -1"),
+            case("init_uv_noise_px = 20.0", "init_uv_noise_px = nan", "filter.init_uv_noise_px", "got NaN"),
+            case("uv_noise_px = 8.0", "uv_noise_px = inf", "filter.uv_noise_px", "got inf"),
+            case("z_noise_mm = 15.0", "z_noise_mm = -15.0", "filter.z_noise_mm", "got -15"),
+            case("size_noise_mm = 5.0", "size_noise_mm = 1e6", "filter.size_noise_mm", "[0, 1000]"),
+            case("rotation_diffusion = 1", "rotation_diffusion = 11", "filter.rotation_diffusion", "[0, 10]"),
+            case("velocity_gain = 0.5", "velocity_gain = 1.5", "filter.velocity_gain", "[0, 1]"),
+            case("likelihood_sigma = 0.075", "likelihood_sigma = 0.0", "filter.likelihood_sigma", "(0, 10]"),
+            case("init_likelihood_sigma = 0.1", "init_likelihood_sigma = -0.1", "filter.init_likelihood_sigma", "(0, 10]"),
+            case("detection_prior_fraction = 0.5", "detection_prior_fraction = 2.0", "filter.detection_prior_fraction", "[0, 1]"),
+            case("detection_prior_uv_noise_px = 10.0", "detection_prior_uv_noise_px = -2.0", "filter.detection_prior_uv_noise_px", "[0, 1000]"),
+            case("rotation_top_k = 300", "rotation_top_k = 0", "filter.rotation_top_k", "[1, 100000]"),
+            case("rotation_gate_deg = 25.0", "rotation_gate_deg = 270.0", "filter.rotation_gate_deg", "[0.1, 180]"),
+            case("rotation_weight_sigma_deg = 6.0", "rotation_weight_sigma_deg = 0.0", "filter.rotation_weight_sigma_deg", "(0, 180]"),
+            case("posterior_floor = 1e-6", "posterior_floor = 1.0", "filter.posterior_floor", "[0, 1)"),
+            case("grid_level = 2", "grid_level = 7", "codebook.grid_level", "[0, 6]"),
+            case("refine_every_frames = 10", "refine_every_frames = 0", "shape.refine_every_frames", "[1, 10000]"),
+            case("rounds = 2", "rounds = 0", "shape.rounds", "[1, 20]"),
+            case("gauss_newton_iterations = 8", "gauss_newton_iterations = 101", "shape.gauss_newton_iterations", "[1, 100]"),
+            case("points = 500", "points = 4", "shape.points", "[8, 100000]"),
+            case("latent_points = 512", "latent_points = 0", "shape.latent_points", "[8, 100000]"),
+            case("mask_erosion_px = 2", "mask_erosion_px = 51", "shape.mask_erosion_px", "[0, 50]"),
+            case("start_after_frames = 1", "start_after_frames = 100001", "shape.start_after_frames", "[0, 100000]"),
+            case("min_similarity = 0.55", "min_similarity = 1.5", "lost.min_similarity", "[-1, 1]"),
+            case("frames_to_lose = 5", "frames_to_lose = 0", "lost.frames_to_lose", "[1, 10000]"),
+            case("min_mask_overlap = 0.2", "min_mask_overlap = -0.2", "lost.min_mask_overlap", "[0, 1]"),
+            case("frame_ms = 33.0", "frame_ms = 0.0", "budget.frame_ms", "(0, 10000]"),
+            case("refine_ms = 15.0", "refine_ms = -1.0", "budget.refine_ms", "(0, 10000]"),
+            case("queue_frames = 3", "queue_frames = 0", "pipeline.queue_frames", "[1, 64]"),
+            case("size_min_mm = 195", "size_min_mm = 0", "category.bottle.size_min_mm", "(0, 5000]"),
+            case("size_max_mm = 385", "size_max_mm = 9000", "category.bottle.size_max_mm", "(0, 5000]"),
+            case("size_prior_mm = 270", "size_prior_mm = 500", "category.bottle.size_prior_mm", "[195, 385]"),
+            // Stage 2: cross-field rules and tables.
+            case("init_hypotheses = 300", "init_hypotheses = 50", "filter.init_hypotheses", "at least filter.particles (100)"),
+            case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [50.0, -250.0]", "filter.init_depth_offset_mm", "near < far"),
+            case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [-2500.0, 50.0]", "filter.init_depth_offset_mm", "[-2000, 2000]"),
+            case("rotation_weight_sigma_deg = 6.0", "rotation_weight_sigma_deg = 30.0", "filter.rotation_weight_sigma_deg", "rotation_gate_deg (25)"),
+            case("refine_ms = 15.0", "refine_ms = 40.0", "budget.refine_ms", "less than budget.frame_ms (33)"),
+            case("size_max_mm = 385", "size_max_mm = 100", "category.bottle.size_max_mm", "at least size_min_mm (195)"),
+            case("[category.mug]", "[category.cup]", "category.cup", "unknown category"),
+            case("[category.mug]", "[category.mugs]", "category.mugs", "unknown category"),
+        ];
+        let shipped = SHIPPED_TRACKER;
+        let path = Path::new("edited/tracker.toml");
+        for (i, c) in cases.iter().enumerate() {
+            assert!(shipped.contains(c.from), "case {i}: `{}` not in the shipped file", c.from);
+            let text = shipped.replacen(c.from, c.to, 1);
+            let err = Config::from_toml(&text, path).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.starts_with("edited/tracker.toml"), "case {i}: {msg}");
+            assert_eq!(err.key(), c.key, "case {i}: {msg}");
+            assert!(msg.contains(c.message), "case {i}: `{msg}` lacks `{}`", c.message);
+        }
+    }
+
+    #[test]
+    fn a_missing_category_is_named() {
+        let start = SHIPPED_TRACKER.find("[category.mug]").unwrap();
+        let text = &SHIPPED_TRACKER[..start];
+        let err = Config::from_toml(text, Path::new("t.toml")).unwrap_err();
+        assert_eq!(err.key(), "category.mug", "{err}");
+    }
+
+    #[test]
+    fn parse_errors_give_the_line() {
+        let text = SHIPPED_TRACKER.replacen("particles = 100", "partcles = 100", 1);
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("partcles"))
+            .unwrap()
+            + 1;
+        match Config::from_toml(&text, Path::new("t.toml")).unwrap_err() {
+            ConfigError::Parse { line: l, .. } => assert_eq!(l, line),
+            other => panic!("{other}"),
+        }
+        let broken = "seed = \n";
+        let err = Config::from_toml(broken, Path::new("t.toml")).unwrap_err();
+        assert!(matches!(err, ConfigError::Parse { line: 1, .. }), "{err}");
+        let missing = Config::load(Path::new("/no/such/tracker.toml")).unwrap_err();
+        assert!(matches!(missing, ConfigError::Io { .. }));
+        assert!(missing.to_string().contains("/no/such/tracker.toml"));
+    }
+
+    #[test]
+    fn camera_rejections_name_the_key() {
+        let good = std::fs::read_to_string(shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
+        let cases = [
+            case("fx = 591.0125", "fx = 0.0", "fx", "(0, 100000]"),
+            case("fy = 590.16775", "fy = -1.0", "fy", "(0, 100000]"),
+            case("cx = 322.525", "cx = 700.0", "cx", "[-0.5, 639.5]"),
+            case("cy = 244.11084", "cy = -3.0", "cy", "[-0.5, 479.5]"),
+            case("width_px = 640", "width_px = 0", "width_px", "[1, 16384]"),
+            case("height_px = 480", "height_px = 20000", "height_px", "[1, 16384]"),
+            case("depth_unit_mm = 1.0", "depth_unit_mm = 0.0", "depth_unit_mm", "(0, 100]"),
+            case("depth_unit_mm = 1.0", "depth_unit_m = 0.001", "depth_unit_m", "unknown field"),
+            case("fx = 591.0125", "", "fx", "missing field"),
+        ];
+        for (i, c) in cases.iter().enumerate() {
+            assert!(good.contains(c.from), "case {i}: `{}` not in the camera file", c.from);
+            let text = good.replacen(c.from, c.to, 1);
+            let err = CameraConfig::from_toml(&text, Path::new("cam.toml")).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.starts_with("cam.toml"), "case {i}: {msg}");
+            assert_eq!(err.key(), c.key, "case {i}: {msg}");
+            assert!(msg.contains(c.message), "case {i}: `{msg}` lacks `{}`", c.message);
+        }
+    }
+
+    /// The shipped size priors are the train split's statistics, as `firmware_config/tracker.toml`
+    /// says: the prior is the mean of `size_m` over the 120 training instances of each category
+    /// (the count `icaps datagen` trains on) to the millimetre, and `[size_min, size_max]` their
+    /// range rounded outwards to 5 mm.
+    #[test]
+    fn category_priors_are_the_train_split_statistics() {
+        let config = Config::shipped().unwrap();
+        let mut measured = String::new();
+        let mut ok = true;
+        for c in Category::ALL {
+            let sizes: Vec<f32> = (0..120)
+                .map(|i| shapes::instance(c, Split::Train, i).size_m * 1000.0)
+                .collect();
+            let mean = sizes.iter().sum::<f32>() / sizes.len() as f32;
+            let min = sizes.iter().copied().fold(f32::INFINITY, f32::min);
+            let max = sizes.iter().copied().fold(0.0, f32::max);
+            let (lo, hi) = ((min / 5.0).floor() * 5.0, (max / 5.0).ceil() * 5.0);
+            measured += &format!(
+                "{c}: mean {mean:.1} mm, range [{min:.1}, {max:.1}] → prior {:.0}, [{lo}, {hi}]\n",
+                mean.round()
+            );
+            let p = config.prior(c);
+            ok &= (p.size_prior_m * 1000.0 - mean.round()).abs() < 0.01
+                && (p.size_min_m * 1000.0 - lo).abs() < 0.01
+                && (p.size_max_m * 1000.0 - hi).abs() < 0.01;
+        }
+        assert!(ok, "the shipped priors differ from the measurement:\n{measured}");
+    }
+}

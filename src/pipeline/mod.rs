@@ -1,0 +1,655 @@
+//! The real-time loop: source → capture thread → [`FrameExchange`] → tracker thread → sinks.
+//!
+//! [`run`] starts a capture thread (inside `std::thread::scope`) that fills preallocated frames
+//! from a [`DepthSource`] and publishes them; the calling thread is the tracker thread: it takes
+//! a frame, hands it to a [`FrameProcessor`], returns the frame, and publishes the
+//! [`PoseReport`] to every [`PoseSink`]. Memory is fixed after start-up: the exchange's frames
+//! and the telemetry are allocated once (the source's decoder and the sinks' writers may
+//! allocate on their own).
+//!
+//! The pipeline knows nothing about tracking: the processor is any type that turns a frame into
+//! a report.
+//!
+//! Ending: at the end of the stream the capture thread closes the exchange and the tracker
+//! drains what is left (the newest frame under [`DropPolicy::LatestWins`], every frame in order
+//! under [`DropPolicy::Block`]). A transient source error skips the frame and goes on; a fatal
+//! one ends the stream the same way and [`run`] returns it after finishing the sinks. A sink
+//! error stops both threads at once.
+
+pub mod exchange;
+pub mod telemetry;
+
+pub use exchange::{ExchangeStats, FrameExchange};
+pub use telemetry::{Stage, Telemetry, TelemetryReport};
+
+use crate::frame::DepthFrame;
+use crate::sink::{PoseReport, PoseSink, SinkError};
+use crate::source::{DepthSource, SourceError, SourceStatus};
+use crossbeam::utils::Backoff;
+use serde::{Deserialize, Serialize};
+use std::thread::Thread;
+use std::time::{Duration, Instant};
+
+/// How long a thread with nothing to do sleeps before looking again (it is woken earlier when
+/// the other side hands something over).
+const IDLE_WAIT: Duration = Duration::from_millis(1);
+
+/// The tracker's side of the pipeline: one frame in, one report out.
+pub trait FrameProcessor {
+    /// Process one frame and report the tracked objects. Record the stages inside into
+    /// `telemetry` ([`Stage::Crop`] … [`Stage::Refine`]); the pipeline records the rest.
+    fn process(&mut self, frame: &DepthFrame, telemetry: &mut Telemetry) -> PoseReport;
+}
+
+/// What happens when the tracker is slower than the source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DropPolicy {
+    /// Live sensors: the tracker always gets the newest frame; stale frames are dropped and
+    /// counted. The capture thread never waits.
+    LatestWins,
+    /// Offline evaluation: the capture thread waits for room, every frame is processed in
+    /// order, nothing is dropped.
+    Block,
+}
+
+impl DropPolicy {
+    /// The name used in config files: `latest_wins` or `block`.
+    pub fn name(self) -> &'static str {
+        match self {
+            DropPolicy::LatestWins => "latest_wins",
+            DropPolicy::Block => "block",
+        }
+    }
+}
+
+/// How [`run`] moves frames.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Frames that may wait between the capture and tracker threads (at least 1).
+    pub queue_frames: usize,
+    /// Time budget of one frame on the tracker thread (process and publish), milliseconds; a
+    /// frame over it counts as an overrun of [`Stage::Total`].
+    pub frame_budget_ms: f32,
+    pub drop_policy: DropPolicy,
+}
+
+impl Default for PipelineConfig {
+    /// The shipped defaults (`firmware_config/tracker.toml`): 3 frames, 33 ms, latest wins.
+    fn default() -> Self {
+        PipelineConfig {
+            queue_frames: 3,
+            frame_budget_ms: 33.0,
+            drop_policy: DropPolicy::LatestWins,
+        }
+    }
+}
+
+/// What a [`run`] did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineSummary {
+    /// Frames the source delivered and the capture thread published.
+    pub frames_captured: u64,
+    /// Frames processed and published to the sinks.
+    pub frames_processed: u64,
+    /// Published frames that were never processed (latest frame wins).
+    pub frames_dropped: u64,
+    /// Frames the source lost to transient errors (skipped).
+    pub frames_skipped: u64,
+    /// The error of the first skipped frame, if any (it names the frame and the file).
+    pub first_skip: Option<String>,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    pub telemetry: TelemetryReport,
+}
+
+/// What the capture thread reports back.
+#[derive(Debug, Default)]
+struct CaptureOutcome {
+    skipped: u64,
+    first_skip: Option<String>,
+}
+
+/// Run `source` through `processor` into `sinks` until the stream ends.
+///
+/// The capture thread runs `source`; the calling thread runs `processor` and the sinks. Every
+/// sink is finished (flushed) before returning, also after an error.
+///
+/// # Errors
+/// [`crate::Error::Source`] when the source fails in a way that is not transient (the frames
+/// before it were processed and published); [`crate::Error::Sink`] when a sink fails (both
+/// threads stop at once).
+///
+/// # Panics
+/// Re-raises a panic of the capture thread (a bug in the source).
+pub fn run<S, P>(
+    source: &mut S,
+    processor: &mut P,
+    sinks: &mut [&mut dyn PoseSink],
+    config: &PipelineConfig,
+) -> crate::Result<PipelineSummary>
+where
+    S: DepthSource + ?Sized,
+    P: FrameProcessor + ?Sized,
+{
+    let (width, height) = source.size();
+    let exchange = FrameExchange::new(config.queue_frames, width, height);
+    let mut telemetry = Telemetry::new();
+    if let Ok(budget) = Duration::try_from_secs_f64(config.frame_budget_ms as f64 / 1e3) {
+        telemetry.set_budget(Stage::Total, budget);
+    }
+    let policy = config.drop_policy;
+    let tracker_thread = std::thread::current();
+    let start = Instant::now();
+
+    let (tracked, captured) = std::thread::scope(|scope| {
+        let capture = scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread));
+        let capture_thread = capture.thread().clone();
+        let tracked = track_loop(
+            &exchange,
+            processor,
+            sinks,
+            policy,
+            &mut telemetry,
+            &capture_thread,
+        );
+        if tracked.is_err() {
+            exchange.request_stop();
+            capture_thread.unpark();
+        }
+        (tracked, capture.join())
+    });
+    let captured = match captured {
+        Ok(c) => c,
+        Err(panic) => std::panic::resume_unwind(panic),
+    };
+
+    // Finish every sink, keeping the first error (a failed run's own error comes first).
+    let mut finished: Result<(), SinkError> = Ok(());
+    for sink in sinks.iter_mut() {
+        let r = sink.finish();
+        if finished.is_ok() {
+            finished = r;
+        }
+    }
+    tracked?;
+    let outcome = captured?;
+    finished?;
+
+    let stats = exchange.stats();
+    telemetry.set_dropped(stats.dropped);
+    Ok(PipelineSummary {
+        frames_captured: stats.published,
+        frames_processed: telemetry.count(Stage::Total),
+        frames_dropped: stats.dropped,
+        frames_skipped: outcome.skipped,
+        first_skip: outcome.first_skip,
+        wall_s: start.elapsed().as_secs_f64(),
+        telemetry: telemetry.report(),
+    })
+}
+
+/// The capture thread: fill frames and publish them until the stream ends, the source fails or
+/// the tracker asks to stop; then close the exchange.
+fn capture_loop<S: DepthSource + ?Sized>(
+    source: &mut S,
+    exchange: &FrameExchange,
+    policy: DropPolicy,
+    tracker: &Thread,
+) -> Result<CaptureOutcome, SourceError> {
+    let mut outcome = CaptureOutcome::default();
+    let result = loop {
+        let acquired = wait_for(exchange, || match policy {
+            DropPolicy::LatestWins => exchange.acquire(),
+            DropPolicy::Block => exchange.try_acquire(),
+        });
+        let Some(mut frame) = acquired else {
+            break Ok(()); // stop requested
+        };
+        match source.fill(&mut frame) {
+            Ok(SourceStatus::Frame) => {
+                let published = match policy {
+                    DropPolicy::LatestWins => {
+                        exchange.publish(frame);
+                        true
+                    }
+                    DropPolicy::Block => publish_blocking(exchange, frame, tracker),
+                };
+                tracker.unpark();
+                if !published {
+                    break Ok(());
+                }
+            }
+            Ok(SourceStatus::EndOfStream) => {
+                exchange.recycle(frame);
+                break Ok(());
+            }
+            Err(e) if e.is_transient() => {
+                exchange.recycle(frame);
+                outcome.skipped += 1;
+                if outcome.first_skip.is_none() {
+                    outcome.first_skip = Some(e.to_string());
+                }
+            }
+            Err(e) => {
+                exchange.recycle(frame);
+                break Err(e);
+            }
+        }
+        if exchange.stop_requested() {
+            break Ok(());
+        }
+    };
+    exchange.close();
+    tracker.unpark();
+    result.map(|()| outcome)
+}
+
+/// Publish without dropping: wait while the filled queue is full. `false` (and the frame
+/// recycled) when the tracker asked to stop meanwhile.
+fn publish_blocking(exchange: &FrameExchange, frame: Box<DepthFrame>, tracker: &Thread) -> bool {
+    let mut frame = frame;
+    let backoff = Backoff::new();
+    loop {
+        match exchange.try_publish(frame) {
+            Ok(()) => return true,
+            Err(f) => frame = f,
+        }
+        if exchange.stop_requested() {
+            exchange.recycle(frame);
+            return false;
+        }
+        tracker.unpark();
+        idle(&backoff);
+    }
+}
+
+/// Retry `attempt` until it gives something, idling in between; `None` when the tracker asks to
+/// stop.
+fn wait_for<T>(exchange: &FrameExchange, mut attempt: impl FnMut() -> Option<T>) -> Option<T> {
+    let backoff = Backoff::new();
+    loop {
+        if let Some(t) = attempt() {
+            return Some(t);
+        }
+        if exchange.stop_requested() {
+            return None;
+        }
+        idle(&backoff);
+    }
+}
+
+/// Spin briefly, then sleep until woken or [`IDLE_WAIT`] passes.
+fn idle(backoff: &Backoff) {
+    if backoff.is_completed() {
+        std::thread::park_timeout(IDLE_WAIT);
+    } else {
+        backoff.snooze();
+    }
+}
+
+/// The tracker thread: take, process, recycle, publish, until the exchange is closed and empty.
+fn track_loop<P: FrameProcessor + ?Sized>(
+    exchange: &FrameExchange,
+    processor: &mut P,
+    sinks: &mut [&mut dyn PoseSink],
+    policy: DropPolicy,
+    telemetry: &mut Telemetry,
+    capture: &Thread,
+) -> Result<(), SinkError> {
+    let backoff = Backoff::new();
+    loop {
+        // Read `closed` before taking: a close seen here follows the last publish, so an empty
+        // take after it means the stream is done.
+        let closed = exchange.is_closed();
+        let taken = match policy {
+            DropPolicy::LatestWins => exchange.take_newest(),
+            DropPolicy::Block => exchange.take_oldest(),
+        };
+        let Some(frame) = taken else {
+            if closed {
+                return Ok(());
+            }
+            idle(&backoff);
+            continue;
+        };
+        backoff.reset();
+        capture.unpark();
+        let taken_at = Instant::now();
+        if let Ok(capture_time) = Duration::try_from_secs_f32(frame.capture_ms / 1e3) {
+            telemetry.record(Stage::Capture, capture_time);
+        }
+        if let Some(published_at) = frame.published_at {
+            telemetry.record(Stage::Queue, taken_at.saturating_duration_since(published_at));
+        }
+        let mut report = processor.process(&frame, telemetry);
+        let track = telemetry.record_since(Stage::Track, taken_at);
+        report.track_ms = (track.as_secs_f64() * 1e3) as f32;
+        exchange.recycle(frame);
+        capture.unpark();
+        let publish_start = Instant::now();
+        for sink in sinks.iter_mut() {
+            sink.publish(&report)?;
+        }
+        telemetry.record_since(Stage::Publish, publish_start);
+        telemetry.record_since(Stage::Total, taken_at);
+        telemetry.set_dropped(exchange.stats().dropped);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::DatasetError;
+    use crate::geometry::Intrinsics;
+    use crate::sink::MemorySink;
+    use crate::source::{Pacing, ReplaySource, SyntheticSource, test_data};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU64, Ordering};
+
+    /// A processor that sleeps to simulate load and remembers what it saw.
+    struct Sleepy {
+        load: Duration,
+        seen: Vec<u64>,
+        /// The index of the newest frame the source had filled when each frame was processed.
+        newest_filled: Option<Arc<AtomicU64>>,
+        lag: Vec<u64>,
+    }
+
+    impl Sleepy {
+        fn new(load: Duration) -> Self {
+            Sleepy {
+                load,
+                seen: Vec::new(),
+                newest_filled: None,
+                lag: Vec::new(),
+            }
+        }
+    }
+
+    impl FrameProcessor for Sleepy {
+        fn process(&mut self, frame: &DepthFrame, telemetry: &mut Telemetry) -> PoseReport {
+            if let Some(n) = &self.newest_filled {
+                self.lag
+                    .push(n.load(Ordering::SeqCst).saturating_sub(frame.index));
+            }
+            self.seen.push(frame.index);
+            let t = Instant::now();
+            std::thread::sleep(self.load);
+            telemetry.record_since(Stage::Filter, t);
+            PoseReport::for_frame(frame)
+        }
+    }
+
+    /// Wraps a source and records the index of the newest frame it filled.
+    struct Watched<S> {
+        inner: S,
+        newest: Arc<AtomicU64>,
+    }
+
+    impl<S: DepthSource> DepthSource for Watched<S> {
+        fn intrinsics(&self) -> Intrinsics {
+            self.inner.intrinsics()
+        }
+        fn size(&self) -> (u32, u32) {
+            self.inner.size()
+        }
+        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+            let r = self.inner.fill(frame);
+            if matches!(r, Ok(SourceStatus::Frame)) {
+                self.newest.store(frame.index, Ordering::SeqCst);
+            }
+            r
+        }
+    }
+
+    /// Frames 0..n of 4×4 pixels at once; a fatal error at `fail_at`, a transient one at
+    /// `skip_at`.
+    struct Counter {
+        n: u64,
+        next: u64,
+        fail_at: Option<u64>,
+        skip_at: Option<u64>,
+    }
+
+    impl Counter {
+        fn new(n: u64) -> Self {
+            Counter {
+                n,
+                next: 0,
+                fail_at: None,
+                skip_at: None,
+            }
+        }
+    }
+
+    impl DepthSource for Counter {
+        fn intrinsics(&self) -> Intrinsics {
+            *DepthFrame::new(4, 4).intrinsics()
+        }
+        fn size(&self) -> (u32, u32) {
+            (4, 4)
+        }
+        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+            if self.next >= self.n {
+                return Ok(SourceStatus::EndOfStream);
+            }
+            let i = self.next;
+            self.next += 1;
+            let err = |path: &str| DatasetError::Missing {
+                path: path.into(),
+                what: "test".into(),
+            };
+            if Some(i) == self.fail_at {
+                return Err(SourceError::Recording(err("lost.json")));
+            }
+            if Some(i) == self.skip_at {
+                return Err(SourceError::BadFrame {
+                    frame: i,
+                    source: err("bad.png"),
+                });
+            }
+            frame.index = i;
+            frame.depth_mm_mut().fill(i as u16);
+            Ok(SourceStatus::Frame)
+        }
+    }
+
+    /// A sink that fails on its `fail_at`-th report.
+    struct Failing {
+        fail_at: usize,
+        seen: usize,
+        finished: bool,
+    }
+
+    impl PoseSink for Failing {
+        fn publish(&mut self, _: &PoseReport) -> Result<(), SinkError> {
+            self.seen += 1;
+            if self.seen > self.fail_at {
+                return Err(SinkError::Io {
+                    path: "full.jsonl".into(),
+                    source: std::io::Error::other("disk full"),
+                });
+            }
+            Ok(())
+        }
+        fn finish(&mut self) -> Result<(), SinkError> {
+            self.finished = true;
+            Ok(())
+        }
+    }
+
+    fn config(policy: DropPolicy) -> PipelineConfig {
+        PipelineConfig {
+            queue_frames: 3,
+            frame_budget_ms: 33.0,
+            drop_policy: policy,
+        }
+    }
+
+    #[test]
+    fn block_processes_every_replayed_frame_in_order() {
+        let root = test_data::dataset("pipeline_block", 12);
+        let mut source = ReplaySource::open(&root, "scene_1", Pacing::AsFastAsPossible).unwrap();
+        let mut proc = Sleepy::new(Duration::from_millis(5));
+        let mut sink = MemorySink::new();
+        let summary = run(
+            &mut source,
+            &mut proc,
+            &mut [&mut sink],
+            &config(DropPolicy::Block),
+        )
+        .unwrap();
+        std::fs::remove_dir_all(&root).ok();
+        assert_eq!(proc.seen, (0..12).collect::<Vec<u64>>());
+        assert_eq!(summary.frames_captured, 12);
+        assert_eq!(summary.frames_processed, 12);
+        assert_eq!(summary.frames_dropped, 0);
+        assert_eq!(summary.telemetry.dropped, 0);
+        assert!(sink.is_finished());
+        let names: Vec<&str> = sink.reports().iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names[0], "scene_1/0000");
+        assert_eq!(names[11], "scene_1/0011");
+        assert!(sink.reports().iter().all(|r| r.track_ms >= 5.0));
+        let stages: Vec<Stage> = summary.telemetry.stages.iter().map(|s| s.stage).collect();
+        assert_eq!(
+            stages,
+            vec![
+                Stage::Capture,
+                Stage::Queue,
+                Stage::Filter,
+                Stage::Track,
+                Stage::Publish,
+                Stage::Total
+            ]
+        );
+        assert!(summary.telemetry.stages.iter().all(|s| s.count == 12));
+    }
+
+    #[test]
+    fn latest_wins_drops_stale_frames_and_processes_the_newest() {
+        let root = test_data::dataset("pipeline_latest", 60);
+        let newest = Arc::new(AtomicU64::new(0));
+        let inner = ReplaySource::open(&root, "scene_1", Pacing::Recorded { fps: 200.0 }).unwrap();
+        let mut source = Watched {
+            inner,
+            newest: newest.clone(),
+        };
+        // ~5 ms a frame in, 20 ms a frame out: most frames must be dropped.
+        let mut proc = Sleepy::new(Duration::from_millis(20));
+        proc.newest_filled = Some(newest);
+        let mut sink = MemorySink::new();
+        let summary = run(
+            &mut source,
+            &mut proc,
+            &mut [&mut sink],
+            &config(DropPolicy::LatestWins),
+        )
+        .unwrap();
+        std::fs::remove_dir_all(&root).ok();
+        assert_eq!(summary.frames_captured, 60);
+        assert!(summary.frames_dropped >= 20, "{summary:?}");
+        assert_eq!(
+            summary.frames_processed + summary.frames_dropped,
+            summary.frames_captured,
+            "every frame is processed or counted as dropped"
+        );
+        assert_eq!(summary.telemetry.dropped, summary.frames_dropped);
+        assert_eq!(sink.reports().len() as u64, summary.frames_processed);
+        assert!(proc.seen.windows(2).all(|w| w[0] < w[1]), "{:?}", proc.seen);
+        assert_eq!(proc.seen.last(), Some(&59), "the end drains to the newest");
+        // When a frame is processed, at most the frame being filled is newer; a FIFO would lag
+        // by the 3 queued frames once the queue is full. Allow a few late wake-ups on a busy
+        // machine.
+        let late = proc.lag.iter().filter(|&&l| l > 1).count();
+        assert!(late * 5 <= proc.lag.len(), "lags {:?}", proc.lag);
+    }
+
+    #[test]
+    fn synthetic_source_runs_live_under_latest_wins() {
+        let spec = test_data::scene_spec(6);
+        let mut source =
+            SyntheticSource::new("live", spec, Pacing::Recorded { fps: 60.0 }).unwrap();
+        let mut proc = Sleepy::new(Duration::from_millis(1));
+        let mut sink = MemorySink::new();
+        let summary = run(
+            &mut source,
+            &mut proc,
+            &mut [&mut sink],
+            &config(DropPolicy::LatestWins),
+        )
+        .unwrap();
+        assert_eq!(summary.frames_captured, 6);
+        assert_eq!(
+            summary.frames_processed + summary.frames_dropped,
+            summary.frames_captured
+        );
+        assert_eq!(proc.seen.last(), Some(&5));
+        assert!(sink.reports().iter().all(|r| r.name.starts_with("live/")));
+    }
+
+    #[test]
+    fn a_transient_error_skips_the_frame_and_goes_on() {
+        let mut source = Counter::new(6);
+        source.skip_at = Some(2);
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let summary = run(
+            &mut source,
+            &mut proc,
+            &mut [],
+            &config(DropPolicy::Block),
+        )
+        .unwrap();
+        assert_eq!(proc.seen, vec![0, 1, 3, 4, 5]);
+        assert_eq!(summary.frames_skipped, 1);
+        let first = summary.first_skip.unwrap();
+        assert!(first.contains("frame 2") && first.contains("bad.png"), "{first}");
+    }
+
+    #[test]
+    fn a_fatal_source_error_ends_the_run_after_the_frames_before_it() {
+        let mut source = Counter::new(100);
+        source.fail_at = Some(4);
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let mut sink = MemorySink::new();
+        let err = run(
+            &mut source,
+            &mut proc,
+            &mut [&mut sink],
+            &config(DropPolicy::Block),
+        )
+        .unwrap_err();
+        assert!(matches!(err, crate::Error::Source(_)), "{err}");
+        assert!(err.to_string().contains("lost.json"), "{err}");
+        assert_eq!(proc.seen, vec![0, 1, 2, 3]);
+        assert_eq!(sink.reports().len(), 4);
+        assert!(sink.is_finished());
+    }
+
+    #[test]
+    fn a_sink_error_stops_both_threads() {
+        // An endless source under Block: only the stop request can end the capture thread.
+        let mut source = Counter::new(u64::MAX);
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let mut failing = Failing {
+            fail_at: 3,
+            seen: 0,
+            finished: false,
+        };
+        let mut memory = MemorySink::new();
+        let err = run(
+            &mut source,
+            &mut proc,
+            &mut [&mut memory, &mut failing],
+            &config(DropPolicy::Block),
+        )
+        .unwrap_err();
+        assert!(matches!(err, crate::Error::Sink(_)), "{err}");
+        assert!(err.to_string().contains("disk full"), "{err}");
+        assert_eq!(proc.seen, vec![0, 1, 2, 3]);
+        assert!(failing.finished && memory.is_finished());
+        assert!(source.next < 20, "capture stopped after {} frames", source.next);
+    }
+}

@@ -1,0 +1,211 @@
+//! Depth sources: where frames come from. [`DepthSource`] is what the capture thread of
+//! [`crate::pipeline::run`] drives; the implementations are a recorded dataset
+//! ([`replay::ReplaySource`]) and the live synthetic world ([`synthetic::SyntheticSource`]).
+//!
+//! A source fills a caller-owned, preallocated [`DepthFrame`] (one copy from its own buffers)
+//! with the depth, the detections and their masks. It never passes ground truth on.
+
+pub mod replay;
+pub mod synthetic;
+#[cfg(test)]
+pub(crate) mod test_data;
+
+pub use replay::ReplaySource;
+pub use synthetic::SyntheticSource;
+
+use crate::dataset::{DatasetError, FrameData};
+use crate::frame::{DepthFrame, FrameDetection, FrameError};
+use crate::geometry::Intrinsics;
+use std::time::{Duration, Instant};
+
+/// What [`DepthSource::fill`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SourceStatus {
+    /// The frame holds a new image.
+    Frame,
+    /// There are no more frames; the frame is unchanged.
+    EndOfStream,
+}
+
+/// Why a source could not deliver a frame. [`SourceError::is_transient`] tells a bad frame
+/// (skip it and go on) from a lost source (stop).
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// A recorded frame's file is missing, truncated or corrupt (the inner error names the
+    /// file). Transient: the next frame may be fine.
+    #[error("frame {frame}: {source}")]
+    BadFrame { frame: u64, source: DatasetError },
+    /// A frame's data does not fit the preallocated frame: too many detections (transient), or
+    /// an image of the wrong size (not transient: the source and the frames disagree).
+    #[error("frame {frame}: {source}")]
+    DoesNotFit { frame: u64, source: FrameError },
+    /// The recording cannot be used at all: `dataset.json` or the scene's annotations are
+    /// missing or invalid, or the scene is not in the dataset (the inner error names the file).
+    #[error(transparent)]
+    Recording(DatasetError),
+    /// The synthetic world could not render a frame (an invalid scene spec, or a bug).
+    #[error("synthetic world, frame {frame}: {source}")]
+    World {
+        frame: u64,
+        source: Box<crate::Error>,
+    },
+}
+
+impl SourceError {
+    /// Whether only this frame is lost and the stream can go on.
+    pub fn is_transient(&self) -> bool {
+        match self {
+            SourceError::BadFrame { .. } => true,
+            SourceError::DoesNotFit { source, .. } => {
+                matches!(source, FrameError::TooManyDetections { .. })
+            }
+            SourceError::Recording(_) | SourceError::World { .. } => false,
+        }
+    }
+}
+
+/// A stream of depth frames. Driven from the capture thread, hence `Send`.
+pub trait DepthSource: Send {
+    /// The camera of every frame.
+    fn intrinsics(&self) -> Intrinsics;
+
+    /// Frame size `(width, height)`, pixels (the intrinsics' image size).
+    fn size(&self) -> (u32, u32);
+
+    /// Fill `frame` (preallocated at [`DepthSource::size`]) with the next frame: depth,
+    /// detections and detection mask, camera, index, timestamp, name and `capture_ms`. A paced
+    /// source returns no earlier than the frame is due.
+    ///
+    /// # Errors
+    /// A [`SourceError`]; when it [is transient](SourceError::is_transient) the frame is lost
+    /// and the next call moves on to the one after it.
+    fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError>;
+}
+
+/// How fast a recorded or simulated stream plays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// Each frame as soon as it is ready (offline evaluation, benchmarks).
+    AsFastAsPossible,
+    /// Frames released at their recorded timestamps (dropped-frame gaps kept), time-scaled so
+    /// that the stream's nominal frame interval becomes `1 / fps`: the stream's own rate plays
+    /// in real time, twice it at double speed.
+    Recorded { fps: f32 },
+}
+
+/// Releases frames on time according to a [`Pacing`].
+#[derive(Debug, Clone)]
+pub(crate) struct Pacer {
+    /// Wall seconds per recorded second (`None`: do not wait).
+    time_scale: Option<f64>,
+    /// Wall time and recorded timestamp of the first frame.
+    origin: Option<(Instant, f64)>,
+}
+
+impl Pacer {
+    /// A pacer for a stream recorded at `nominal_rate_hz`. A non-positive or non-finite `fps`
+    /// plays as fast as possible.
+    pub(crate) fn new(pacing: Pacing, nominal_rate_hz: f32) -> Self {
+        let time_scale = match pacing {
+            Pacing::AsFastAsPossible => None,
+            Pacing::Recorded { fps } => {
+                let scale = nominal_rate_hz as f64 / fps as f64;
+                (scale.is_finite() && scale > 0.0).then_some(scale)
+            }
+        };
+        Pacer {
+            time_scale,
+            origin: None,
+        }
+    }
+
+    /// Sleep until the frame recorded at `timestamp_s` is due (the first frame is due at once).
+    pub(crate) fn wait_until_due(&mut self, timestamp_s: f64) {
+        let Some(scale) = self.time_scale else {
+            return;
+        };
+        let (t0, ts0) = *self.origin.get_or_insert((Instant::now(), timestamp_s));
+        let due = Duration::from_secs_f64(((timestamp_s - ts0) * scale).max(0.0));
+        if let Some(wait) = due.checked_sub(t0.elapsed()) {
+            std::thread::sleep(wait);
+        }
+    }
+}
+
+/// Copy a dataset frame's depth, detections and detection mask into `frame`: the one copy from
+/// the source's buffers. The ground truth (`instance_mask`, `annotation.objects`) stays behind.
+/// Allocation-free.
+pub(crate) fn copy_observation(
+    data: &FrameData,
+    frame: &mut DepthFrame,
+) -> Result<(), FrameError> {
+    frame.copy_depth(&data.depth_mm)?;
+    frame.copy_detection_mask(&data.detection_mask)?;
+    frame.detections.clear();
+    for d in &data.annotation.detections {
+        frame.push_detection(FrameDetection {
+            category: d.category,
+            box_px: d.bbox_px,
+            score: d.score,
+            mask_id: d.det_id,
+            track_hint: Some(d.track_id as u32),
+        })?;
+    }
+    frame.index = data.annotation.frame as u64;
+    frame.timestamp_s = data.annotation.timestamp_s;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transient_errors_are_the_per_frame_ones() {
+        let bad = SourceError::BadFrame {
+            frame: 3,
+            source: DatasetError::Missing {
+                path: "x/0003_depth.png".into(),
+                what: "depth image".into(),
+            },
+        };
+        assert!(bad.is_transient());
+        assert!(bad.to_string().contains("x/0003_depth.png"), "{bad}");
+        let many = SourceError::DoesNotFit {
+            frame: 1,
+            source: FrameError::TooManyDetections { capacity: 32 },
+        };
+        assert!(many.is_transient());
+        let size = SourceError::DoesNotFit {
+            frame: 1,
+            source: FrameError::SizeMismatch {
+                buffer: crate::frame::FrameBuffer::Depth,
+                expected: 4,
+                got: 5,
+            },
+        };
+        assert!(!size.is_transient());
+        let lost = SourceError::Recording(DatasetError::Missing {
+            path: "x/dataset.json".into(),
+            what: "dataset.json".into(),
+        });
+        assert!(!lost.is_transient());
+    }
+
+    #[test]
+    fn recorded_pacing_releases_frames_on_their_timestamps() {
+        // 100 Hz recording played at 200 fps: 10 ms recorded = 5 ms of wall time.
+        let mut p = Pacer::new(Pacing::Recorded { fps: 200.0 }, 100.0);
+        let t0 = Instant::now();
+        p.wait_until_due(1.0);
+        assert!(t0.elapsed() < Duration::from_millis(3), "first frame at once");
+        p.wait_until_due(1.04); // 40 ms recorded → 20 ms
+        let e = t0.elapsed();
+        assert!(e >= Duration::from_millis(20), "{e:?}");
+        let mut fast = Pacer::new(Pacing::AsFastAsPossible, 100.0);
+        let t1 = Instant::now();
+        fast.wait_until_due(0.0);
+        fast.wait_until_due(100.0);
+        assert!(t1.elapsed() < Duration::from_millis(5));
+    }
+}

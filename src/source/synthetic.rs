@@ -1,0 +1,170 @@
+//! The live synthetic world as a depth source: a [`SceneGenerator`] renders each frame on
+//! demand (depth with sensor noise, the simulated detector's detections and masks), paced at
+//! the scene's timestamps or as fast as possible.
+//!
+//! The generator also makes the ground truth; this source drops it (`instance_mask`, the
+//! objects' poses) and passes on only what a sensor and a detector would give.
+
+use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, copy_observation};
+use crate::dataset::{FrameAnnotation, FrameData};
+use crate::frame::DepthFrame;
+use crate::geometry::{Intrinsics, ObjectPose};
+use crate::world::scene::{SceneGenerator, SceneSpec};
+use std::time::Instant;
+
+/// A synthetic scene rendered frame by frame.
+pub struct SyntheticSource {
+    name: String,
+    generator: SceneGenerator,
+    intrinsics: Intrinsics,
+    /// The generator's output buffers, reused for every frame.
+    scratch: FrameData,
+    /// Frames rendered so far: the index of the next one.
+    rendered: u64,
+    pacer: Pacer,
+}
+
+impl SyntheticSource {
+    /// A source for the scene `spec`; frames are named `<name>/XXXX`.
+    ///
+    /// # Errors
+    /// [`SourceError::World`] (frame 0) when the spec's noise model or detector faults are
+    /// invalid.
+    pub fn new(name: &str, spec: SceneSpec, pacing: Pacing) -> Result<Self, SourceError> {
+        let intrinsics = spec.intrinsics;
+        let pacer = Pacer::new(pacing, spec.rate_hz);
+        let generator = SceneGenerator::new(spec).map_err(|e| SourceError::World {
+            frame: 0,
+            source: Box::new(e),
+        })?;
+        let n = intrinsics.pixel_count();
+        Ok(SyntheticSource {
+            name: name.to_string(),
+            generator,
+            intrinsics,
+            scratch: FrameData {
+                width: intrinsics.width,
+                height: intrinsics.height,
+                depth_mm: Vec::with_capacity(n),
+                instance_mask: Vec::with_capacity(n),
+                detection_mask: Vec::with_capacity(n),
+                annotation: FrameAnnotation {
+                    frame: 0,
+                    timestamp_s: 0.0,
+                    camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
+                    objects: Vec::new(),
+                    detections: Vec::new(),
+                },
+            },
+            rendered: 0,
+            pacer,
+        })
+    }
+
+    /// Number of frames the scene yields.
+    pub fn frame_count(&self) -> u32 {
+        self.generator.frame_count()
+    }
+}
+
+impl DepthSource for SyntheticSource {
+    fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (self.intrinsics.width, self.intrinsics.height)
+    }
+
+    /// Render the next frame (the renderer and detector allocate their temporaries), then copy
+    /// depth, detections and detection mask into `frame`.
+    fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+        let start = Instant::now();
+        let index = self.rendered;
+        let more = self
+            .generator
+            .next_frame(&mut self.scratch)
+            .map_err(|e| SourceError::World {
+                frame: index,
+                source: Box::new(e),
+            })?;
+        if !more {
+            return Ok(SourceStatus::EndOfStream);
+        }
+        self.rendered += 1;
+        let does_not_fit = |source| SourceError::DoesNotFit {
+            frame: index,
+            source,
+        };
+        frame
+            .set_intrinsics(self.intrinsics)
+            .map_err(does_not_fit)?;
+        copy_observation(&self.scratch, frame).map_err(does_not_fit)?;
+        frame.set_name(format_args!("{}/{index:04}", self.name));
+        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
+        self.pacer.wait_until_due(frame.timestamp_s);
+        Ok(SourceStatus::Frame)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::source::test_data;
+
+    #[test]
+    fn renders_the_same_frames_as_the_generator_without_ground_truth() {
+        let spec = test_data::scene_spec(4);
+        let mut reference = SceneGenerator::new(spec.clone()).unwrap();
+        let mut src = SyntheticSource::new("live", spec, Pacing::AsFastAsPossible).unwrap();
+        assert_eq!(src.frame_count(), 4);
+        assert_eq!(src.size(), (test_data::WIDTH, test_data::HEIGHT));
+        let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        let mut data = test_data_frame();
+        let mut n = 0;
+        while src.fill(&mut frame).unwrap() == SourceStatus::Frame {
+            assert!(reference.next_frame(&mut data).unwrap());
+            assert_eq!(frame.index, data.annotation.frame as u64);
+            assert_eq!(frame.name.as_str(), format!("live/{:04}", data.annotation.frame));
+            assert_eq!(frame.timestamp_s, data.annotation.timestamp_s);
+            assert_eq!(frame.depth_mm(), &data.depth_mm[..]);
+            assert_eq!(frame.detection_mask(), &data.detection_mask[..]);
+            assert_eq!(frame.detections.len(), data.annotation.detections.len());
+            assert_eq!(*frame.intrinsics(), test_data::intrinsics());
+            n += 1;
+        }
+        assert_eq!(n, 4);
+        assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::EndOfStream);
+    }
+
+    #[test]
+    fn a_frame_of_the_wrong_size_is_a_fatal_error() {
+        let mut src = SyntheticSource::new(
+            "live",
+            test_data::scene_spec(1),
+            Pacing::AsFastAsPossible,
+        )
+        .unwrap();
+        let mut small = DepthFrame::new(10, 10);
+        let err = src.fill(&mut small).unwrap_err();
+        assert!(matches!(err, SourceError::DoesNotFit { frame: 0, .. }), "{err}");
+        assert!(!err.is_transient());
+    }
+
+    fn test_data_frame() -> FrameData {
+        FrameData {
+            width: 0,
+            height: 0,
+            depth_mm: Vec::new(),
+            instance_mask: Vec::new(),
+            detection_mask: Vec::new(),
+            annotation: FrameAnnotation {
+                frame: 0,
+                timestamp_s: 0.0,
+                camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
+                objects: Vec::new(),
+                detections: Vec::new(),
+            },
+        }
+    }
+}
