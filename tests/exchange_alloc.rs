@@ -1,16 +1,17 @@
 //! The frame exchange allocates nothing after construction: a counting global allocator (a
 //! per-thread counter, armed only while measuring) sees zero allocations over 10,000
 //! hand-offs, on one thread and across a capture and a tracker thread, and the frames' buffer
-//! addresses never change.
+//! addresses never change. Telemetry recording, on the same hand-offs, allocates nothing
+//! either.
 
 use icaps::Category;
 use icaps::frame::{DepthFrame, FrameDetection};
-use icaps::pipeline::FrameExchange;
+use icaps::pipeline::{FrameExchange, Stage, Telemetry};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Counts the allocations of threads that armed their counter.
 struct Counting;
@@ -113,8 +114,11 @@ fn single_thread_hand_offs_allocate_nothing() {
     let before = all_addresses(&ex);
     assert_eq!(before.len(), ex.frame_count());
     let mut seen = Vec::with_capacity(HAND_OFFS as usize);
+    let mut telemetry = Telemetry::new();
+    telemetry.set_budget(Stage::Total, Duration::from_micros(500));
     let allocations = count_allocations(|| {
         for i in 0..HAND_OFFS {
+            let t = Instant::now();
             // Latest wins, with a tracker that keeps up every other frame.
             let mut f = ex.acquire().expect("a frame");
             fill(&mut f, i);
@@ -125,6 +129,9 @@ fn single_thread_hand_offs_allocate_nothing() {
                 seen.push(addresses(&f));
                 ex.recycle(f);
             }
+            telemetry.record(Stage::Capture, Duration::from_nanos(i * 100));
+            telemetry.record_since(Stage::Total, t);
+            telemetry.set_dropped(ex.stats().dropped);
         }
     });
     assert_eq!(allocations, 0, "allocations over {HAND_OFFS} hand-offs");
@@ -133,6 +140,8 @@ fn single_thread_hand_offs_allocate_nothing() {
     assert_eq!(stats.taken, HAND_OFFS / 2);
     assert_eq!(stats.dropped, HAND_OFFS / 2);
     assert!(seen.iter().all(|a| before.contains(a)), "a frame moved");
+    assert_eq!(telemetry.count(Stage::Total), HAND_OFFS);
+    assert_eq!(telemetry.max(Stage::Capture), Duration::from_nanos((HAND_OFFS - 1) * 100));
     assert_eq!(all_addresses(&ex), before, "buffer addresses changed");
 }
 

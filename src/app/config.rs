@@ -15,9 +15,7 @@ pub fn check(path: &Path) -> crate::Result<String> {
         path: path.to_path_buf(),
         source,
     })?;
-    let is_camera = text
-        .parse::<toml::Table>()
-        .is_ok_and(|t| t.contains_key("fx"));
+    let is_camera = toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.contains_key("fx"));
     let resolved = if is_camera {
         CameraConfig::from_toml(&text, path)?.to_toml()
     } else {

@@ -76,11 +76,16 @@ pub struct TrackedObject {
     /// The track's state, e.g. `tracking` or `lost` (the tracker's names).
     pub state: heapless::String<STATE_CAPACITY>,
     /// The shape latent, empty when the tracker has none.
-    #[serde(default, skip_serializing_if = "heapless::Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "no_latent")]
     pub latent: heapless::Vec<f32, MAX_LATENT_DIM>,
     pub timings: StageTimings,
     /// Whether shape and pose refinement was due on this frame but left out to stay in budget.
     pub skipped_refinement: bool,
+}
+
+/// Whether an object has no latent (its `latent` is left out of JSON).
+fn no_latent(latent: &heapless::Vec<f32, MAX_LATENT_DIM>) -> bool {
+    latent.is_empty()
 }
 
 /// The tracker's output for one frame: what every sink receives.
