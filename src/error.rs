@@ -35,6 +35,9 @@ pub enum Error {
     /// A configuration file was rejected.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// A codebook file is missing, corrupt or stale.
+    #[error(transparent)]
+    Codebook(#[from] crate::codebook::CodebookError),
     /// A file outside the stages above could not be read or written.
     #[error("{path}: {source}")]
     Io {

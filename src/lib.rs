@@ -27,6 +27,7 @@
 pub mod app;
 pub mod category;
 pub mod config;
+pub mod codebook;
 pub mod datagen;
 pub mod dataset;
 pub mod error;
@@ -41,6 +42,7 @@ pub mod rng;
 pub mod shape;
 pub mod sink;
 pub mod source;
+pub mod tracker;
 pub mod viz;
 pub mod world;
 
