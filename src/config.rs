@@ -750,14 +750,19 @@ mod tests {
             case("particles = 100", "particles = -5", "filter.particles", "invalid value"),
             case("particles = 100", "particles = 1.5", "filter.particles", "invalid type"),
             case("refine_size = true", "refine_size = 1", "shape.refine_size", "invalid type"),
-            case("\"latest_wins\"", "\"newest\"", "pipeline.drop_policy", "unknown variant"),
+            case(
+                "drop_policy = \"latest_wins\"",
+                "drop_policy = \"newest\"",
+                "pipeline.drop_policy",
+                "unknown variant",
+            ),
             case(
                 "init_depth_offset_mm = [-250.0, 50.0]",
                 "init_depth_offset_mm = [-250.0]",
                 "filter.init_depth_offset_mm",
                 "invalid length",
             ),
-            case("size_prior_mm = 270", "size_prior_m = 0.27", "category.bottle.size_prior_m", "unknown field"),
+            case("size_prior_mm = 279", "size_prior_m = 0.27", "category.bottle.size_prior_m", "unknown field"),
             // Stage 2: ranges.
             case("particles = 100", "particles = 0", "filter.particles", "[1, 10000]"),
             case("particles = 100", "particles = 20000", "filter.particles", "got 20000"),
@@ -791,16 +796,16 @@ mod tests {
             case("frame_ms = 33.0", "frame_ms = 0.0", "budget.frame_ms", "(0, 10000]"),
             case("refine_ms = 15.0", "refine_ms = -1.0", "budget.refine_ms", "(0, 10000]"),
             case("queue_frames = 3", "queue_frames = 0", "pipeline.queue_frames", "[1, 64]"),
-            case("size_min_mm = 195", "size_min_mm = 0", "category.bottle.size_min_mm", "(0, 5000]"),
-            case("size_max_mm = 385", "size_max_mm = 9000", "category.bottle.size_max_mm", "(0, 5000]"),
-            case("size_prior_mm = 270", "size_prior_mm = 500", "category.bottle.size_prior_mm", "[195, 385]"),
+            case("size_min_mm = 205", "size_min_mm = 0", "category.bottle.size_min_mm", "(0, 5000]"),
+            case("size_max_mm = 380", "size_max_mm = 9000", "category.bottle.size_max_mm", "(0, 5000]"),
+            case("size_prior_mm = 279", "size_prior_mm = 500", "category.bottle.size_prior_mm", "[205, 380]"),
             // Stage 2: cross-field rules and tables.
             case("init_hypotheses = 300", "init_hypotheses = 50", "filter.init_hypotheses", "at least filter.particles (100)"),
             case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [50.0, -250.0]", "filter.init_depth_offset_mm", "near < far"),
             case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [-2500.0, 50.0]", "filter.init_depth_offset_mm", "[-2000, 2000]"),
             case("rotation_weight_sigma_deg = 6.0", "rotation_weight_sigma_deg = 30.0", "filter.rotation_weight_sigma_deg", "rotation_gate_deg (25)"),
             case("refine_ms = 15.0", "refine_ms = 40.0", "budget.refine_ms", "less than budget.frame_ms (33)"),
-            case("size_max_mm = 385", "size_max_mm = 100", "category.bottle.size_max_mm", "at least size_min_mm (195)"),
+            case("size_max_mm = 380", "size_max_mm = 100", "category.bottle.size_max_mm", "at least size_min_mm (205)"),
             case("[category.mug]", "[category.cup]", "category.cup", "unknown category"),
             case("[category.mug]", "[category.mugs]", "category.mugs", "unknown category"),
         ];
@@ -809,7 +814,10 @@ mod tests {
         for (i, c) in cases.iter().enumerate() {
             assert!(shipped.contains(c.from), "case {i}: `{}` not in the shipped file", c.from);
             let text = shipped.replacen(c.from, c.to, 1);
-            let err = Config::from_toml(&text, path).unwrap_err();
+            let err = match Config::from_toml(&text, path) {
+                Ok(_) => panic!("case {i}: `{}` → `{}` was accepted", c.from, c.to),
+                Err(e) => e,
+            };
             let msg = err.to_string();
             assert!(msg.starts_with("edited/tracker.toml"), "case {i}: {msg}");
             assert_eq!(err.key(), c.key, "case {i}: {msg}");

@@ -46,7 +46,8 @@ mod tests {
     #[test]
     fn a_bad_file_is_an_error_naming_it() {
         let path = std::env::temp_dir().join(format!("icaps-config-{}.toml", std::process::id()));
-        std::fs::write(&path, "fx = -1.0\n").unwrap();
+        let good = std::fs::read_to_string(shipped("cameras/nocs_real275.toml")).unwrap();
+        std::fs::write(&path, good.replace("fx = 591.0125", "fx = -1.0")).unwrap();
         let err = check(&path).unwrap_err().to_string();
         std::fs::remove_file(&path).ok();
         assert!(err.contains(&path.display().to_string()), "{err}");
