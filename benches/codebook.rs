@@ -22,7 +22,9 @@ use std::hint::black_box;
 fn book(dim: usize) -> Codebook {
     let grid = RotationGrid::new(GridSpec::level(2));
     let mut rng = Rng::new(1);
-    let codes: Vec<f32> = (0..grid.len() * dim).map(|_| rng.normal(0.0, 1.0)).collect();
+    let codes: Vec<f32> = (0..grid.len() * dim)
+        .map(|_| rng.normal(0.0, 1.0))
+        .collect();
     let header = CodebookHeader {
         category: Category::Mug,
         encoder_sha256: String::new(),
@@ -47,7 +49,9 @@ fn bench_similarity(c: &mut Criterion) {
         let mut out = vec![0.0f32; n * book.len()];
         group.bench_with_input(BenchmarkId::new("sgemm", n), &n, |b, &n| {
             b.iter_custom(|iters| {
-                cpu_timed(iters, || book.similarity(black_box(&e), n, black_box(&mut out)))
+                cpu_timed(iters, || {
+                    book.similarity(black_box(&e), n, black_box(&mut out))
+                })
             })
         });
         group.bench_with_input(BenchmarkId::new("naive", n), &n, |b, &n| {

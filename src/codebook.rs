@@ -247,8 +247,8 @@ impl Codebook {
         let header_bytes = bytes
             .get(16..16 + hlen)
             .ok_or_else(|| format("truncated header".into()))?;
-        let header: CodebookHeader = serde_json::from_slice(header_bytes)
-            .map_err(|e| format(format!("header: {e}")))?;
+        let header: CodebookHeader =
+            serde_json::from_slice(header_bytes).map_err(|e| format(format!("header: {e}")))?;
         let mut want = expected.clone();
         want.count = header.count;
         if header != want {
@@ -410,7 +410,12 @@ mod tests {
         assert_eq!(back.len(), book.len());
         // int8 codes: cosine with the original stays close to 1.
         for i in [0, 10, book.len() - 1] {
-            let c: f32 = back.code(i).iter().zip(book.code(i)).map(|(a, b)| a * b).sum();
+            let c: f32 = back
+                .code(i)
+                .iter()
+                .zip(book.code(i))
+                .map(|(a, b)| a * b)
+                .sum();
             assert!(c > 0.999, "{c}");
         }
         let mut other = book.header.clone();

@@ -545,7 +545,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         uv_noise_px: c.range("filter.uv_noise_px", f.uv_noise_px, 0.0, 1000.0)?,
         z_noise_m: c.range("filter.z_noise_mm", f.z_noise_mm, 0.0, 1000.0)? / 1000.0,
         size_noise_m: c.range("filter.size_noise_mm", f.size_noise_mm, 0.0, 1000.0)? / 1000.0,
-        rotation_diffusion_rings: c.range("filter.rotation_diffusion", f.rotation_diffusion, 0, 10)?,
+        rotation_diffusion_rings: c.range(
+            "filter.rotation_diffusion",
+            f.rotation_diffusion,
+            0,
+            10,
+        )?,
         velocity_gain: c.range("filter.velocity_gain", f.velocity_gain, 0.0, 1.0)?,
         likelihood_sigma: c.positive("filter.likelihood_sigma", f.likelihood_sigma, 10.0)?,
         init_likelihood_sigma: c.positive(
@@ -577,7 +582,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
 
     let s = &raw.shape;
     let shape = ShapeConfig {
-        refine_every_frames: c.range("shape.refine_every_frames", s.refine_every_frames, 1, 10_000)?,
+        refine_every_frames: c.range(
+            "shape.refine_every_frames",
+            s.refine_every_frames,
+            1,
+            10_000,
+        )?,
         rounds: c.range("shape.rounds", s.rounds, 1, 20)?,
         gauss_newton_iterations: c.range(
             "shape.gauss_newton_iterations",
@@ -589,7 +599,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         latent_points: c.range("shape.latent_points", s.latent_points, 8, 100_000)?,
         mask_erosion_px: c.range("shape.mask_erosion_px", s.mask_erosion_px, 0, 50)?,
         refine_size: s.refine_size,
-        start_after_frames: c.range("shape.start_after_frames", s.start_after_frames, 0, 100_000)?,
+        start_after_frames: c.range(
+            "shape.start_after_frames",
+            s.start_after_frames,
+            0,
+            100_000,
+        )?,
     };
 
     let l = &raw.lost;
@@ -743,13 +758,33 @@ mod tests {
     fn every_rejection_names_the_file_and_the_key() {
         let cases = [
             // Stage 1: keys and types.
-            case("particles = 100", "partcles = 100", "filter.partcles", "unknown field"),
+            case(
+                "particles = 100",
+                "partcles = 100",
+                "filter.partcles",
+                "unknown field",
+            ),
             case("seed = 1", "seed = 1\nmode = 2", "mode", "unknown field"),
             case("[lost]", "[lots]", "lots", "unknown field"),
             case("particles = 100", "", "filter.particles", "missing field"),
-            case("particles = 100", "particles = -5", "filter.particles", "invalid value"),
-            case("particles = 100", "particles = 1.5", "filter.particles", "invalid type"),
-            case("refine_size = true", "refine_size = 1", "shape.refine_size", "invalid type"),
+            case(
+                "particles = 100",
+                "particles = -5",
+                "filter.particles",
+                "invalid value",
+            ),
+            case(
+                "particles = 100",
+                "particles = 1.5",
+                "filter.particles",
+                "invalid type",
+            ),
+            case(
+                "refine_size = true",
+                "refine_size = 1",
+                "shape.refine_size",
+                "invalid type",
+            ),
             case(
                 "drop_policy = \"latest_wins\"",
                 "drop_policy = \"newest\"",
@@ -762,57 +797,271 @@ mod tests {
                 "filter.init_depth_offset_mm",
                 "invalid length",
             ),
-            case("size_prior_mm = 279", "size_prior_m = 0.27", "category.bottle.size_prior_m", "unknown field"),
+            case(
+                "size_prior_mm = 279",
+                "size_prior_m = 0.27",
+                "category.bottle.size_prior_m",
+                "unknown field",
+            ),
             // Stage 2: ranges.
-            case("particles = 100", "particles = 0", "filter.particles", "[1, 10000]"),
-            case("particles = 100", "particles = 20000", "filter.particles", "got 20000"),
-            case("init_steps = 3", "init_steps = 0", "filter.init_steps", "[1, 50]"),
-            case("init_uv_noise_px = 20.0", "init_uv_noise_px = -1.0", "filter.init_uv_noise_px", "got -1"),
-            case("init_uv_noise_px = 20.0", "init_uv_noise_px = nan", "filter.init_uv_noise_px", "got NaN"),
-            case("uv_noise_px = 8.0", "uv_noise_px = inf", "filter.uv_noise_px", "got inf"),
-            case("z_noise_mm = 15.0", "z_noise_mm = -15.0", "filter.z_noise_mm", "got -15"),
-            case("size_noise_mm = 5.0", "size_noise_mm = 1e6", "filter.size_noise_mm", "[0, 1000]"),
-            case("rotation_diffusion = 1", "rotation_diffusion = 11", "filter.rotation_diffusion", "[0, 10]"),
-            case("velocity_gain = 0.5", "velocity_gain = 1.5", "filter.velocity_gain", "[0, 1]"),
-            case("likelihood_sigma = 0.075", "likelihood_sigma = 0.0", "filter.likelihood_sigma", "(0, 10]"),
-            case("init_likelihood_sigma = 0.1", "init_likelihood_sigma = -0.1", "filter.init_likelihood_sigma", "(0, 10]"),
-            case("detection_prior_fraction = 0.5", "detection_prior_fraction = 2.0", "filter.detection_prior_fraction", "[0, 1]"),
-            case("detection_prior_uv_noise_px = 10.0", "detection_prior_uv_noise_px = -2.0", "filter.detection_prior_uv_noise_px", "[0, 1000]"),
-            case("rotation_top_k = 300", "rotation_top_k = 0", "filter.rotation_top_k", "[1, 100000]"),
-            case("rotation_gate_deg = 25.0", "rotation_gate_deg = 270.0", "filter.rotation_gate_deg", "[0.1, 180]"),
-            case("rotation_weight_sigma_deg = 6.0", "rotation_weight_sigma_deg = 0.0", "filter.rotation_weight_sigma_deg", "(0, 180]"),
-            case("posterior_floor = 1e-6", "posterior_floor = 1.0", "filter.posterior_floor", "[0, 1)"),
-            case("grid_level = 2", "grid_level = 7", "codebook.grid_level", "[0, 6]"),
-            case("refine_every_frames = 10", "refine_every_frames = 0", "shape.refine_every_frames", "[1, 10000]"),
+            case(
+                "particles = 100",
+                "particles = 0",
+                "filter.particles",
+                "[1, 10000]",
+            ),
+            case(
+                "particles = 100",
+                "particles = 20000",
+                "filter.particles",
+                "got 20000",
+            ),
+            case(
+                "init_steps = 3",
+                "init_steps = 0",
+                "filter.init_steps",
+                "[1, 50]",
+            ),
+            case(
+                "init_uv_noise_px = 20.0",
+                "init_uv_noise_px = -1.0",
+                "filter.init_uv_noise_px",
+                "got -1",
+            ),
+            case(
+                "init_uv_noise_px = 20.0",
+                "init_uv_noise_px = nan",
+                "filter.init_uv_noise_px",
+                "got NaN",
+            ),
+            case(
+                "uv_noise_px = 8.0",
+                "uv_noise_px = inf",
+                "filter.uv_noise_px",
+                "got inf",
+            ),
+            case(
+                "z_noise_mm = 15.0",
+                "z_noise_mm = -15.0",
+                "filter.z_noise_mm",
+                "got -15",
+            ),
+            case(
+                "size_noise_mm = 5.0",
+                "size_noise_mm = 1e6",
+                "filter.size_noise_mm",
+                "[0, 1000]",
+            ),
+            case(
+                "rotation_diffusion = 1",
+                "rotation_diffusion = 11",
+                "filter.rotation_diffusion",
+                "[0, 10]",
+            ),
+            case(
+                "velocity_gain = 0.5",
+                "velocity_gain = 1.5",
+                "filter.velocity_gain",
+                "[0, 1]",
+            ),
+            case(
+                "likelihood_sigma = 0.075",
+                "likelihood_sigma = 0.0",
+                "filter.likelihood_sigma",
+                "(0, 10]",
+            ),
+            case(
+                "init_likelihood_sigma = 0.1",
+                "init_likelihood_sigma = -0.1",
+                "filter.init_likelihood_sigma",
+                "(0, 10]",
+            ),
+            case(
+                "detection_prior_fraction = 0.5",
+                "detection_prior_fraction = 2.0",
+                "filter.detection_prior_fraction",
+                "[0, 1]",
+            ),
+            case(
+                "detection_prior_uv_noise_px = 10.0",
+                "detection_prior_uv_noise_px = -2.0",
+                "filter.detection_prior_uv_noise_px",
+                "[0, 1000]",
+            ),
+            case(
+                "rotation_top_k = 300",
+                "rotation_top_k = 0",
+                "filter.rotation_top_k",
+                "[1, 100000]",
+            ),
+            case(
+                "rotation_gate_deg = 25.0",
+                "rotation_gate_deg = 270.0",
+                "filter.rotation_gate_deg",
+                "[0.1, 180]",
+            ),
+            case(
+                "rotation_weight_sigma_deg = 6.0",
+                "rotation_weight_sigma_deg = 0.0",
+                "filter.rotation_weight_sigma_deg",
+                "(0, 180]",
+            ),
+            case(
+                "posterior_floor = 1e-6",
+                "posterior_floor = 1.0",
+                "filter.posterior_floor",
+                "[0, 1)",
+            ),
+            case(
+                "grid_level = 2",
+                "grid_level = 7",
+                "codebook.grid_level",
+                "[0, 6]",
+            ),
+            case(
+                "refine_every_frames = 10",
+                "refine_every_frames = 0",
+                "shape.refine_every_frames",
+                "[1, 10000]",
+            ),
             case("rounds = 2", "rounds = 0", "shape.rounds", "[1, 20]"),
-            case("gauss_newton_iterations = 8", "gauss_newton_iterations = 101", "shape.gauss_newton_iterations", "[1, 100]"),
+            case(
+                "gauss_newton_iterations = 8",
+                "gauss_newton_iterations = 101",
+                "shape.gauss_newton_iterations",
+                "[1, 100]",
+            ),
             case("points = 500", "points = 4", "shape.points", "[8, 100000]"),
-            case("latent_points = 512", "latent_points = 0", "shape.latent_points", "[8, 100000]"),
-            case("mask_erosion_px = 2", "mask_erosion_px = 51", "shape.mask_erosion_px", "[0, 50]"),
-            case("start_after_frames = 1", "start_after_frames = 100001", "shape.start_after_frames", "[0, 100000]"),
-            case("min_similarity = 0.55", "min_similarity = 1.5", "lost.min_similarity", "[-1, 1]"),
-            case("frames_to_lose = 5", "frames_to_lose = 0", "lost.frames_to_lose", "[1, 10000]"),
-            case("min_mask_overlap = 0.2", "min_mask_overlap = -0.2", "lost.min_mask_overlap", "[0, 1]"),
-            case("frame_ms = 33.0", "frame_ms = 0.0", "budget.frame_ms", "(0, 10000]"),
-            case("refine_ms = 15.0", "refine_ms = -1.0", "budget.refine_ms", "(0, 10000]"),
-            case("queue_frames = 3", "queue_frames = 0", "pipeline.queue_frames", "[1, 64]"),
-            case("size_min_mm = 205", "size_min_mm = 0", "category.bottle.size_min_mm", "(0, 5000]"),
-            case("size_max_mm = 380", "size_max_mm = 9000", "category.bottle.size_max_mm", "(0, 5000]"),
-            case("size_prior_mm = 279", "size_prior_mm = 500", "category.bottle.size_prior_mm", "[205, 380]"),
+            case(
+                "latent_points = 512",
+                "latent_points = 0",
+                "shape.latent_points",
+                "[8, 100000]",
+            ),
+            case(
+                "mask_erosion_px = 2",
+                "mask_erosion_px = 51",
+                "shape.mask_erosion_px",
+                "[0, 50]",
+            ),
+            case(
+                "start_after_frames = 1",
+                "start_after_frames = 100001",
+                "shape.start_after_frames",
+                "[0, 100000]",
+            ),
+            case(
+                "min_similarity = 0.55",
+                "min_similarity = 1.5",
+                "lost.min_similarity",
+                "[-1, 1]",
+            ),
+            case(
+                "frames_to_lose = 5",
+                "frames_to_lose = 0",
+                "lost.frames_to_lose",
+                "[1, 10000]",
+            ),
+            case(
+                "min_mask_overlap = 0.2",
+                "min_mask_overlap = -0.2",
+                "lost.min_mask_overlap",
+                "[0, 1]",
+            ),
+            case(
+                "frame_ms = 33.0",
+                "frame_ms = 0.0",
+                "budget.frame_ms",
+                "(0, 10000]",
+            ),
+            case(
+                "refine_ms = 15.0",
+                "refine_ms = -1.0",
+                "budget.refine_ms",
+                "(0, 10000]",
+            ),
+            case(
+                "queue_frames = 3",
+                "queue_frames = 0",
+                "pipeline.queue_frames",
+                "[1, 64]",
+            ),
+            case(
+                "size_min_mm = 205",
+                "size_min_mm = 0",
+                "category.bottle.size_min_mm",
+                "(0, 5000]",
+            ),
+            case(
+                "size_max_mm = 380",
+                "size_max_mm = 9000",
+                "category.bottle.size_max_mm",
+                "(0, 5000]",
+            ),
+            case(
+                "size_prior_mm = 279",
+                "size_prior_mm = 500",
+                "category.bottle.size_prior_mm",
+                "[205, 380]",
+            ),
             // Stage 2: cross-field rules and tables.
-            case("init_hypotheses = 300", "init_hypotheses = 50", "filter.init_hypotheses", "at least filter.particles (100)"),
-            case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [50.0, -250.0]", "filter.init_depth_offset_mm", "near < far"),
-            case("init_depth_offset_mm = [-250.0, 50.0]", "init_depth_offset_mm = [-2500.0, 50.0]", "filter.init_depth_offset_mm", "[-2000, 2000]"),
-            case("rotation_weight_sigma_deg = 6.0", "rotation_weight_sigma_deg = 30.0", "filter.rotation_weight_sigma_deg", "rotation_gate_deg (25)"),
-            case("refine_ms = 15.0", "refine_ms = 40.0", "budget.refine_ms", "less than budget.frame_ms (33)"),
-            case("size_max_mm = 380", "size_max_mm = 100", "category.bottle.size_max_mm", "at least size_min_mm (205)"),
-            case("[category.mug]", "[category.cup]", "category.cup", "unknown category"),
-            case("[category.mug]", "[category.mugs]", "category.mugs", "unknown category"),
+            case(
+                "init_hypotheses = 300",
+                "init_hypotheses = 50",
+                "filter.init_hypotheses",
+                "at least filter.particles (100)",
+            ),
+            case(
+                "init_depth_offset_mm = [-250.0, 50.0]",
+                "init_depth_offset_mm = [50.0, -250.0]",
+                "filter.init_depth_offset_mm",
+                "near < far",
+            ),
+            case(
+                "init_depth_offset_mm = [-250.0, 50.0]",
+                "init_depth_offset_mm = [-2500.0, 50.0]",
+                "filter.init_depth_offset_mm",
+                "[-2000, 2000]",
+            ),
+            case(
+                "rotation_weight_sigma_deg = 6.0",
+                "rotation_weight_sigma_deg = 30.0",
+                "filter.rotation_weight_sigma_deg",
+                "rotation_gate_deg (25)",
+            ),
+            case(
+                "refine_ms = 15.0",
+                "refine_ms = 40.0",
+                "budget.refine_ms",
+                "less than budget.frame_ms (33)",
+            ),
+            case(
+                "size_max_mm = 380",
+                "size_max_mm = 100",
+                "category.bottle.size_max_mm",
+                "at least size_min_mm (205)",
+            ),
+            case(
+                "[category.mug]",
+                "[category.cup]",
+                "category.cup",
+                "unknown category",
+            ),
+            case(
+                "[category.mug]",
+                "[category.mugs]",
+                "category.mugs",
+                "unknown category",
+            ),
         ];
         let shipped = SHIPPED_TRACKER;
         let path = Path::new("edited/tracker.toml");
         for (i, c) in cases.iter().enumerate() {
-            assert!(shipped.contains(c.from), "case {i}: `{}` not in the shipped file", c.from);
+            assert!(
+                shipped.contains(c.from),
+                "case {i}: `{}` not in the shipped file",
+                c.from
+            );
             let text = shipped.replacen(c.from, c.to, 1);
             let err = match Config::from_toml(&text, path) {
                 Ok(_) => panic!("case {i}: `{}` → `{}` was accepted", c.from, c.to),
@@ -821,7 +1070,11 @@ mod tests {
             let msg = err.to_string();
             assert!(msg.starts_with("edited/tracker.toml"), "case {i}: {msg}");
             assert_eq!(err.key(), c.key, "case {i}: {msg}");
-            assert!(msg.contains(c.message), "case {i}: `{msg}` lacks `{}`", c.message);
+            assert!(
+                msg.contains(c.message),
+                "case {i}: `{msg}` lacks `{}`",
+                c.message
+            );
         }
     }
 
@@ -855,26 +1108,50 @@ mod tests {
 
     #[test]
     fn camera_rejections_name_the_key() {
-        let good = std::fs::read_to_string(shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
+        let good =
+            std::fs::read_to_string(shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
         let cases = [
             case("fx = 591.0125", "fx = 0.0", "fx", "(0, 100000]"),
             case("fy = 590.16775", "fy = -1.0", "fy", "(0, 100000]"),
             case("cx = 322.525", "cx = 700.0", "cx", "[-0.5, 639.5]"),
             case("cy = 244.11084", "cy = -3.0", "cy", "[-0.5, 479.5]"),
             case("width_px = 640", "width_px = 0", "width_px", "[1, 16384]"),
-            case("height_px = 480", "height_px = 20000", "height_px", "[1, 16384]"),
-            case("depth_unit_mm = 1.0", "depth_unit_mm = 0.0", "depth_unit_mm", "(0, 100]"),
-            case("depth_unit_mm = 1.0", "depth_unit_m = 0.001", "depth_unit_m", "unknown field"),
+            case(
+                "height_px = 480",
+                "height_px = 20000",
+                "height_px",
+                "[1, 16384]",
+            ),
+            case(
+                "depth_unit_mm = 1.0",
+                "depth_unit_mm = 0.0",
+                "depth_unit_mm",
+                "(0, 100]",
+            ),
+            case(
+                "depth_unit_mm = 1.0",
+                "depth_unit_m = 0.001",
+                "depth_unit_m",
+                "unknown field",
+            ),
             case("fx = 591.0125", "", "fx", "missing field"),
         ];
         for (i, c) in cases.iter().enumerate() {
-            assert!(good.contains(c.from), "case {i}: `{}` not in the camera file", c.from);
+            assert!(
+                good.contains(c.from),
+                "case {i}: `{}` not in the camera file",
+                c.from
+            );
             let text = good.replacen(c.from, c.to, 1);
             let err = CameraConfig::from_toml(&text, Path::new("cam.toml")).unwrap_err();
             let msg = err.to_string();
             assert!(msg.starts_with("cam.toml"), "case {i}: {msg}");
             assert_eq!(err.key(), c.key, "case {i}: {msg}");
-            assert!(msg.contains(c.message), "case {i}: `{msg}` lacks `{}`", c.message);
+            assert!(
+                msg.contains(c.message),
+                "case {i}: `{msg}` lacks `{}`",
+                c.message
+            );
         }
     }
 
@@ -904,6 +1181,9 @@ mod tests {
                 && (p.size_min_m * 1000.0 - lo).abs() < 0.01
                 && (p.size_max_m * 1000.0 - hi).abs() < 0.01;
         }
-        assert!(ok, "the shipped priors differ from the measurement:\n{measured}");
+        assert!(
+            ok,
+            "the shipped priors differ from the measurement:\n{measured}"
+        );
     }
 }

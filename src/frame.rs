@@ -203,7 +203,11 @@ impl DepthFrame {
     /// [`FrameError::SizeMismatch`] when `mask` is not `width × height` long; the frame is left
     /// unchanged.
     pub fn copy_detection_mask(&mut self, mask: &[u8]) -> Result<(), FrameError> {
-        check_len(FrameBuffer::DetectionMask, self.detection_mask.len(), mask.len())?;
+        check_len(
+            FrameBuffer::DetectionMask,
+            self.detection_mask.len(),
+            mask.len(),
+        )?;
         self.detection_mask.copy_from_slice(mask);
         Ok(())
     }
@@ -236,7 +240,11 @@ impl DepthFrame {
     /// [`FrameError::SizeMismatch`] when the two frames differ in size; the frame is left
     /// unchanged.
     pub fn copy_from(&mut self, other: &DepthFrame) -> Result<(), FrameError> {
-        check_len(FrameBuffer::Depth, self.depth_mm.len(), other.depth_mm.len())?;
+        check_len(
+            FrameBuffer::Depth,
+            self.depth_mm.len(),
+            other.depth_mm.len(),
+        )?;
         if (self.width, self.height) != (other.width, other.height) {
             return Err(FrameError::SizeMismatch {
                 buffer: FrameBuffer::Intrinsics,
@@ -398,6 +406,10 @@ mod tests {
         assert_eq!(f.name.len(), 64);
         assert!(f.name.chars().all(|c| c == 'é'));
         f.set_name(format_args!("x{}", "é".repeat(40)));
-        assert_eq!(f.name.len(), 63, "the 2-byte char that would cross 64 is dropped");
+        assert_eq!(
+            f.name.len(),
+            63,
+            "the 2-byte char that would cross 64 is dropped"
+        );
     }
 }

@@ -26,8 +26,8 @@
 
 pub mod app;
 pub mod category;
-pub mod config;
 pub mod codebook;
+pub mod config;
 pub mod datagen;
 pub mod dataset;
 pub mod error;

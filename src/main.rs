@@ -362,7 +362,11 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 kit.codebook.len(),
                 kit.codebook.code_dim(),
                 if kit.codebook_build_s > 0.0 {
-                    format!("built in {:.1} s and cached in {}", kit.codebook_build_s, opts.cache.display())
+                    format!(
+                        "built in {:.1} s and cached in {}",
+                        kit.codebook_build_s,
+                        opts.cache.display()
+                    )
                 } else {
                     format!("loaded from the cache in {}", opts.cache.display())
                 }
@@ -380,14 +384,22 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.precision = parse_precision(&precision)?;
             opts.grid_level = grid_level;
             let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
-            println!("| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |");
+            println!(
+                "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |"
+            );
             println!("|---|---|---:|---:|---:|---:|---:|");
             let mut all = Vec::new();
             for c in cats {
                 let g = app::gates::rotation_gate(c, &opts, views, 11)?;
                 println!(
                     "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} |",
-                    c, g.precision, g.views, g.codebook_rotations, g.pct_within_15deg, g.median_deg, g.mean_deg
+                    c,
+                    g.precision,
+                    g.views,
+                    g.codebook_rotations,
+                    g.pct_within_15deg,
+                    g.median_deg,
+                    g.mean_deg
                 );
                 all.push(g);
             }

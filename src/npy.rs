@@ -118,7 +118,10 @@ pub fn decode_f32(bytes: &[u8]) -> Result<NpyF32, String> {
         .and_then(|h| std::str::from_utf8(h).ok())
         .ok_or("truncated or non-UTF-8 header")?;
     if !header.contains("'descr': '<f4'") {
-        return Err(format!("dtype is not little-endian float32: {}", header.trim()));
+        return Err(format!(
+            "dtype is not little-endian float32: {}",
+            header.trim()
+        ));
     }
     if !header.contains("'fortran_order': False") {
         return Err("Fortran-order arrays are not supported".into());
@@ -132,7 +135,10 @@ pub fn decode_f32(bytes: &[u8]) -> Result<NpyF32, String> {
         .split(',')
         .map(str::trim)
         .filter(|d| !d.is_empty())
-        .map(|d| d.parse::<usize>().map_err(|e| format!("bad dimension {d:?}: {e}")))
+        .map(|d| {
+            d.parse::<usize>()
+                .map_err(|e| format!("bad dimension {d:?}: {e}"))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let n: usize = shape.iter().product();
     let body = &bytes[start + header_len..];
@@ -173,7 +179,11 @@ mod tests {
         let a = decode_f32(&b).unwrap();
         assert_eq!(a.shape, vec![3, 2]);
         assert_eq!(a.data, values);
-        assert!(decode_f32(&b[..b.len() - 1]).unwrap_err().contains("data bytes"));
+        assert!(
+            decode_f32(&b[..b.len() - 1])
+                .unwrap_err()
+                .contains("data bytes")
+        );
         assert!(decode_f32(b"hello world").unwrap_err().contains("magic"));
         let bytes_u8 = encode(&[2], &[1u8, 2]).unwrap();
         assert!(decode_f32(&bytes_u8).unwrap_err().contains("float32"));

@@ -141,7 +141,10 @@ fn single_thread_hand_offs_allocate_nothing() {
     assert_eq!(stats.dropped, HAND_OFFS / 2);
     assert!(seen.iter().all(|a| before.contains(a)), "a frame moved");
     assert_eq!(telemetry.count(Stage::Total), HAND_OFFS);
-    assert_eq!(telemetry.max(Stage::Capture), Duration::from_nanos((HAND_OFFS - 1) * 100));
+    assert_eq!(
+        telemetry.max(Stage::Capture),
+        Duration::from_nanos((HAND_OFFS - 1) * 100)
+    );
     assert_eq!(all_addresses(&ex), before, "buffer addresses changed");
 }
 

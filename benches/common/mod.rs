@@ -45,4 +45,3 @@ fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
         _ => wall0.elapsed(),
     }
 }
-

@@ -37,7 +37,10 @@ mod tests {
     #[test]
     fn checks_tracker_and_camera_files() {
         let tracker = check(&shipped("tracker.toml")).unwrap();
-        assert!(tracker.contains("[filter]") && tracker.contains("particles = 100"), "{tracker}");
+        assert!(
+            tracker.contains("[filter]") && tracker.contains("particles = 100"),
+            "{tracker}"
+        );
         let camera = check(&shipped("cameras/nocs_real275.toml")).unwrap();
         assert!(camera.contains("depth_unit_m = 0.001"), "{camera}");
         assert!(camera.contains("fx = 591.0125"), "{camera}");

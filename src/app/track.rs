@@ -105,10 +105,7 @@ impl CategoryKit {
 ///
 /// # Errors
 /// Model loading fails, or a codebook cannot be built or written.
-pub fn load_kit(
-    category: Category,
-    opts: &TrackOptions,
-) -> crate::Result<CategoryKit> {
+pub fn load_kit(category: Category, opts: &TrackOptions) -> crate::Result<CategoryKit> {
     let dir = CategoryModels::dir_of(&opts.models, category);
     let mut models = CategoryModels::load(&dir, category, opts.precision)?;
     let m = &models.manifest;
@@ -152,13 +149,9 @@ pub fn load_kit(
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     bar.set_message(format!("{} codebook", category.name()));
-    let codebook = codebook::build(
-        header,
-        grid,
-        &canonical.mesh,
-        &mut models.encoder,
-        |done| bar.set_position(done as u64),
-    )?;
+    let codebook = codebook::build(header, grid, &canonical.mesh, &mut models.encoder, |done| {
+        bar.set_position(done as u64)
+    })?;
     bar.finish_and_clear();
     codebook.save(&path)?;
     Ok(CategoryKit {
@@ -320,20 +313,14 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             }
             let pose = match outcome {
                 Some(o) => o.pose,
-                None => tracker
-                    .estimate()
-                    .map(|e| crate::geometry::ObjectPose::new(e.rotation, e.translation_m, e.mean.s)),
+                None => tracker.estimate().map(|e| {
+                    crate::geometry::ObjectPose::new(e.rotation, e.translation_m, e.mean.s)
+                }),
             };
             if let Some(pose) = pose {
                 let extents = kit.extents_m(pose.size_m);
-                let mut p = Prediction::new(
-                    scene,
-                    frame,
-                    *instance as u32,
-                    *category,
-                    &pose,
-                    extents,
-                );
+                let mut p =
+                    Prediction::new(scene, frame, *instance as u32, *category, &pose, extents);
                 p.time_ms = Some(ms);
                 preds.push(p);
             }

@@ -172,7 +172,13 @@ mod tests {
         let (w, h) = (120u32, 90u32);
         let mut rng = crate::rng::Rng::new(4);
         let d: Vec<u16> = (0..w * h)
-            .map(|_| if rng.chance(0.1) { 0 } else { 600 + rng.below(600) as u16 })
+            .map(|_| {
+                if rng.chance(0.1) {
+                    0
+                } else {
+                    600 + rng.below(600) as u16
+                }
+            })
             .collect();
         let view = DepthView {
             width: w,

@@ -304,7 +304,8 @@ impl Rbpf {
             let dst = i * bins..(i + 1) * bins;
             if self.blurred_into[parent] != NONE {
                 let j = self.blurred_into[parent] as usize;
-                self.rot_spare.copy_within(j * bins..(j + 1) * bins, dst.start);
+                self.rot_spare
+                    .copy_within(j * bins..(j + 1) * bins, dst.start);
                 continue;
             }
             self.blur_tmp
@@ -397,7 +398,11 @@ impl Rbpf {
         self.hist.fill(0.0);
         for i in 0..n {
             let wi = w[i];
-            for (hv, &p) in self.hist.iter_mut().zip(&self.rot[i * bins..(i + 1) * bins]) {
+            for (hv, &p) in self
+                .hist
+                .iter_mut()
+                .zip(&self.rot[i * bins..(i + 1) * bins])
+            {
                 *hv += wi * p;
             }
         }
@@ -468,7 +473,11 @@ impl Rbpf {
     /// [`Rbpf::predict`]. Allocation-free; called once per frame.
     pub fn resample(&mut self, rng: &mut Rng) {
         let n = self.n;
-        systematic(&self.weights[..n], rng.uniform_f32(), &mut self.parents[..n]);
+        systematic(
+            &self.weights[..n],
+            rng.uniform_f32(),
+            &mut self.parents[..n],
+        );
         for (dst, &p) in self.hyp_spare[..n].iter_mut().zip(&self.parents[..n]) {
             *dst = self.hyp[p as usize];
         }
@@ -517,7 +526,11 @@ pub fn likelihood_in_place(row: &mut [f32], max: f32, sigma: f32) -> f32 {
     for c in row.iter_mut() {
         let d = *c * inv_max - 1.0;
         // Below e^-30 the value is zero for every purpose and exp is skipped.
-        *c = if d * d * -k > 30.0 { 0.0 } else { (k * d * d).exp() };
+        *c = if d * d * -k > 30.0 {
+            0.0
+        } else {
+            (k * d * d).exp()
+        };
         mass += *c;
     }
     mass
@@ -676,6 +689,9 @@ mod tests {
         assert!((out[40] - 1.0 / (k + 1.0)).abs() < 1e-6);
         let nonzero = out.iter().filter(|&&x| x > 0.0).count();
         // Bins that list 40 as a neighbour (kNN is not symmetric, so about k of them) + itself.
-        assert!(nonzero >= 2 && nonzero <= 2 * grid.neighbour_count() + 1, "{nonzero}");
+        assert!(
+            nonzero >= 2 && nonzero <= 2 * grid.neighbour_count() + 1,
+            "{nonzero}"
+        );
     }
 }

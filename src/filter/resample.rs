@@ -50,7 +50,10 @@ mod tests {
             for (i, &wi) in w.iter().enumerate() {
                 let c = p.iter().filter(|&&x| x == i as u32).count() as f32;
                 let share = wi * 20.0;
-                assert!(c >= share.floor() - 1e-3 && c <= share.ceil() + 1e-3, "{i}: {c}");
+                assert!(
+                    c >= share.floor() - 1e-3 && c <= share.ceil() + 1e-3,
+                    "{i}: {c}"
+                );
             }
         }
     }

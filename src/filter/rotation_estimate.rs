@@ -88,7 +88,9 @@ impl RotationEstimator {
         for (i, o) in order.iter_mut().enumerate() {
             *o = i as u32;
         }
-        order.select_nth_unstable_by(k - 1, |a, b| hist[*b as usize].total_cmp(&hist[*a as usize]));
+        order.select_nth_unstable_by(k - 1, |a, b| {
+            hist[*b as usize].total_cmp(&hist[*a as usize])
+        });
         let top = &mut order[..k];
         top.sort_unstable_by(|a, b| hist[*b as usize].total_cmp(&hist[*a as usize]));
         let mass: f32 = top.iter().map(|&i| hist[i as usize]).sum();
@@ -152,9 +154,15 @@ mod tests {
         }
         let t = Vector3::new(0.0, 0.0, 1.0);
         let mut est = RotationEstimator::new(grid.len(), 20);
-        let r = est.estimate(&hist, &grid, &t, None, &params(), false).unwrap();
+        let r = est
+            .estimate(&hist, &grid, &t, None, &params(), false)
+            .unwrap();
         let truth = grid.rotations()[peak];
-        assert!(r.angle_to(&truth).to_degrees() < 5.0, "{}", r.angle_to(&truth).to_degrees());
+        assert!(
+            r.angle_to(&truth).to_degrees() < 5.0,
+            "{}",
+            r.angle_to(&truth).to_degrees()
+        );
     }
 
     #[test]
@@ -164,7 +172,9 @@ mod tests {
         hist[10] = 1.0;
         let t = Vector3::new(0.4, -0.1, 1.0);
         let mut est = RotationEstimator::new(grid.len(), 5);
-        let r = est.estimate(&hist, &grid, &t, None, &params(), false).unwrap();
+        let r = est
+            .estimate(&hist, &grid, &t, None, &params(), false)
+            .unwrap();
         let want = egocentric_from_allocentric(&grid.rotations()[10], &t);
         assert!(r.angle_to(&want) < 1e-3);
         assert!(r.angle_to(&grid.rotations()[10]).to_degrees() > 10.0);
@@ -190,7 +200,11 @@ mod tests {
         let base = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.9);
         let spun = base * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.3);
         let aligned = align_about_y(&spun, &base);
-        assert!(aligned.angle_to(&base) < 1e-4, "{}", aligned.angle_to(&base));
+        assert!(
+            aligned.angle_to(&base) < 1e-4,
+            "{}",
+            aligned.angle_to(&base)
+        );
         // The y axis never moves.
         assert!(((aligned * Vector3::y()) - (spun * Vector3::y())).norm() < 1e-5);
     }
@@ -201,6 +215,9 @@ mod tests {
         let hist = vec![0.0f32; grid.len()];
         let mut est = RotationEstimator::new(grid.len(), 5);
         let t = Vector3::new(0.0, 0.0, 1.0);
-        assert!(est.estimate(&hist, &grid, &t, None, &params(), false).is_none());
+        assert!(
+            est.estimate(&hist, &grid, &t, None, &params(), false)
+                .is_none()
+        );
     }
 }

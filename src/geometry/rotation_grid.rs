@@ -126,7 +126,9 @@ impl RotationGrid {
 
     /// Neighbours kept per rotation.
     pub fn neighbour_count(&self) -> usize {
-        self.spec.neighbours.min(self.rotations.len().saturating_sub(1))
+        self.spec
+            .neighbours
+            .min(self.rotations.len().saturating_sub(1))
     }
 
     /// The neighbours of rotation `i`, nearest first.
@@ -148,10 +150,7 @@ fn nearest_neighbours(rotations: &[UnitQuaternion<f32>], k: usize) -> (Vec<u32>,
     use rayon::prelude::*;
     let n = rotations.len();
     let k = k.min(n.saturating_sub(1));
-    let coords: Vec<[f32; 4]> = rotations
-        .iter()
-        .map(|q| [q.w, q.i, q.j, q.k])
-        .collect();
+    let coords: Vec<[f32; 4]> = rotations.iter().map(|q| [q.w, q.i, q.j, q.k]).collect();
     let rows: Vec<(Vec<u32>, f32)> = (0..n)
         .into_par_iter()
         .map(|i| {
@@ -269,7 +268,10 @@ mod tests {
                 .enumerate()
                 .filter(|(j, r)| *j != i && rotation_angle_deg(&q, r) < d[k - 1] - 1e-6)
                 .count();
-            assert!(closer < k, "{closer} rotations closer than the {k}th neighbour");
+            assert!(
+                closer < k,
+                "{closer} rotations closer than the {k}th neighbour"
+            );
         }
     }
 }

@@ -99,10 +99,7 @@ impl Net {
     pub fn fork(&self) -> Result<Net, ModelError> {
         Ok(Net {
             plan: Arc::clone(&self.plan),
-            state: self
-                .plan
-                .spawn()
-                .map_err(|e| tract_error(&self.path, e))?,
+            state: self.plan.spawn().map_err(|e| tract_error(&self.path, e))?,
             input_shape: self.input_shape.clone(),
             output_shape: self.output_shape.clone(),
             input_len: self.input_len,

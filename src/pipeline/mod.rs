@@ -322,7 +322,10 @@ fn track_loop<P: FrameProcessor + ?Sized>(
             telemetry.record(Stage::Capture, capture_time);
         }
         if let Some(published_at) = frame.published_at {
-            telemetry.record(Stage::Queue, taken_at.saturating_duration_since(published_at));
+            telemetry.record(
+                Stage::Queue,
+                taken_at.saturating_duration_since(published_at),
+            );
         }
         let mut report = processor.process(&frame, telemetry);
         let track = telemetry.record_since(Stage::Track, taken_at);
@@ -595,17 +598,14 @@ mod tests {
         let mut source = Counter::new(6);
         source.skip_at = Some(2);
         let mut proc = Sleepy::new(Duration::ZERO);
-        let summary = run(
-            &mut source,
-            &mut proc,
-            &mut [],
-            &config(DropPolicy::Block),
-        )
-        .unwrap();
+        let summary = run(&mut source, &mut proc, &mut [], &config(DropPolicy::Block)).unwrap();
         assert_eq!(proc.seen, vec![0, 1, 3, 4, 5]);
         assert_eq!(summary.frames_skipped, 1);
         let first = summary.first_skip.unwrap();
-        assert!(first.contains("frame 2") && first.contains("bad.png"), "{first}");
+        assert!(
+            first.contains("frame 2") && first.contains("bad.png"),
+            "{first}"
+        );
     }
 
     #[test]
@@ -650,6 +650,10 @@ mod tests {
         assert!(err.to_string().contains("disk full"), "{err}");
         assert_eq!(proc.seen, vec![0, 1, 2, 3]);
         assert!(failing.finished && memory.is_finished());
-        assert!(source.next < 20, "capture stopped after {} frames", source.next);
+        assert!(
+            source.next < 20,
+            "capture stopped after {} frames",
+            source.next
+        );
     }
 }

@@ -178,7 +178,9 @@ impl Telemetry {
 
     /// A stage's budget, if one is set.
     pub fn budget(&self, stage: Stage) -> Option<Duration> {
-        self.stages[stage.index()].budget_ns.map(Duration::from_nanos)
+        self.stages[stage.index()]
+            .budget_ns
+            .map(Duration::from_nanos)
     }
 
     /// Record one run of `stage`. Allocation-free; called per stage per frame on the tracker
@@ -309,7 +311,9 @@ impl fmt::Display for TelemetryReport {
             "stage", "count", "p50 ms", "p99 ms", "max ms", "mean ms", "budget", "over", "skipped"
         )?;
         for s in &self.stages {
-            let budget = s.budget_ms.map_or_else(|| "-".to_string(), |b| format!("{b:.1}"));
+            let budget = s
+                .budget_ms
+                .map_or_else(|| "-".to_string(), |b| format!("{b:.1}"));
             writeln!(
                 f,
                 "{:<11} {:>7} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9} {:>6} {:>7}",

@@ -79,9 +79,7 @@ impl PoseSink for JsonlSink {
             p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
             p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
             serde_json::to_writer(&mut self.out, &p).map_err(|e| io(&self.path, e.into()))?;
-            self.out
-                .write_all(b"\n")
-                .map_err(|e| io(&self.path, e))?;
+            self.out.write_all(b"\n").map_err(|e| io(&self.path, e))?;
         }
         Ok(())
     }

@@ -200,9 +200,11 @@ pub(crate) mod tests {
         assert_eq!(back, r);
         let mut no_latent = r.clone();
         no_latent.objects[0].latent.clear();
-        assert!(!serde_json::to_string(&no_latent.objects[0])
-            .unwrap()
-            .contains("latent"));
+        assert!(
+            !serde_json::to_string(&no_latent.objects[0])
+                .unwrap()
+                .contains("latent")
+        );
     }
 
     #[test]

@@ -115,10 +115,7 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3, "{text}");
         assert!(lines[0].starts_with('#'));
-        let v: Vec<f64> = lines[1]
-            .split(' ')
-            .map(|x| x.parse().unwrap())
-            .collect();
+        let v: Vec<f64> = lines[1].split(' ').map(|x| x.parse().unwrap()).collect();
         assert_eq!(v.len(), 8);
         let pose = &a.objects[0].camera_from_object;
         let q = pose.rotation.quaternion();

@@ -135,10 +135,7 @@ impl Pacer {
 /// Copy a dataset frame's depth, detections and detection mask into `frame`: the one copy from
 /// the source's buffers. The ground truth (`instance_mask`, `annotation.objects`) stays behind.
 /// Allocation-free.
-pub(crate) fn copy_observation(
-    data: &FrameData,
-    frame: &mut DepthFrame,
-) -> Result<(), FrameError> {
+pub(crate) fn copy_observation(data: &FrameData, frame: &mut DepthFrame) -> Result<(), FrameError> {
     frame.copy_depth(&data.depth_mm)?;
     frame.copy_detection_mask(&data.detection_mask)?;
     frame.detections.clear();
@@ -198,7 +195,10 @@ mod tests {
         let mut p = Pacer::new(Pacing::Recorded { fps: 200.0 }, 100.0);
         let t0 = Instant::now();
         p.wait_until_due(1.0);
-        assert!(t0.elapsed() < Duration::from_millis(3), "first frame at once");
+        assert!(
+            t0.elapsed() < Duration::from_millis(3),
+            "first frame at once"
+        );
         p.wait_until_due(1.04); // 40 ms recorded → 20 ms
         let e = t0.elapsed();
         assert!(e >= Duration::from_millis(20), "{e:?}");

@@ -81,13 +81,13 @@ impl DepthSource for SyntheticSource {
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
         let start = Instant::now();
         let index = self.rendered;
-        let more = self
-            .generator
-            .next_frame(&mut self.scratch)
-            .map_err(|e| SourceError::World {
-                frame: index,
-                source: Box::new(e),
-            })?;
+        let more =
+            self.generator
+                .next_frame(&mut self.scratch)
+                .map_err(|e| SourceError::World {
+                    frame: index,
+                    source: Box::new(e),
+                })?;
         if !more {
             return Ok(SourceStatus::EndOfStream);
         }
@@ -125,7 +125,10 @@ mod tests {
         while src.fill(&mut frame).unwrap() == SourceStatus::Frame {
             assert!(reference.next_frame(&mut data).unwrap());
             assert_eq!(frame.index, data.annotation.frame as u64);
-            assert_eq!(frame.name.as_str(), format!("live/{:04}", data.annotation.frame));
+            assert_eq!(
+                frame.name.as_str(),
+                format!("live/{:04}", data.annotation.frame)
+            );
             assert_eq!(frame.timestamp_s, data.annotation.timestamp_s);
             assert_eq!(frame.depth_mm(), &data.depth_mm[..]);
             assert_eq!(frame.detection_mask(), &data.detection_mask[..]);
@@ -139,15 +142,15 @@ mod tests {
 
     #[test]
     fn a_frame_of_the_wrong_size_is_a_fatal_error() {
-        let mut src = SyntheticSource::new(
-            "live",
-            test_data::scene_spec(1),
-            Pacing::AsFastAsPossible,
-        )
-        .unwrap();
+        let mut src =
+            SyntheticSource::new("live", test_data::scene_spec(1), Pacing::AsFastAsPossible)
+                .unwrap();
         let mut small = DepthFrame::new(10, 10);
         let err = src.fill(&mut small).unwrap_err();
-        assert!(matches!(err, SourceError::DoesNotFit { frame: 0, .. }), "{err}");
+        assert!(
+            matches!(err, SourceError::DoesNotFit { frame: 0, .. }),
+            "{err}"
+        );
         assert!(!err.is_transient());
     }
 

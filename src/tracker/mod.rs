@@ -256,8 +256,10 @@ impl Tracker {
         };
         let p = self.params;
         self.size_floor_m = stats.width_m.hypot(stats.height_m);
-        self.filter
-            .set_size_window(self.size_floor_m, self.size_floor_m * (1.0 + p.init.size_spread));
+        self.filter.set_size_window(
+            self.size_floor_m,
+            self.size_floor_m * (1.0 + p.init.size_spread),
+        );
         let count = p.init.hypotheses.min(self.filter.max_hypotheses());
         let limits = (p.filter.size_min_m, p.filter.size_max_m);
         draw_hypotheses(
@@ -303,9 +305,11 @@ impl Tracker {
         self.observe_hypotheses(depth, n)?;
         let t2 = std::time::Instant::now();
         self.filter.update();
-        let e = self
-            .filter
-            .estimate(&self.k, self.codebook.grid(), self.category.is_y_symmetric());
+        let e = self.filter.estimate(
+            &self.k,
+            self.codebook.grid(),
+            self.category.is_y_symmetric(),
+        );
         self.filter.resample(&mut self.rng);
         if e.is_some() {
             self.last = e;
