@@ -609,6 +609,22 @@ mod tests {
     }
 
     #[test]
+    fn a_corrupt_replayed_frame_is_skipped_and_named() {
+        let root = test_data::dataset("pipeline_corrupt", 5);
+        let bad = root.join("scene_1").join("0002_depth.png");
+        let bytes = std::fs::read(&bad).unwrap();
+        std::fs::write(&bad, &bytes[..bytes.len() / 3]).unwrap();
+        let mut source = ReplaySource::open(&root, "scene_1", Pacing::AsFastAsPossible).unwrap();
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let summary = run(&mut source, &mut proc, &mut [], &config(DropPolicy::Block)).unwrap();
+        std::fs::remove_dir_all(&root).ok();
+        assert_eq!(proc.seen, vec![0, 1, 3, 4]);
+        assert_eq!((summary.frames_captured, summary.frames_skipped), (4, 1));
+        let first = summary.first_skip.unwrap();
+        assert!(first.contains(&bad.display().to_string()), "{first}");
+    }
+
+    #[test]
     fn a_fatal_source_error_ends_the_run_after_the_frames_before_it() {
         let mut source = Counter::new(100);
         source.fail_at = Some(4);
