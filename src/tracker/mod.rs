@@ -256,10 +256,8 @@ impl Tracker {
         };
         let p = self.params;
         self.size_floor_m = stats.width_m.hypot(stats.height_m);
-        self.filter.set_size_window(
-            self.size_floor_m,
-            self.size_floor_m * (1.0 + p.init.size_spread),
-        );
+        self.filter
+            .set_size_window(self.size_floor_m, self.size_floor_m * (1.0 + p.init.size_spread));
         let count = p.init.hypotheses.min(self.filter.max_hypotheses());
         let limits = (p.filter.size_min_m, p.filter.size_max_m);
         draw_hypotheses(
