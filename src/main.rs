@@ -93,11 +93,6 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f32,
     },
-    /// Check configuration files.
-    Config {
-        #[command(subcommand)]
-        command: ConfigCommand,
-    },
     /// Track every target sequence of a dataset and write the prediction file.
     Track {
         /// Dataset root (ours or NOCS-REAL275 converted).
@@ -157,6 +152,11 @@ enum Command {
         /// Also write the results as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// Check configuration files.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
     },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
@@ -286,13 +286,6 @@ fn run(cli: Cli) -> icaps::Result<()> {
             println!("wrote {n} ground-truth predictions to {}", out.display());
             Ok(())
         }
-        Command::Config {
-            command: ConfigCommand::Check { file },
-        } => {
-            print!("{}", app::config::check(&file)?);
-            println!("# {}: OK", file.display());
-            Ok(())
-        }
         Command::Track {
             dataset,
             out,
@@ -384,22 +377,14 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.precision = parse_precision(&precision)?;
             opts.grid_level = grid_level;
             let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
-            println!(
-                "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |"
-            );
+            println!("| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |");
             println!("|---|---|---:|---:|---:|---:|---:|");
             let mut all = Vec::new();
             for c in cats {
                 let g = app::gates::rotation_gate(c, &opts, views, 11)?;
                 println!(
                     "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} |",
-                    c,
-                    g.precision,
-                    g.views,
-                    g.codebook_rotations,
-                    g.pct_within_15deg,
-                    g.median_deg,
-                    g.mean_deg
+                    c, g.precision, g.views, g.codebook_rotations, g.pct_within_15deg, g.median_deg, g.mean_deg
                 );
                 all.push(g);
             }
@@ -408,6 +393,13 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     .map_err(|e| icaps::Error::Usage(e.to_string()))?;
                 std::fs::write(&path, text).map_err(|source| icaps::Error::Io { path, source })?;
             }
+            Ok(())
+        }
+        Command::Config {
+            command: ConfigCommand::Check { file },
+        } => {
+            print!("{}", app::config::check(&file)?);
+            println!("# {}: OK", file.display());
             Ok(())
         }
         Command::View {
