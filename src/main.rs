@@ -153,6 +153,11 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Check configuration files.
+    Config {
+        #[command(subcommand)]
+        command: ConfigCommand,
+    },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
         #[arg(long)]
@@ -168,6 +173,15 @@ enum Command {
         /// Output PNG.
         #[arg(long)]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ConfigCommand {
+    /// Load and validate a tracker or camera file and print the resolved values (SI units).
+    Check {
+        /// The file, e.g. firmware_config/tracker.toml or firmware_config/cameras/*.toml.
+        file: PathBuf,
     },
 }
 
@@ -379,6 +393,13 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     .map_err(|e| icaps::Error::Usage(e.to_string()))?;
                 std::fs::write(&path, text).map_err(|source| icaps::Error::Io { path, source })?;
             }
+            Ok(())
+        }
+        Command::Config {
+            command: ConfigCommand::Check { file },
+        } => {
+            print!("{}", app::config::check(&file)?);
+            println!("# {}: OK", file.display());
             Ok(())
         }
         Command::View {
