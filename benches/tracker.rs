@@ -71,7 +71,9 @@ fn bench_step(c: &mut Criterion) {
         let mut params = TrackerParams::defaults(Category::Mug);
         params.filter.particles = n;
         let mut tracker = make_tracker(&kit, k, params, 1).expect("tracker");
-        tracker.step(view(&frames[0]), &masks(&frames[0])).expect("init");
+        tracker
+            .step(view(&frames[0]), &masks(&frames[0]))
+            .expect("init");
         let mut i = 1;
         group.bench_with_input(BenchmarkId::new("one_thread", n), &n, |b, _| {
             b.iter_custom(|iters| {
@@ -89,7 +91,9 @@ fn bench_step(c: &mut Criterion) {
         let mut params = TrackerParams::defaults(Category::Mug);
         params.filter.particles = n;
         let mut tracker = make_tracker(&kit, k, params, 2).expect("tracker");
-        tracker.step(view(&frames[0]), &masks(&frames[0])).expect("init");
+        tracker
+            .step(view(&frames[0]), &masks(&frames[0]))
+            .expect("init");
         let mut times: Vec<StageTimes> = Vec::new();
         for r in 0..200 {
             let f = &frames[1 + r % (frames.len() - 1)];

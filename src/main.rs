@@ -328,6 +328,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 s.median_init_ms,
                 s.reinitialisations
             );
+            println!(
+                "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
+                s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
+            );
             let t = s.stage_median_ms;
             println!(
                 "stage medians (ms): crop {:.2}, encode {:.2}, similarity {:.2}, filter {:.2}, total {:.2}",
@@ -377,14 +381,22 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.precision = parse_precision(&precision)?;
             opts.grid_level = grid_level;
             let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
-            println!("| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |");
+            println!(
+                "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |"
+            );
             println!("|---|---|---:|---:|---:|---:|---:|");
             let mut all = Vec::new();
             for c in cats {
                 let g = app::gates::rotation_gate(c, &opts, views, 11)?;
                 println!(
                     "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} |",
-                    c, g.precision, g.views, g.codebook_rotations, g.pct_within_15deg, g.median_deg, g.mean_deg
+                    c,
+                    g.precision,
+                    g.views,
+                    g.codebook_rotations,
+                    g.pct_within_15deg,
+                    g.median_deg,
+                    g.mean_deg
                 );
                 all.push(g);
             }

@@ -16,7 +16,12 @@ fn shipped(category: Category) -> Option<PathBuf> {
     dir.join("manifest.toml").is_file().then_some(dir)
 }
 
-fn run_golden(dir: &Path, manifest: &Manifest, golden: &str, net: &icaps::nn::manifest::NetSpec) -> (Vec<f32>, Vec<f32>) {
+fn run_golden(
+    dir: &Path,
+    manifest: &Manifest,
+    golden: &str,
+    net: &icaps::nn::manifest::NetSpec,
+) -> (Vec<f32>, Vec<f32>) {
     let g = &manifest.golden[golden];
     let input = read_f32(&verified_path(dir, &g.input_file, &g.input_sha256).unwrap()).unwrap();
     let want = read_f32(&verified_path(dir, &g.output_file, &g.output_sha256).unwrap()).unwrap();
@@ -24,7 +29,11 @@ fn run_golden(dir: &Path, manifest: &Manifest, golden: &str, net: &icaps::nn::ma
     let mut model = Net::load(&path, net).unwrap();
     let per_in: usize = net.input_shape.iter().product();
     let per_out: usize = net.output_shape.iter().product();
-    assert_eq!(input.data.len() % per_in, 0, "{golden}: input is whole batches");
+    assert_eq!(
+        input.data.len() % per_in,
+        0,
+        "{golden}: input is whole batches"
+    );
     let mut got = vec![0.0f32; input.data.len() / per_in * per_out];
     for (i, o) in input.data.chunks(per_in).zip(got.chunks_mut(per_out)) {
         model.run(i, o).unwrap();
@@ -34,7 +43,10 @@ fn run_golden(dir: &Path, manifest: &Manifest, golden: &str, net: &icaps::nn::ma
 }
 
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -53,7 +65,10 @@ fn every_shipped_model_reproduces_its_golden_outputs_in_tract() {
             let (got, want) = run_golden(&dir, &m, golden, net);
             let tol = m.golden[golden].tolerance.unwrap_or(1e-4);
             let diff = max_abs_diff(&got, &want);
-            assert!(diff <= tol, "{category}/{golden}: max |tract − torch| = {diff} > {tol}");
+            assert!(
+                diff <= tol,
+                "{category}/{golden}: max |tract − torch| = {diff} > {tol}"
+            );
         }
         if let Some(int8) = &m.nets.encoder_int8 {
             let (got, want) = run_golden(&dir, &m, "encoder_int8", int8);

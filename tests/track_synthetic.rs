@@ -34,7 +34,10 @@ fn every_category_is_tracked_from_its_first_detection() {
     let pred = dir.join("pred.jsonl");
     let summary = track::run(&data, &pred, &opts).expect("track");
     assert_eq!(summary.sequences, 6);
-    assert_eq!(summary.predictions, summary.frames, "a pose for every frame");
+    assert_eq!(
+        summary.predictions, summary.frames,
+        "a pose for every frame"
+    );
     let report = eval::evaluate_files(&data, &pred).expect("eval");
     for c in &report.categories {
         let s = &c.summary;
@@ -45,12 +48,24 @@ fn every_category_is_tracked_from_its_first_detection() {
             "{name}: 5°5cm {:.1} %, 10°5cm {:.1} %, IoU25 {:.1} %, R {r_deg:.1}°, T {t_cm:.2} cm",
             s.pct_5deg_5cm, s.pct_10deg_5cm, s.pct_iou25_legacy
         );
-        assert!(s.pct_iou25_legacy >= 90.0, "{name}: IoU25 {}", s.pct_iou25_legacy);
+        assert!(
+            s.pct_iou25_legacy >= 90.0,
+            "{name}: IoU25 {}",
+            s.pct_iou25_legacy
+        );
         assert!(t_cm < 3.0, "{name}: mean translation error {t_cm:.2} cm");
-        let r_bound = if c.category == Category::Laptop { 30.0 } else { 20.0 };
+        let r_bound = if c.category == Category::Laptop {
+            30.0
+        } else {
+            20.0
+        };
         assert!(r_deg < r_bound, "{name}: mean rotation error {r_deg:.1}°");
     }
     let o = &report.overall;
-    assert!(o.pct_10deg_5cm >= 40.0, "overall 10°5cm {}", o.pct_10deg_5cm);
+    assert!(
+        o.pct_10deg_5cm >= 40.0,
+        "overall 10°5cm {}",
+        o.pct_10deg_5cm
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

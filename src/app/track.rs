@@ -215,6 +215,11 @@ pub struct TrackSummary {
     /// First-frame initialisation time, milliseconds (median over sequences).
     pub median_init_ms: f32,
     pub reinitialisations: usize,
+    /// Keyframe refinements accepted and rejected (by the sanity limits).
+    pub refinements_accepted: u32,
+    pub refinements_rejected: u32,
+    /// Median milliseconds of a keyframe's refinement.
+    pub median_refine_ms: f32,
     /// Median milliseconds per stage over the tracking frames.
     pub stage_median_ms: crate::tracker::StageTimes,
 }
@@ -346,8 +351,17 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
                 preds.push(p);
             }
         }
+        let (a, r) = tracker.refinement_counts();
+        summary.refinements_accepted += a;
+        summary.refinements_rejected += r;
     }
     bar.finish_and_clear();
+    let mut refine_ms: Vec<f32> = stages
+        .iter()
+        .map(|t| t.refine_ms)
+        .filter(|&t| t > 0.0)
+        .collect();
+    summary.median_refine_ms = percentile(&mut refine_ms, 0.5);
     write_predictions(out, &preds)?;
     summary.predictions = preds.len();
     summary.median_ms = percentile(&mut times, 0.5);

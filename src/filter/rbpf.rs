@@ -396,8 +396,7 @@ impl Rbpf {
             ess_den += wi * wi;
         }
         self.hist.fill(0.0);
-        for i in 0..n {
-            let wi = w[i];
+        for (i, &wi) in w.iter().enumerate() {
             for (hv, &p) in self
                 .hist
                 .iter_mut()

@@ -355,8 +355,8 @@ fn rho(r: f32, cfg: &RefineConfig) -> f32 {
 /// [`RefineConfig::visibility_cos`]).
 fn is_inlier(e: &Evaluation, i: usize, cfg: &RefineConfig) -> bool {
     let (r, g) = (e.f[i], e.g[i]);
-    // `!(|r| < δ)` also drops NaN residuals.
-    if !(r.abs() < cfg.truncation) || !g.iter().all(|v| v.is_finite()) {
+    // A NaN residual fails `is_finite` and is dropped too.
+    if !r.is_finite() || r.abs() >= cfg.truncation || !g.iter().all(|v| v.is_finite()) {
         return false;
     }
     // A depth point lies on a surface seen from the camera, whose outward normal (the SDF

@@ -902,8 +902,7 @@ mod tests {
                     f[i],
                     output.data[j]
                 );
-                for k in 0..3 {
-                    let want = gradient.data[3 * j + k];
+                for (k, &want) in gradient.data[3 * j..3 * j + 3].iter().enumerate() {
                     assert!(
                         (g[i][k] - want).abs() < 1e-5,
                         "row {j} axis {k}: {} vs {want}",
@@ -980,7 +979,8 @@ mod tests {
     fn layouts_that_do_not_chain_are_rejected() {
         let mut rng = Rng::new(1);
         let good = SdfMlp::with_random_weights(4, 6, 3, Some(2), 0.1, &mut rng).unwrap();
-        let cases: Vec<(Box<dyn Fn(&mut Vec<DenseLayer>)>, &str)> = vec![
+        type Edit = Box<dyn Fn(&mut Vec<DenseLayer>)>;
+        let cases: Vec<(Edit, &str)> = vec![
             (
                 Box::new(|l| l[1].input = LayerInput::NetworkInput),
                 "reads the network input alone",

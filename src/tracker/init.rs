@@ -167,7 +167,11 @@ pub fn draw_hypotheses(
     let side = (x1 - x0).max(y1 - y0).max(4.0);
     let w = params.uv_noise_box_fraction * side;
     let seen = stats.width_m.hypot(stats.height_m);
-    let base = if seen > 0.0 { seen } else { params.size_prior_m };
+    let base = if seen > 0.0 {
+        seen
+    } else {
+        params.size_prior_m
+    };
     // Half of the centres around the mask centroid, half around the box centre.
     let (bu, bv) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     for (i, h) in out.iter_mut().enumerate() {

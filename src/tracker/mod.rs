@@ -313,8 +313,10 @@ impl Tracker {
         };
         let p = self.params;
         self.size_floor_m = stats.width_m.hypot(stats.height_m);
-        self.filter
-            .set_size_window(self.size_floor_m, self.size_floor_m * (1.0 + p.init.size_spread));
+        self.filter.set_size_window(
+            self.size_floor_m,
+            self.size_floor_m * (1.0 + p.init.size_spread),
+        );
         let count = p.init.hypotheses.min(self.filter.max_hypotheses());
         let limits = (p.filter.size_min_m, p.filter.size_max_m);
         draw_hypotheses(
@@ -411,11 +413,11 @@ impl Tracker {
                 } else {
                     Some(0)
                 });
-                if let Some((i, d)) = pick.map(|i| (i, &detections[i])) {
-                    if self.initialise(depth, d)? {
-                        initialised = true;
-                        used = Some(i);
-                    }
+                if let Some((i, d)) = pick.map(|i| (i, &detections[i]))
+                    && self.initialise(depth, d)?
+                {
+                    initialised = true;
+                    used = Some(i);
                 }
             }
             TrackState::Tracking => {
@@ -521,6 +523,13 @@ impl Tracker {
     /// The decoded surface of the current shape latent (canonical frame), for export.
     pub fn surface(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
         self.shape.as_mut()?.surface(resolution)
+    }
+
+    /// Keyframe refinements accepted and rejected so far.
+    pub fn refinement_counts(&self) -> (u32, u32) {
+        self.shape
+            .as_ref()
+            .map_or((0, 0), |s| (s.accepted, s.rejected))
     }
 
     /// The current shape latent.

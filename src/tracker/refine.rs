@@ -74,6 +74,9 @@ pub struct ShapeStage {
     dist2: Vec<f32>,
     indices: Vec<usize>,
     net_input: Vec<f32>,
+    /// Refinements whose result was used, and those the sanity limits turned down.
+    pub accepted: u32,
+    pub rejected: u32,
 }
 
 impl ShapeStage {
@@ -126,6 +129,8 @@ impl ShapeStage {
             net_input: vec![0.0; n_in * 3],
             latentnet,
             mlp,
+            accepted: 0,
+            rejected: 0,
         })
     }
 
@@ -153,8 +158,12 @@ impl ShapeStage {
             for (o, p) in q.iter_mut().zip(chunk) {
                 *o = pose.inverse_transform_point(p);
             }
-            self.evaluator.evaluate(&q[..chunk.len()], &mut f[..chunk.len()], None);
-            total += f[..chunk.len()].iter().map(|v| v.abs().min(delta)).sum::<f32>();
+            self.evaluator
+                .evaluate(&q[..chunk.len()], &mut f[..chunk.len()], None);
+            total += f[..chunk.len()]
+                .iter()
+                .map(|v| v.abs().min(delta))
+                .sum::<f32>();
         }
         total / n as f32
     }
@@ -284,14 +293,10 @@ impl ShapeStage {
             && ratio >= 1.0 / size_limit
             && last.inlier_fraction >= p.min_inlier_fraction)
         {
-            if std::env::var_os("ICAPS_DEBUG").is_some() {
-                eprintln!("reject: shift {shift:.2} turn {turn:.1} ratio {ratio:.2} inliers {:.2} cost {:.4}->{:.4} it {}", last.inlier_fraction, last.initial_cost, last.final_cost, last.iterations);
-            }
+            self.rejected += 1;
             return Ok(None);
         }
-        if std::env::var_os("ICAPS_DEBUG").is_some() {
-            eprintln!("accept: shift {shift:.2} turn {turn:.1} ratio {ratio:.2} inliers {:.2} cost {:.4}->{:.4} it {}", last.inlier_fraction, last.initial_cost, last.final_cost, last.iterations);
-        }
+        self.accepted += 1;
         let e = extents(&extract_surface(
             &mut self.evaluator,
             self.params.extents_resolution,
