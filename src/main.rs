@@ -74,6 +74,9 @@ enum Command {
         /// Where to write the JSON report (default: next to the predictions, `.eval.json`).
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Only the first this many frames of every sequence (for runs that tracked fewer).
+        #[arg(long)]
+        max_frames: Option<u32>,
     },
     /// Write the ground truth as a prediction file, optionally perturbed by known offsets (to
     /// check the yardstick; never part of tracking).
@@ -125,6 +128,26 @@ enum Command {
         /// At most this many frames per sequence.
         #[arg(long)]
         max_frames: Option<u32>,
+        /// Refine shape and pose every this many frames (0: never; default 10).
+        #[arg(long)]
+        refine_every: Option<u32>,
+    },
+    /// One scene through the real-time pipeline (capture thread → tracker thread → sinks):
+    /// writes predictions and TUM trajectories, prints per-stage telemetry and dropped frames.
+    Stream {
+        #[arg(long)]
+        dataset: PathBuf,
+        #[arg(long)]
+        scene: String,
+        #[arg(long, default_value = "out/stream")]
+        out: PathBuf,
+        /// Replay at the recorded rate, latest frame wins (as a live sensor would).
+        #[arg(long)]
+        realtime: bool,
+        #[arg(long)]
+        particles: Option<usize>,
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
     },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
@@ -255,9 +278,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
             dataset,
             pred,
             json,
+            max_frames,
         } => {
             let json = json.unwrap_or_else(|| pred.with_extension("eval.json"));
-            let report = app::eval::run(&dataset, &pred, &json)?;
+            let report = app::eval::run(&dataset, &pred, &json, max_frames)?;
             println!("{report}");
             println!("JSON report: {}", json.display());
             Ok(())
@@ -297,8 +321,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
             single_frame,
             categories,
             max_frames,
+            refine_every,
         } => {
             let mut opts = app::track::TrackOptions::new();
+            opts.refine_every = refine_every;
             if let Some(m) = models {
                 opts.models = m;
             }
@@ -336,6 +362,35 @@ fn run(cli: Cli) -> icaps::Result<()> {
             println!(
                 "stage medians (ms): crop {:.2}, encode {:.2}, similarity {:.2}, filter {:.2}, total {:.2}",
                 t.crop_ms, t.encode_ms, t.similarity_ms, t.filter_ms, t.total_ms
+            );
+            Ok(())
+        }
+        Command::Stream {
+            dataset,
+            scene,
+            out,
+            realtime,
+            particles,
+            threads,
+        } => {
+            let mut track = app::track::TrackOptions::new();
+            track.particles = particles;
+            track.threads = threads;
+            let opts = app::stream::StreamOptions {
+                scene,
+                realtime,
+                track,
+            };
+            let s = app::stream::run(&dataset, &out, &opts)?;
+            println!("{}", s.telemetry);
+            println!(
+                "{} frames captured, {} processed, {} dropped, {} skipped in {:.1} s; outputs in {}",
+                s.frames_captured,
+                s.frames_processed,
+                s.frames_dropped,
+                s.frames_skipped,
+                s.wall_s,
+                out.display()
             );
             Ok(())
         }

@@ -53,8 +53,13 @@ impl ShapeLookup for FileShapes {
 ///
 /// # Errors
 /// The dataset or the predictions cannot be read, or they do not fit together.
-pub fn run(dataset: &Path, pred: &Path, json: &Path) -> crate::Result<String> {
-    let report = evaluate_files(dataset, pred)?;
+pub fn run(
+    dataset: &Path,
+    pred: &Path,
+    json: &Path,
+    max_frames: Option<u32>,
+) -> crate::Result<String> {
+    let report = evaluate_first_frames(dataset, pred, max_frames)?;
     let text = serde_json::to_string_pretty(&report)
         .map_err(|e| Error::Usage(format!("cannot serialise the report: {e}")))?;
     std::fs::write(json, text).map_err(|source| Error::Io {
@@ -69,6 +74,20 @@ pub fn run(dataset: &Path, pred: &Path, json: &Path) -> crate::Result<String> {
 /// # Errors
 /// As [`run`].
 pub fn evaluate_files(dataset: &Path, pred: &Path) -> crate::Result<Report> {
+    evaluate_first_frames(dataset, pred, None)
+}
+
+/// Evaluate a prediction file against the first `max_frames` frames of every sequence (all
+/// when `None`), for runs that tracked only the start of each sequence.
+///
+/// # Errors
+/// As [`run`].
+pub fn evaluate_first_frames(
+    dataset: &Path,
+    pred: &Path,
+    max_frames: Option<u32>,
+) -> crate::Result<Report> {
+    let limit = max_frames.unwrap_or(u32::MAX);
     let ds = Dataset::open(dataset)?;
     let predictions = read_predictions(pred)?;
     let mut per_scene: Vec<(String, Vec<FrameAnnotation>, Vec<u8>)> = Vec::new();
@@ -88,16 +107,19 @@ pub fn evaluate_files(dataset: &Path, pred: &Path) -> crate::Result<Report> {
     let gt: Vec<GroundTruthFrame<'_>> = per_scene
         .iter()
         .flat_map(|(name, frames, targets)| {
-            frames.iter().flat_map(move |f| {
-                f.objects
-                    .iter()
-                    .filter(|o| targets.contains(&o.instance_id))
-                    .map(move |object| GroundTruthFrame {
-                        sequence: name,
-                        frame: f.frame,
-                        object,
-                    })
-            })
+            frames
+                .iter()
+                .filter(|f| f.frame < limit)
+                .flat_map(move |f| {
+                    f.objects
+                        .iter()
+                        .filter(|o| targets.contains(&o.instance_id))
+                        .map(move |object| GroundTruthFrame {
+                            sequence: name,
+                            frame: f.frame,
+                            object,
+                        })
+                })
         })
         .collect();
     let shapes = FileShapes {

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod gates;
 pub mod oracle;
 pub mod progress;
+pub mod stream;
 pub mod synth;
 pub mod track;
 pub mod view;

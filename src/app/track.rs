@@ -39,6 +39,8 @@ pub struct TrackOptions {
     pub categories: Option<Vec<Category>>,
     /// At most this many frames per sequence.
     pub max_frames: Option<u32>,
+    /// Refine shape and pose every this many frames (0: never; overrides the default 10).
+    pub refine_every: Option<u32>,
     pub show_progress: bool,
 }
 
@@ -55,6 +57,7 @@ impl TrackOptions {
             threads: 2,
             categories: None,
             max_frames: None,
+            refine_every: None,
             show_progress: true,
         }
     }
@@ -273,6 +276,9 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
         let mut params = TrackerParams::defaults(*category);
         if let Some(n) = opts.particles {
             params.filter.particles = n;
+        }
+        if let Some(every) = opts.refine_every {
+            params.shape.refine_every_frames = every;
         }
         let mut tracker = make_tracker(kit, k, params, opts.threads)?;
         bar.set_message(format!("{scene}/{}", category.name()));

@@ -8,6 +8,7 @@
 
 pub mod init;
 pub mod observe;
+pub mod processor;
 pub mod refine;
 
 use crate::Category;
