@@ -157,6 +157,9 @@ pub fn load_kit(category: Category, opts: &TrackOptions) -> crate::Result<Catego
     })?;
     bar.finish_and_clear();
     codebook.save(&path)?;
+    // Track with the codes as stored (int8), so a fresh build and a cached codebook give the
+    // same poses bit for bit.
+    let codebook = Codebook::load(&path, &codebook.header)?;
     Ok(CategoryKit {
         models,
         codebook,
