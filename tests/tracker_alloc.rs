@@ -1,0 +1,166 @@
+//! A tracking step allocates nothing outside tract after warm-up: a counting global allocator
+//! (per-thread, armed only while measuring) sees zero allocations over 1,000 steps of the
+//! particle filter (motion, update, estimate, resampling) with its buffers at fixed addresses,
+//! and the whole tracker's step (crop, encoder in tract, similarity, filter) allocates the same
+//! number of times every frame: tract's per-call tensors, nothing that grows.
+
+use icaps::Category;
+use icaps::app::track::{TrackOptions, load_kit, make_tracker};
+use icaps::dataset::annotation::FrameData;
+use icaps::filter::crop::DepthView;
+use icaps::filter::{Hypothesis, Rbpf};
+use icaps::geometry::Intrinsics;
+use icaps::geometry::rotation_grid::{GridSpec, RotationGrid};
+use icaps::rng::Rng;
+use icaps::tracker::{ObjectMask, TrackerParams};
+use icaps::world::scene::SceneGenerator;
+use icaps::world::suite::SuiteSpec;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+/// Counts the allocations of threads that armed their counter.
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note_allocation() {
+    // `try_with`: the thread-locals may be gone while a thread shuts down.
+    let _ = ARMED.try_with(|armed| {
+        if armed.get() {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        }
+    });
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; the counter only reads
+// and writes const-initialised thread-locals, which never allocate.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note_allocation();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note_allocation();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static COUNTING: Counting = Counting;
+
+/// Run `f` with this thread's counter armed; returns its allocations.
+fn count<T>(f: impl FnOnce() -> T) -> (T, u64) {
+    ALLOCATIONS.with(|n| n.set(0));
+    ARMED.with(|a| a.set(true));
+    let out = f();
+    ARMED.with(|a| a.set(false));
+    (out, ALLOCATIONS.with(|n| n.get()))
+}
+
+#[test]
+fn the_particle_filter_never_allocates_after_construction() {
+    let grid = RotationGrid::new(GridSpec::level(2));
+    let params = TrackerParams::defaults(Category::Mug).filter;
+    let mut f = Rbpf::new(params, grid.len(), 300);
+    let mut rng = Rng::new(9);
+    let truth = Hypothesis {
+        u: 320.0,
+        v: 240.0,
+        z: 0.8,
+        s: 0.16,
+    };
+    for h in f.hypotheses_mut()[..300].iter_mut() {
+        *h = truth;
+    }
+    let k = Intrinsics::NOCS_REAL;
+    let fill = |f: &mut Rbpf, rng: &mut Rng| {
+        let n = f.len();
+        for v in f.similarity_mut(n).iter_mut() {
+            *v = 0.5 + 0.4 * rng.uniform_f32();
+        }
+    };
+    fill(&mut f, &mut rng);
+    f.initialise(300, 0.1, 4, &mut rng);
+    let addresses = f.buffer_addresses();
+    let ((), n) = count(|| {
+        for _ in 0..1000 {
+            f.predict(&grid, Some((320.0, 240.0)), &mut rng);
+            fill(&mut f, &mut rng);
+            f.update();
+            f.estimate(&k, &grid, false);
+            f.resample(&mut rng);
+        }
+    });
+    assert_eq!(n, 0, "allocations in 1,000 filter steps");
+    assert_eq!(f.buffer_addresses(), addresses, "a buffer moved");
+}
+
+#[test]
+fn a_tracking_step_allocates_the_same_every_frame() {
+    let spec = SuiteSpec::named("smoke").expect("smoke");
+    let scene = spec
+        .scene_specs()
+        .into_iter()
+        .find(|s| s.targets[0].category == Category::Can)
+        .expect("a can scene");
+    let mut generator = SceneGenerator::new(scene).expect("scene");
+    let mut frames = Vec::new();
+    for _ in 0..8 {
+        let mut fr = FrameData::empty();
+        assert!(generator.next_frame(&mut fr).expect("frame"));
+        frames.push(fr);
+    }
+    let mut opts = TrackOptions::new();
+    opts.cache = std::env::temp_dir().join(format!("icaps-alloc-cache-{}", std::process::id()));
+    opts.show_progress = false;
+    let kit = load_kit(Category::Can, &opts).expect("models");
+    let mut params = TrackerParams::defaults(Category::Can);
+    params.filter.particles = 50;
+    params.shape.refine_every_frames = 0;
+    let mut tracker = make_tracker(&kit, Intrinsics::NOCS_REAL, params, 1).expect("tracker");
+    let mut per_step = Vec::new();
+    for step in 0..40 {
+        let f = &frames[step % frames.len()];
+        let m: Vec<ObjectMask<'_>> = f
+            .annotation
+            .detections
+            .iter()
+            .map(|d| ObjectMask {
+                bbox_px: d.bbox_px,
+                mask: &f.detection_mask,
+                id: d.det_id,
+            })
+            .collect();
+        let depth = DepthView {
+            width: f.width,
+            height: f.height,
+            depth_mm: &f.depth_mm,
+        };
+        let (out, n) = count(|| tracker.step(depth, &m).expect("step"));
+        assert!(out.pose.is_some());
+        if step >= 5 {
+            per_step.push(n);
+        }
+    }
+    let (lo, hi) = (
+        per_step.iter().min().unwrap(),
+        per_step.iter().max().unwrap(),
+    );
+    eprintln!("allocations per step (tract's tensors): {lo}..{hi}");
+    assert_eq!(lo, hi, "allocations per step vary: {per_step:?}");
+    std::fs::remove_dir_all(&opts.cache).ok();
+}
