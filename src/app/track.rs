@@ -312,17 +312,22 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
                 })
                 .collect();
             let t0 = Instant::now();
+            let mut single_ok = false;
             if opts.single_frame {
-                let mine: Vec<ObjectMask<'_>> = data
+                // Every frame afresh from the detection of this object (the detector's track
+                // id names it, as the first frame does in tracking).
+                if let Some(d) = data
                     .annotation
                     .detections
                     .iter()
-                    .zip(&masks)
-                    .filter(|(d, _)| d.track_id == *instance)
-                    .map(|(_, m)| *m)
-                    .collect();
-                if let Some(m) = mine.first() {
-                    tracker.initialise(depth, m)?;
+                    .find(|d| d.category == *category && d.track_id == *instance)
+                {
+                    let m = ObjectMask {
+                        bbox_px: d.bbox_px,
+                        mask: &data.detection_mask,
+                        id: d.det_id,
+                    };
+                    single_ok = tracker.initialise(depth, &m)?;
                 }
             }
             let outcome = if opts.single_frame {
@@ -331,7 +336,11 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
                 Some(tracker.step(depth, &masks)?)
             };
             let ms = t0.elapsed().as_secs_f32() * 1e3;
-            if outcome.is_some_and(|o| o.initialised) {
+            if opts.single_frame {
+                if single_ok {
+                    inits.push(ms);
+                }
+            } else if outcome.is_some_and(|o| o.initialised) {
                 if started {
                     summary.reinitialisations += 1;
                 } else {
@@ -345,9 +354,8 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             }
             let pose = match outcome {
                 Some(o) => o.pose,
-                None => tracker.estimate().map(|e| {
-                    crate::geometry::ObjectPose::new(e.rotation, e.translation_m, e.mean.s)
-                }),
+                None if !single_ok => None,
+                None => tracker.pose(),
             };
             if let Some(pose) = pose {
                 let extents = match outcome.and_then(|o| o.extents) {

@@ -538,14 +538,20 @@ impl Tracker {
         self.shape.as_ref()?.latent()
     }
 
-    fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {
-        let pose = self.refined_pose.or(self.last.map(|e| {
+    /// The pose the tracker reports now (the refined pose on a keyframe, else the filter's
+    /// estimate corrected by the last keyframe's bias); `None` before the first estimate.
+    pub fn pose(&self) -> Option<ObjectPose> {
+        self.refined_pose.or(self.last.map(|e| {
             let size = self.refined_size().unwrap_or(e.mean.s);
             match self.bias {
                 Some((r, t)) => ObjectPose::new(r * e.rotation, e.translation_m + t, size),
                 None => ObjectPose::new(e.rotation, e.translation_m, size),
             }
-        }));
+        }))
+    }
+
+    fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {
+        let pose = self.pose();
         TrackOutput {
             state: self.state,
             pose: if self.state == TrackState::Waiting {
