@@ -20,8 +20,11 @@
 //! Run: `cargo bench --bench refine -- --warm-up-time 1 --measurement-time 3`; reference
 //! numbers are in `benches/README.md`.
 
+mod common;
+
+use common::cpu_timed;
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use criterion::{Criterion, criterion_group};
 use icaps::geometry::{ObjectPose, so3_exp};
@@ -30,47 +33,6 @@ use icaps::shape::points::farthest_point_sampling;
 use icaps::shape::surface::extract_surface;
 use icaps::shape::{PoseRefiner, RefineConfig, Sdf, SdfEvaluator, SdfMlp};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
-
-/// The CPU time this thread has run (`CLOCK_THREAD_CPUTIME_ID`, nanosecond resolution).
-#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
-fn thread_cpu_time() -> Option<Duration> {
-    /// `struct timespec` on 64-bit Linux.
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: i64,
-    }
-    unsafe extern "C" {
-        fn clock_gettime(clock_id: i32, tp: *mut Timespec) -> i32;
-    }
-    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-    let mut ts = Timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `clock_gettime` only writes one `timespec` through the pointer, which points to
-    // a live, properly laid out `Timespec` (two 64-bit fields on 64-bit Linux).
-    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    (rc == 0).then(|| Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32))
-}
-
-/// Elsewhere: no thread CPU clock, wall time is used.
-#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
-fn thread_cpu_time() -> Option<Duration> {
-    None
-}
-
-/// Time `iters` calls of `f` in thread CPU time (wall time as a fallback).
-fn cpu_timed(iters: u64, mut f: impl FnMut()) -> Duration {
-    let (cpu0, wall0) = (thread_cpu_time(), Instant::now());
-    for _ in 0..iters {
-        f();
-    }
-    match (cpu0, thread_cpu_time()) {
-        (Some(a), Some(b)) => b.saturating_sub(a),
-        _ => wall0.elapsed(),
-    }
-}
 
 /// Everything the benches share: the evaluator with a latent set, 500 query points, and a
 /// refinement problem on the decoder's own surface.

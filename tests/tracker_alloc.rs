@@ -4,6 +4,9 @@
 //! and the whole tracker's step (crop, encoder in tract, similarity, filter) allocates the same
 //! number of times every frame: tract's per-call tensors, nothing that grows.
 
+mod common;
+
+use common::count_allocations;
 use icaps::Category;
 use icaps::app::track::{TrackOptions, load_kit, make_tracker};
 use icaps::dataset::annotation::FrameData;
@@ -15,61 +18,6 @@ use icaps::rng::Rng;
 use icaps::tracker::{ObjectMask, TrackerParams};
 use icaps::world::scene::SceneGenerator;
 use icaps::world::suite::SuiteSpec;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-/// Counts the allocations of threads that armed their counter.
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note_allocation() {
-    // `try_with`: the thread-locals may be gone while a thread shuts down.
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; the counter only reads
-// and writes const-initialised thread-locals, which never allocate.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static COUNTING: Counting = Counting;
-
-/// Run `f` with this thread's counter armed; returns its allocations.
-fn count<T>(f: impl FnOnce() -> T) -> (T, u64) {
-    ALLOCATIONS.with(|n| n.set(0));
-    ARMED.with(|a| a.set(true));
-    let out = f();
-    ARMED.with(|a| a.set(false));
-    (out, ALLOCATIONS.with(|n| n.get()))
-}
 
 #[test]
 fn the_particle_filter_never_allocates_after_construction() {
@@ -96,7 +44,7 @@ fn the_particle_filter_never_allocates_after_construction() {
     fill(&mut f, &mut rng);
     f.initialise(300, 0.1, 4, &mut rng);
     let addresses = f.buffer_addresses();
-    let ((), n) = count(|| {
+    let n = count_allocations(|| {
         for _ in 0..1000 {
             f.predict(&grid, Some((320.0, 240.0)), &mut rng);
             fill(&mut f, &mut rng);
@@ -150,7 +98,9 @@ fn a_tracking_step_allocates_the_same_every_frame() {
             height: f.height,
             depth_mm: &f.depth_mm,
         };
-        let (out, n) = count(|| tracker.step(depth, &m).expect("step"));
+        let mut out = None;
+        let n = count_allocations(|| out = Some(tracker.step(depth, &m).expect("step")));
+        let out = out.expect("stepped");
         assert!(out.pose.is_some());
         if step >= 5 {
             per_step.push(n);
