@@ -167,6 +167,14 @@ pub struct TrackOutput {
     pub extents: Option<[f32; 3]>,
 }
 
+/// The correction a keyframe's refinement measured for the filter's estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct KeyframeBias {
+    rotation: nalgebra::UnitQuaternion<f32>,
+    translation_m: nalgebra::Vector3<f32>,
+    size_m: f32,
+}
+
 /// A tracker of one object of one category.
 #[derive(Debug)]
 pub struct Tracker {
@@ -197,8 +205,8 @@ pub struct Tracker {
     /// refinement is `bias_rotation · R_filter` and `t_filter + bias_translation`. The
     /// auto-encoder's estimate is biased by a few degrees and centimetres in a way that changes
     /// slowly with the view, so the output between keyframes is the filter's corrected by it.
-    bias: Option<(nalgebra::UnitQuaternion<f32>, nalgebra::Vector3<f32>)>,
-    refined_size_m: Option<f32>,
+    /// With it, the size that keyframe measured.
+    bias: Option<KeyframeBias>,
 }
 
 /// Intersection over union of two `[x0, y0, x1, y1]` boxes.
@@ -247,7 +255,6 @@ impl Tracker {
             refined_now: false,
             skipped_now: false,
             bias: None,
-            refined_size_m: None,
         }
     }
 
@@ -507,18 +514,13 @@ impl Tracker {
             self.filter.set_size_window(0.95 * s, 1.05 * s);
             self.size_floor_m = self.size_floor_m.min(0.95 * s);
         }
-        self.refined_size_m = Some(refined.size_m);
-        self.bias = Some((
-            refined.rotation * e.rotation.inverse(),
-            refined.translation_m - e.translation_m,
-        ));
+        self.bias = Some(KeyframeBias {
+            rotation: refined.rotation * e.rotation.inverse(),
+            translation_m: refined.translation_m - e.translation_m,
+            size_m: refined.size_m,
+        });
         self.refined_pose = Some(refined);
         Ok(())
-    }
-
-    /// The size of the last accepted refinement, if any since the track started.
-    fn refined_size(&self) -> Option<f32> {
-        self.bias.and(self.refined_size_m)
     }
 
     /// The decoded surface of the current shape latent (canonical frame), for export.
@@ -541,12 +543,13 @@ impl Tracker {
     /// The pose the tracker reports now (the refined pose on a keyframe, else the filter's
     /// estimate corrected by the last keyframe's bias); `None` before the first estimate.
     pub fn pose(&self) -> Option<ObjectPose> {
-        self.refined_pose.or(self.last.map(|e| {
-            let size = self.refined_size().unwrap_or(e.mean.s);
-            match self.bias {
-                Some((r, t)) => ObjectPose::new(r * e.rotation, e.translation_m + t, size),
-                None => ObjectPose::new(e.rotation, e.translation_m, size),
-            }
+        self.refined_pose.or(self.last.map(|e| match self.bias {
+            Some(b) => ObjectPose::new(
+                b.rotation * e.rotation,
+                e.translation_m + b.translation_m,
+                b.size_m,
+            ),
+            None => ObjectPose::new(e.rotation, e.translation_m, e.mean.s),
         }))
     }
 
