@@ -68,7 +68,7 @@ fn bench_step(c: &mut Criterion) {
     let k = icaps::geometry::Intrinsics::NOCS_REAL;
     let mut group = c.benchmark_group("track_step");
     for n in [25usize, 50, 100, 200] {
-        let mut params = TrackerParams::defaults(Category::Mug);
+        let mut params = TrackerParams::shipped(Category::Mug).unwrap();
         params.filter.particles = n;
         let mut tracker = make_tracker(&kit, k, params, 1).expect("tracker");
         tracker
@@ -88,7 +88,7 @@ fn bench_step(c: &mut Criterion) {
     group.finish();
     // Wall clock, two encoder threads, per stage.
     for n in [50usize, 100] {
-        let mut params = TrackerParams::defaults(Category::Mug);
+        let mut params = TrackerParams::shipped(Category::Mug).unwrap();
         params.filter.particles = n;
         let mut tracker = make_tracker(&kit, k, params, 2).expect("tracker");
         tracker

@@ -21,7 +21,7 @@ use std::str::FromStr;
 use std::time::Duration;
 
 /// The shipped tracker defaults, compiled in.
-const SHIPPED_TRACKER: &str = include_str!("../firmware_config/tracker.toml");
+pub(crate) const SHIPPED_TRACKER: &str = include_str!("../firmware_config/tracker.toml");
 
 /// Largest image side accepted for a camera, pixels.
 const MAX_SIDE_PX: u32 = 16_384;
@@ -72,6 +72,7 @@ impl ConfigError {
 struct TrackerToml {
     seed: u64,
     filter: FilterToml,
+    init: InitToml,
     codebook: CodebookToml,
     shape: ShapeToml,
     lost: LostToml,
@@ -84,23 +85,31 @@ struct TrackerToml {
 #[serde(deny_unknown_fields)]
 struct FilterToml {
     particles: usize,
-    init_hypotheses: usize,
-    init_steps: u32,
-    init_uv_noise_px: f32,
-    init_depth_offset_mm: [f32; 2],
     uv_noise_px: f32,
     z_noise_mm: f32,
     size_noise_mm: f32,
-    rotation_diffusion: u32,
     velocity_gain: f32,
+    rotation_diffusion: u32,
     likelihood_sigma: f32,
-    init_likelihood_sigma: f32,
     detection_prior_fraction: f32,
     detection_prior_uv_noise_px: f32,
     rotation_top_k: usize,
     rotation_gate_deg: f32,
     rotation_weight_sigma_deg: f32,
+    rotation_min_gated_mass: f32,
     posterior_floor: f32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitToml {
+    hypotheses: usize,
+    steps: u32,
+    modes: usize,
+    uv_noise_box_fraction: f32,
+    depth_offset_sizes: [f32; 2],
+    size_spread: f32,
+    likelihood_sigma: f32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -114,12 +123,15 @@ struct CodebookToml {
 struct ShapeToml {
     refine_every_frames: u32,
     rounds: u32,
-    gauss_newton_iterations: u32,
     points: usize,
-    latent_points: usize,
     mask_erosion_px: u32,
+    extents_resolution: usize,
+    lm_iterations: u32,
     refine_size: bool,
-    start_after_frames: u32,
+    max_shift_sizes: f32,
+    max_turn_deg: f32,
+    max_size_change: f32,
+    min_inlier_fraction: f32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -127,14 +139,13 @@ struct ShapeToml {
 struct LostToml {
     min_similarity: f32,
     frames_to_lose: u32,
-    min_mask_overlap: f32,
+    min_box_iou: f32,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct BudgetToml {
     frame_ms: f32,
-    refine_ms: f32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -167,12 +178,14 @@ struct CameraToml {
 // ---------------------------------------------------------------------------------------------
 // Stage 2: the validated configuration the code uses.
 
-/// The validated tracker configuration (SI units unless a name says otherwise).
+/// The validated tracker configuration (SI units unless a name says otherwise). Each table
+/// maps onto the tracker's parameters ([`crate::tracker::TrackerParams::from_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Config {
     /// Seed of every random generator of the tracker (recorded in outputs for replay).
     pub seed: u64,
     pub filter: FilterConfig,
+    pub init: InitConfig,
     pub codebook: CodebookConfig,
     pub shape: ShapeConfig,
     pub lost: LostConfig,
@@ -182,45 +195,56 @@ pub struct Config {
     pub categories: Vec<CategoryPrior>,
 }
 
-/// The Rao-Blackwellised particle filter (`[filter]`).
+/// The Rao-Blackwellised particle filter (`[filter]`, paper eq. 1–5).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FilterConfig {
     /// Particles tracked per object.
     pub particles: usize,
-    /// Hypotheses drawn around the first detection; the best `particles` survive.
-    pub init_hypotheses: usize,
-    /// Filter steps run on the first frame to settle the initial hypotheses.
-    pub init_steps: u32,
-    /// Spread of the initial box centre around the detection's, pixels.
-    pub init_uv_noise_px: f32,
-    /// Range `[near, far]` of the initial depth around the masked depth, metres.
-    pub init_depth_offset_m: [f32; 2],
-    /// Per-frame random walk of the image-plane centre, pixels.
+    /// σ of the per-frame random walk of the image-plane centre, pixels.
     pub uv_noise_px: f32,
-    /// Per-frame random walk of the depth, metres.
+    /// σ of the per-frame random walk of the depth, metres.
     pub z_noise_m: f32,
-    /// Per-frame random walk of the size, metres.
+    /// σ of the per-frame random walk of the size, metres.
     pub size_noise_m: f32,
-    /// Rotation diffusion per frame, in rings of grid neighbours.
-    pub rotation_diffusion_rings: u32,
-    /// Share of the last frame's velocity carried into the motion prediction.
+    /// Gain α on the last frame's motion (eq. 2).
     pub velocity_gain: f32,
-    /// Width of the code-similarity likelihood while tracking.
+    /// Passes of the neighbour blur over each rotation posterior per frame.
+    pub rotation_diffusion: u32,
+    /// σ of the likelihood Gaussian on `C / max C` (eq. 4).
     pub likelihood_sigma: f32,
-    /// Width of the code-similarity likelihood during initialisation.
-    pub init_likelihood_sigma: f32,
-    /// Share of particles redrawn around a fresh detection each frame.
+    /// Share of particles redrawn around the detection each frame.
     pub detection_prior_fraction: f32,
-    /// Spread of those particles' centres around the detection's, pixels.
+    /// Half-width of the uniform noise of those particles' centres, pixels.
     pub detection_prior_uv_noise_px: f32,
-    /// Rotations kept in each particle's sparse posterior.
+    /// Rotations of the summed posterior that enter the rotation mean.
     pub rotation_top_k: usize,
-    /// Rotations further than this from the previous estimate are gated out, radians.
+    /// Gate around the previous rotation estimate, radians.
     pub rotation_gate_rad: f32,
-    /// Width of the rotation weighting around the previous estimate, radians.
+    /// σ of the weighting around the previous estimate, radians.
     pub rotation_weight_sigma_rad: f32,
-    /// Smallest probability a rotation bin keeps (avoids a posterior that can never recover).
+    /// Below this share of the top-K mass inside the gate, the mean re-anchors at the mode.
+    pub rotation_min_gated_mass: f32,
+    /// Floor of the rotation prior before the update.
     pub posterior_floor: f32,
+}
+
+/// Initialisation from a detection and its mask (`[init]`, paper §III-B.4).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InitConfig {
+    /// Hypotheses scored per initialisation step.
+    pub hypotheses: usize,
+    /// Filter steps run on the first frame.
+    pub steps: u32,
+    /// Distinct hypotheses the particles start from.
+    pub modes: usize,
+    /// Half-width of the centre noise, as a fraction of the detection box side.
+    pub uv_noise_box_fraction: f32,
+    /// The centre lies behind the median masked depth by `U(near, far)` object sizes.
+    pub depth_offset_sizes: [f32; 2],
+    /// Sizes drawn in `[1, 1 + size_spread]` times the mask's visible extent.
+    pub size_spread: f32,
+    /// σ of the likelihood at initialisation.
+    pub likelihood_sigma: f32,
 }
 
 /// The rotation codebook (`[codebook]`).
@@ -230,56 +254,52 @@ pub struct CodebookConfig {
     pub grid_level: u32,
 }
 
-/// Shape estimation and pose refinement (`[shape]`).
+/// Shape estimation and pose refinement on keyframes (`[shape]`, paper eq. 6–10).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ShapeConfig {
-    /// Refine every this many frames (keyframes).
+    /// Refine every this many frames (0: never).
     pub refine_every_frames: u32,
-    /// Latent / pose rounds per refinement.
+    /// Rounds of (LatentNet → pose refinement) per keyframe.
     pub rounds: u32,
-    /// Gauss-Newton iterations per round.
-    pub gauss_newton_iterations: u32,
-    /// Object points used by the SDF pose refinement.
+    /// Object points the refinement uses.
     pub points: usize,
-    /// Object points fed to the latent network.
-    pub latent_points: usize,
-    /// Erosion of the detection mask before back-projection, pixels.
+    /// Erosions of the detection mask before back-projection, pixels.
     pub mask_erosion_px: u32,
+    /// Grid resolution of the surface the 3D box extents are measured on.
+    pub extents_resolution: usize,
+    /// Levenberg–Marquardt iterations per round.
+    pub lm_iterations: u32,
     /// Whether refinement also adjusts the size.
     pub refine_size: bool,
-    /// Frames of tracking before the first refinement.
-    pub start_after_frames: u32,
+    /// Sanity limits on a refined pose (see [`crate::tracker::ShapeParams`]).
+    pub max_shift_sizes: f32,
+    pub max_turn_rad: f32,
+    pub max_size_change: f32,
+    pub min_inlier_fraction: f32,
 }
 
 /// When a track counts as lost (`[lost]`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LostConfig {
-    /// Best code similarity below which a frame counts against the track.
+    /// Best code similarity below which a frame counts as a miss.
     pub min_similarity: f32,
-    /// Consecutive bad frames after which the track is lost.
+    /// Consecutive misses after which the track is lost.
     pub frames_to_lose: u32,
-    /// Overlap of the estimate's projection with a detection mask below which it counts as bad.
-    pub min_mask_overlap: f32,
+    /// A detection overlapping the predicted box less than this (IoU) is not the object's.
+    pub min_box_iou: f32,
 }
 
-/// Time budgets (`[budget]`), seconds.
+/// The time budget (`[budget]`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BudgetConfig {
-    /// One frame on the tracker thread.
+    /// One frame on the tracker thread, seconds; 0: no budget.
     pub frame_s: f32,
-    /// Refinement within a frame; skipped when it would not fit.
-    pub refine_s: f32,
 }
 
 impl BudgetConfig {
-    /// The frame budget as a duration.
-    pub fn frame(&self) -> Duration {
-        Duration::from_secs_f32(self.frame_s)
-    }
-
-    /// The refinement budget as a duration.
-    pub fn refine(&self) -> Duration {
-        Duration::from_secs_f32(self.refine_s)
+    /// The frame budget, `None` when disabled.
+    pub fn frame(&self) -> Option<Duration> {
+        (self.frame_s > 0.0).then(|| Duration::from_secs_f32(self.frame_s))
     }
 }
 
@@ -502,25 +522,6 @@ impl Checker<'_> {
 fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     let f = &raw.filter;
     let particles = c.range("filter.particles", f.particles, 1, 10_000)?;
-    let init_hypotheses = c.range("filter.init_hypotheses", f.init_hypotheses, 1, 100_000)?;
-    if init_hypotheses < particles {
-        return Err(c.invalid(
-            "filter.init_hypotheses",
-            format!(
-                "must be at least filter.particles ({particles}): the best hypotheses become \
-                 the particles, got {init_hypotheses}"
-            ),
-        ));
-    }
-    let [near_mm, far_mm] = f.init_depth_offset_mm;
-    c.range("filter.init_depth_offset_mm", near_mm, -2000.0, 2000.0)?;
-    c.range("filter.init_depth_offset_mm", far_mm, -2000.0, 2000.0)?;
-    if near_mm >= far_mm {
-        return Err(c.invalid(
-            "filter.init_depth_offset_mm",
-            format!("must be [near, far] with near < far, got [{near_mm}, {far_mm}]"),
-        ));
-    }
     let gate_deg = c.range("filter.rotation_gate_deg", f.rotation_gate_deg, 0.1, 180.0)?;
     let sigma_deg = c.positive(
         "filter.rotation_weight_sigma_deg",
@@ -538,26 +539,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     }
     let filter = FilterConfig {
         particles,
-        init_hypotheses,
-        init_steps: c.range("filter.init_steps", f.init_steps, 1, 50)?,
-        init_uv_noise_px: c.range("filter.init_uv_noise_px", f.init_uv_noise_px, 0.0, 1000.0)?,
-        init_depth_offset_m: [near_mm / 1000.0, far_mm / 1000.0],
         uv_noise_px: c.range("filter.uv_noise_px", f.uv_noise_px, 0.0, 1000.0)?,
         z_noise_m: c.range("filter.z_noise_mm", f.z_noise_mm, 0.0, 1000.0)? / 1000.0,
         size_noise_m: c.range("filter.size_noise_mm", f.size_noise_mm, 0.0, 1000.0)? / 1000.0,
-        rotation_diffusion_rings: c.range(
-            "filter.rotation_diffusion",
-            f.rotation_diffusion,
-            0,
-            10,
-        )?,
         velocity_gain: c.range("filter.velocity_gain", f.velocity_gain, 0.0, 1.0)?,
+        rotation_diffusion: c.range("filter.rotation_diffusion", f.rotation_diffusion, 0, 10)?,
         likelihood_sigma: c.positive("filter.likelihood_sigma", f.likelihood_sigma, 10.0)?,
-        init_likelihood_sigma: c.positive(
-            "filter.init_likelihood_sigma",
-            f.init_likelihood_sigma,
-            10.0,
-        )?,
         detection_prior_fraction: c.range(
             "filter.detection_prior_fraction",
             f.detection_prior_fraction,
@@ -573,7 +560,48 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         rotation_top_k: c.range("filter.rotation_top_k", f.rotation_top_k, 1, 100_000)?,
         rotation_gate_rad: gate_deg.to_radians(),
         rotation_weight_sigma_rad: sigma_deg.to_radians(),
+        rotation_min_gated_mass: c.range(
+            "filter.rotation_min_gated_mass",
+            f.rotation_min_gated_mass,
+            0.0,
+            1.0,
+        )?,
         posterior_floor: c.below_one("filter.posterior_floor", f.posterior_floor)?,
+    };
+
+    let i = &raw.init;
+    let hypotheses = c.range("init.hypotheses", i.hypotheses, 1, 100_000)?;
+    if hypotheses < particles {
+        return Err(c.invalid(
+            "init.hypotheses",
+            format!(
+                "must be at least filter.particles ({particles}): the best hypotheses become \
+                 the particles, got {hypotheses}"
+            ),
+        ));
+    }
+    let [near, far] = i.depth_offset_sizes;
+    c.range("init.depth_offset_sizes", near, 0.0, 2.0)?;
+    c.range("init.depth_offset_sizes", far, 0.0, 2.0)?;
+    if near >= far {
+        return Err(c.invalid(
+            "init.depth_offset_sizes",
+            format!("must be [near, far] with near < far, got [{near}, {far}]"),
+        ));
+    }
+    let init = InitConfig {
+        hypotheses,
+        steps: c.range("init.steps", i.steps, 1, 50)?,
+        modes: c.range("init.modes", i.modes, 1, 64)?,
+        uv_noise_box_fraction: c.range(
+            "init.uv_noise_box_fraction",
+            i.uv_noise_box_fraction,
+            0.0,
+            1.0,
+        )?,
+        depth_offset_sizes: [near, far],
+        size_spread: c.range("init.size_spread", i.size_spread, 0.0, 4.0)?,
+        likelihood_sigma: c.positive("init.likelihood_sigma", i.likelihood_sigma, 10.0)?,
     };
 
     let codebook = CodebookConfig {
@@ -585,25 +613,25 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         refine_every_frames: c.range(
             "shape.refine_every_frames",
             s.refine_every_frames,
-            1,
+            0,
             10_000,
         )?,
         rounds: c.range("shape.rounds", s.rounds, 1, 20)?,
-        gauss_newton_iterations: c.range(
-            "shape.gauss_newton_iterations",
-            s.gauss_newton_iterations,
-            1,
-            100,
-        )?,
         points: c.range("shape.points", s.points, 8, 100_000)?,
-        latent_points: c.range("shape.latent_points", s.latent_points, 8, 100_000)?,
         mask_erosion_px: c.range("shape.mask_erosion_px", s.mask_erosion_px, 0, 50)?,
+        extents_resolution: c.range("shape.extents_resolution", s.extents_resolution, 4, 128)?,
+        lm_iterations: c.range("shape.lm_iterations", s.lm_iterations, 1, 100)?,
         refine_size: s.refine_size,
-        start_after_frames: c.range(
-            "shape.start_after_frames",
-            s.start_after_frames,
-            0,
-            100_000,
+        max_shift_sizes: c.positive("shape.max_shift_sizes", s.max_shift_sizes, 10.0)?,
+        max_turn_rad: c
+            .positive("shape.max_turn_deg", s.max_turn_deg, 180.0)?
+            .to_radians(),
+        max_size_change: c.range("shape.max_size_change", s.max_size_change, 1.0, 10.0)?,
+        min_inlier_fraction: c.range(
+            "shape.min_inlier_fraction",
+            s.min_inlier_fraction,
+            0.0,
+            1.0,
         )?,
     };
 
@@ -611,23 +639,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     let lost = LostConfig {
         min_similarity: c.range("lost.min_similarity", l.min_similarity, -1.0, 1.0)?,
         frames_to_lose: c.range("lost.frames_to_lose", l.frames_to_lose, 1, 10_000)?,
-        min_mask_overlap: c.range("lost.min_mask_overlap", l.min_mask_overlap, 0.0, 1.0)?,
+        min_box_iou: c.range("lost.min_box_iou", l.min_box_iou, 0.0, 1.0)?,
     };
 
-    let frame_ms = c.positive("budget.frame_ms", raw.budget.frame_ms, 10_000.0)?;
-    let refine_ms = c.positive("budget.refine_ms", raw.budget.refine_ms, 10_000.0)?;
-    if refine_ms >= frame_ms {
-        return Err(c.invalid(
-            "budget.refine_ms",
-            format!(
-                "must be less than budget.frame_ms ({frame_ms}): refinement runs inside a frame, \
-                 got {refine_ms}"
-            ),
-        ));
-    }
+    let frame_ms = c.range("budget.frame_ms", raw.budget.frame_ms, 0.0, 10_000.0)?;
     let budget = BudgetConfig {
         frame_s: frame_ms / 1000.0,
-        refine_s: refine_ms / 1000.0,
     };
 
     let pipeline = PipelineConfig {
@@ -672,6 +689,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     Ok(Config {
         seed: raw.seed,
         filter,
+        init,
         codebook,
         shape,
         lost,
@@ -696,9 +714,9 @@ mod tests {
         assert_eq!(tracker, Config::shipped().unwrap());
         assert_eq!(tracker.filter.particles, 100);
         assert_eq!(tracker.pipeline, PipelineConfig::default());
-        assert!((tracker.filter.z_noise_m - 0.015).abs() < 1e-7);
+        assert!((tracker.filter.z_noise_m - 0.010).abs() < 1e-7);
         assert!((tracker.filter.rotation_gate_rad - 25f32.to_radians()).abs() < 1e-7);
-        assert_eq!(tracker.filter.init_depth_offset_m, [-0.25, 0.05]);
+        assert_eq!(tracker.init.depth_offset_sizes, [0.05, 0.45]);
         assert!((tracker.budget.frame_s - 0.033).abs() < 1e-7);
         for c in Category::ALL {
             assert_eq!(tracker.prior(c).category, c);
@@ -722,8 +740,8 @@ mod tests {
     fn resolved_config_prints_and_names_si_keys() {
         let text = Config::shipped().unwrap().to_toml().unwrap();
         for needle in [
-            "z_noise_m = 0.015",
-            "rotation_diffusion_rings = 1",
+            "z_noise_m = 0.01",
+            "max_turn_rad = 0.5235",
             "drop_policy = \"latest_wins\"",
             "[[categories]]",
         ] {
@@ -792,9 +810,9 @@ mod tests {
                 "unknown variant",
             ),
             case(
-                "init_depth_offset_mm = [-250.0, 50.0]",
-                "init_depth_offset_mm = [-250.0]",
-                "filter.init_depth_offset_mm",
+                "depth_offset_sizes = [0.05, 0.45]",
+                "depth_offset_sizes = [0.05]",
+                "init.depth_offset_sizes",
                 "invalid length",
             ),
             case(
@@ -817,37 +835,31 @@ mod tests {
                 "got 20000",
             ),
             case(
-                "init_steps = 3",
-                "init_steps = 0",
-                "filter.init_steps",
-                "[1, 50]",
-            ),
-            case(
-                "init_uv_noise_px = 20.0",
-                "init_uv_noise_px = -1.0",
-                "filter.init_uv_noise_px",
+                "uv_noise_px = 6.0",
+                "uv_noise_px = -1.0",
+                "filter.uv_noise_px",
                 "got -1",
             ),
             case(
-                "init_uv_noise_px = 20.0",
-                "init_uv_noise_px = nan",
-                "filter.init_uv_noise_px",
+                "uv_noise_px = 6.0",
+                "uv_noise_px = nan",
+                "filter.uv_noise_px",
                 "got NaN",
             ),
             case(
-                "uv_noise_px = 8.0",
+                "uv_noise_px = 6.0",
                 "uv_noise_px = inf",
                 "filter.uv_noise_px",
                 "got inf",
             ),
             case(
-                "z_noise_mm = 15.0",
+                "z_noise_mm = 10.0",
                 "z_noise_mm = -15.0",
                 "filter.z_noise_mm",
                 "got -15",
             ),
             case(
-                "size_noise_mm = 5.0",
+                "size_noise_mm = 4.0",
                 "size_noise_mm = 1e6",
                 "filter.size_noise_mm",
                 "[0, 1000]",
@@ -871,25 +883,19 @@ mod tests {
                 "(0, 10]",
             ),
             case(
-                "init_likelihood_sigma = 0.1",
-                "init_likelihood_sigma = -0.1",
-                "filter.init_likelihood_sigma",
-                "(0, 10]",
-            ),
-            case(
-                "detection_prior_fraction = 0.5",
+                "detection_prior_fraction = 0.3",
                 "detection_prior_fraction = 2.0",
                 "filter.detection_prior_fraction",
                 "[0, 1]",
             ),
             case(
-                "detection_prior_uv_noise_px = 10.0",
+                "detection_prior_uv_noise_px = 8.0",
                 "detection_prior_uv_noise_px = -2.0",
                 "filter.detection_prior_uv_noise_px",
                 "[0, 1000]",
             ),
             case(
-                "rotation_top_k = 300",
+                "rotation_top_k = 200",
                 "rotation_top_k = 0",
                 "filter.rotation_top_k",
                 "[1, 100000]",
@@ -901,16 +907,42 @@ mod tests {
                 "[0.1, 180]",
             ),
             case(
-                "rotation_weight_sigma_deg = 6.0",
+                "rotation_weight_sigma_deg = 8.0",
                 "rotation_weight_sigma_deg = 0.0",
                 "filter.rotation_weight_sigma_deg",
                 "(0, 180]",
+            ),
+            case(
+                "rotation_min_gated_mass = 0.05",
+                "rotation_min_gated_mass = 1.05",
+                "filter.rotation_min_gated_mass",
+                "[0, 1]",
             ),
             case(
                 "posterior_floor = 1e-6",
                 "posterior_floor = 1.0",
                 "filter.posterior_floor",
                 "[0, 1)",
+            ),
+            case("steps = 3", "steps = 0", "init.steps", "[1, 50]"),
+            case("modes = 6", "modes = 65", "init.modes", "[1, 64]"),
+            case(
+                "uv_noise_box_fraction = 0.15",
+                "uv_noise_box_fraction = -0.1",
+                "init.uv_noise_box_fraction",
+                "[0, 1]",
+            ),
+            case(
+                "size_spread = 0.4",
+                "size_spread = 5.0",
+                "init.size_spread",
+                "[0, 4]",
+            ),
+            case(
+                "likelihood_sigma = 0.1",
+                "likelihood_sigma = -0.1",
+                "init.likelihood_sigma",
+                "(0, 10]",
             ),
             case(
                 "grid_level = 2",
@@ -920,24 +952,18 @@ mod tests {
             ),
             case(
                 "refine_every_frames = 10",
-                "refine_every_frames = 0",
+                "refine_every_frames = 10001",
                 "shape.refine_every_frames",
-                "[1, 10000]",
+                "[0, 10000]",
             ),
             case("rounds = 2", "rounds = 0", "shape.rounds", "[1, 20]"),
             case(
-                "gauss_newton_iterations = 8",
-                "gauss_newton_iterations = 101",
-                "shape.gauss_newton_iterations",
+                "lm_iterations = 8",
+                "lm_iterations = 101",
+                "shape.lm_iterations",
                 "[1, 100]",
             ),
-            case("points = 500", "points = 4", "shape.points", "[8, 100000]"),
-            case(
-                "latent_points = 512",
-                "latent_points = 0",
-                "shape.latent_points",
-                "[8, 100000]",
-            ),
+            case("points = 400", "points = 4", "shape.points", "[8, 100000]"),
             case(
                 "mask_erosion_px = 2",
                 "mask_erosion_px = 51",
@@ -945,40 +971,58 @@ mod tests {
                 "[0, 50]",
             ),
             case(
-                "start_after_frames = 1",
-                "start_after_frames = 100001",
-                "shape.start_after_frames",
-                "[0, 100000]",
+                "extents_resolution = 12",
+                "extents_resolution = 2",
+                "shape.extents_resolution",
+                "[4, 128]",
             ),
             case(
-                "min_similarity = 0.55",
+                "max_shift_sizes = 0.3",
+                "max_shift_sizes = 0.0",
+                "shape.max_shift_sizes",
+                "(0, 10]",
+            ),
+            case(
+                "max_turn_deg = 30.0",
+                "max_turn_deg = 200.0",
+                "shape.max_turn_deg",
+                "(0, 180]",
+            ),
+            case(
+                "max_size_change = 1.5",
+                "max_size_change = 0.5",
+                "shape.max_size_change",
+                "[1, 10]",
+            ),
+            case(
+                "min_inlier_fraction = 0.5",
+                "min_inlier_fraction = 1.5",
+                "shape.min_inlier_fraction",
+                "[0, 1]",
+            ),
+            case(
+                "min_similarity = 0.5",
                 "min_similarity = 1.5",
                 "lost.min_similarity",
                 "[-1, 1]",
             ),
             case(
-                "frames_to_lose = 5",
+                "frames_to_lose = 8",
                 "frames_to_lose = 0",
                 "lost.frames_to_lose",
                 "[1, 10000]",
             ),
             case(
-                "min_mask_overlap = 0.2",
-                "min_mask_overlap = -0.2",
-                "lost.min_mask_overlap",
+                "min_box_iou = 0.1",
+                "min_box_iou = -0.2",
+                "lost.min_box_iou",
                 "[0, 1]",
             ),
             case(
                 "frame_ms = 33.0",
-                "frame_ms = 0.0",
+                "frame_ms = -1.0",
                 "budget.frame_ms",
-                "(0, 10000]",
-            ),
-            case(
-                "refine_ms = 15.0",
-                "refine_ms = -1.0",
-                "budget.refine_ms",
-                "(0, 10000]",
+                "[0, 10000]",
             ),
             case(
                 "queue_frames = 3",
@@ -987,13 +1031,13 @@ mod tests {
                 "[1, 64]",
             ),
             case(
-                "size_min_mm = 205",
+                "size_min_mm = 165",
                 "size_min_mm = 0",
                 "category.bottle.size_min_mm",
                 "(0, 5000]",
             ),
             case(
-                "size_max_mm = 380",
+                "size_max_mm = 455",
                 "size_max_mm = 9000",
                 "category.bottle.size_max_mm",
                 "(0, 5000]",
@@ -1002,44 +1046,38 @@ mod tests {
                 "size_prior_mm = 279",
                 "size_prior_mm = 500",
                 "category.bottle.size_prior_mm",
-                "[205, 380]",
+                "[165, 455]",
             ),
             // Stage 2: cross-field rules and tables.
             case(
-                "init_hypotheses = 300",
-                "init_hypotheses = 50",
-                "filter.init_hypotheses",
+                "hypotheses = 300",
+                "hypotheses = 50",
+                "init.hypotheses",
                 "at least filter.particles (100)",
             ),
             case(
-                "init_depth_offset_mm = [-250.0, 50.0]",
-                "init_depth_offset_mm = [50.0, -250.0]",
-                "filter.init_depth_offset_mm",
+                "depth_offset_sizes = [0.05, 0.45]",
+                "depth_offset_sizes = [0.45, 0.05]",
+                "init.depth_offset_sizes",
                 "near < far",
             ),
             case(
-                "init_depth_offset_mm = [-250.0, 50.0]",
-                "init_depth_offset_mm = [-2500.0, 50.0]",
-                "filter.init_depth_offset_mm",
-                "[-2000, 2000]",
+                "depth_offset_sizes = [0.05, 0.45]",
+                "depth_offset_sizes = [0.05, 2.5]",
+                "init.depth_offset_sizes",
+                "[0, 2]",
             ),
             case(
-                "rotation_weight_sigma_deg = 6.0",
+                "rotation_weight_sigma_deg = 8.0",
                 "rotation_weight_sigma_deg = 30.0",
                 "filter.rotation_weight_sigma_deg",
                 "rotation_gate_deg (25)",
             ),
             case(
-                "refine_ms = 15.0",
-                "refine_ms = 40.0",
-                "budget.refine_ms",
-                "less than budget.frame_ms (33)",
-            ),
-            case(
-                "size_max_mm = 380",
+                "size_max_mm = 455",
                 "size_max_mm = 100",
                 "category.bottle.size_max_mm",
-                "at least size_min_mm (205)",
+                "at least size_min_mm (165)",
             ),
             case(
                 "[category.mug]",
@@ -1158,7 +1196,7 @@ mod tests {
     /// The shipped size priors are the train split's statistics, as `firmware_config/tracker.toml`
     /// says: the prior is the mean of `size_m` over the 120 training instances of each category
     /// (the count `icaps datagen` trains on) to the millimetre, and `[size_min, size_max]` their
-    /// range rounded outwards to 5 mm.
+    /// range widened to `[0.8 min, 1.2 max]` and rounded outwards to 5 mm.
     #[test]
     fn category_priors_are_the_train_split_statistics() {
         let config = Config::shipped().unwrap();
@@ -1171,7 +1209,10 @@ mod tests {
             let mean = sizes.iter().sum::<f32>() / sizes.len() as f32;
             let min = sizes.iter().copied().fold(f32::INFINITY, f32::min);
             let max = sizes.iter().copied().fold(0.0, f32::max);
-            let (lo, hi) = ((min / 5.0).floor() * 5.0, (max / 5.0).ceil() * 5.0);
+            let (lo, hi) = (
+                (0.8 * min / 5.0).floor() * 5.0,
+                (1.2 * max / 5.0).ceil() * 5.0,
+            );
             measured += &format!(
                 "{c}: mean {mean:.1} mm, range [{min:.1}, {max:.1}] → prior {:.0}, [{lo}, {hi}]\n",
                 mean.round()

@@ -113,9 +113,12 @@ enum Command {
         /// Particles.
         #[arg(long)]
         particles: Option<usize>,
-        /// Rotation grid level of the codebook.
-        #[arg(long, default_value_t = 2)]
-        grid_level: u32,
+        /// Rotation grid level of the codebook (default: the config's).
+        #[arg(long)]
+        grid_level: Option<u32>,
+        /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Encoder threads (1 or 2).
         #[arg(long, default_value_t = 2)]
         threads: usize,
@@ -148,6 +151,9 @@ enum Command {
         particles: Option<usize>,
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
@@ -181,6 +187,11 @@ enum Command {
         #[command(subcommand)]
         command: ConfigCommand,
     },
+    /// Check model folders.
+    Models {
+        #[command(subcommand)]
+        command: ModelsCommand,
+    },
     /// Write a PNG of one frame: depth, masks, detections, ground-truth and predicted boxes.
     View {
         #[arg(long)]
@@ -205,6 +216,19 @@ enum ConfigCommand {
     Check {
         /// The file, e.g. firmware_config/tracker.toml or firmware_config/cameras/*.toml.
         file: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ModelsCommand {
+    /// Load a category's models in tract against their manifest and compare the golden pairs
+    /// (what the training smoke test runs on its export).
+    Check {
+        /// The model folder, e.g. models/mug.
+        dir: PathBuf,
+        /// Its category (default: the folder's name).
+        #[arg(long)]
+        category: Option<icaps::Category>,
     },
 }
 
@@ -317,6 +341,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             precision,
             particles,
             grid_level,
+            config,
             threads,
             single_frame,
             categories,
@@ -325,12 +350,16 @@ fn run(cli: Cli) -> icaps::Result<()> {
         } => {
             let mut opts = app::track::TrackOptions::new();
             opts.refine_every = refine_every;
+            opts.config = config;
+            opts.grid_level = match grid_level {
+                Some(level) => level,
+                None => opts.load_config()?.codebook.grid_level,
+            };
             if let Some(m) = models {
                 opts.models = m;
             }
             opts.precision = parse_precision(&precision)?;
             opts.particles = particles;
-            opts.grid_level = grid_level;
             opts.threads = threads;
             opts.single_frame = single_frame;
             opts.categories = categories;
@@ -372,10 +401,14 @@ fn run(cli: Cli) -> icaps::Result<()> {
             realtime,
             particles,
             threads,
+            config,
         } => {
             let mut track = app::track::TrackOptions::new();
             track.particles = particles;
             track.threads = threads;
+            track.config = config;
+            track.frame_budget = realtime;
+            track.grid_level = track.load_config()?.codebook.grid_level;
             let opts = app::stream::StreamOptions {
                 scene,
                 realtime,
@@ -467,6 +500,25 @@ fn run(cli: Cli) -> icaps::Result<()> {
         } => {
             print!("{}", app::config::check(&file)?);
             println!("# {}: OK", file.display());
+            Ok(())
+        }
+        Command::Models {
+            command: ModelsCommand::Check { dir, category },
+        } => {
+            let category = match category {
+                Some(c) => c,
+                None => dir
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .and_then(|n| n.parse().ok())
+                    .ok_or_else(|| {
+                        icaps::Error::Usage(format!(
+                            "{}: the folder is not named after a category; pass --category",
+                            dir.display()
+                        ))
+                    })?,
+            };
+            print!("{}", app::models::check(&dir, category)?);
             Ok(())
         }
         Command::View {

@@ -2,51 +2,18 @@
 //! (hashes and shapes), and tract reproduces the outputs the training framework recorded for
 //! the golden inputs (`models/<category>/golden_*`), within the manifest's tolerance; the int8
 //! encoder, whose integer kernels round differently from onnxruntime's, must keep its codes'
-//! direction (cosine ≥ 0.995) instead. A replaced or truncated file is refused with an error
+//! direction (cosine ≥ 0.995) instead (`icaps::nn::golden`, which `icaps models check` runs too). A replaced or truncated file is refused with an error
 //! that names it.
 
 use icaps::Category;
-use icaps::nn::manifest::{Manifest, verified_path};
+use icaps::nn::golden::{MIN_COSINE, check_category};
+use icaps::nn::manifest::Manifest;
 use icaps::nn::{CategoryModels, ModelError, Net, Precision};
-use icaps::npy::read_f32;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn shipped(category: Category) -> Option<PathBuf> {
     let dir = CategoryModels::dir_of(&CategoryModels::shipped_root(), category);
     dir.join("manifest.toml").is_file().then_some(dir)
-}
-
-fn run_golden(
-    dir: &Path,
-    manifest: &Manifest,
-    golden: &str,
-    net: &icaps::nn::manifest::NetSpec,
-) -> (Vec<f32>, Vec<f32>) {
-    let g = &manifest.golden[golden];
-    let input = read_f32(&verified_path(dir, &g.input_file, &g.input_sha256).unwrap()).unwrap();
-    let want = read_f32(&verified_path(dir, &g.output_file, &g.output_sha256).unwrap()).unwrap();
-    let path = verified_path(dir, &net.file, &net.sha256).unwrap();
-    let mut model = Net::load(&path, net).unwrap();
-    let per_in: usize = net.input_shape.iter().product();
-    let per_out: usize = net.output_shape.iter().product();
-    assert_eq!(
-        input.data.len() % per_in,
-        0,
-        "{golden}: input is whole batches"
-    );
-    let mut got = vec![0.0f32; input.data.len() / per_in * per_out];
-    for (i, o) in input.data.chunks(per_in).zip(got.chunks_mut(per_out)) {
-        model.run(i, o).unwrap();
-    }
-    assert_eq!(got.len(), want.data.len(), "{golden}: output length");
-    (got, want.data)
-}
-
-fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -56,29 +23,15 @@ fn every_shipped_model_reproduces_its_golden_outputs_in_tract() {
         let Some(dir) = shipped(category) else {
             continue;
         };
-        let m = Manifest::load(&dir, category).unwrap();
-        for (golden, net) in [
-            ("encoder", &m.nets.encoder),
-            ("latentnet", &m.nets.latentnet),
-            ("sdf_decoder", &m.nets.sdf_decoder),
-        ] {
-            let (got, want) = run_golden(&dir, &m, golden, net);
-            let tol = m.golden[golden].tolerance.unwrap_or(1e-4);
-            let diff = max_abs_diff(&got, &want);
-            assert!(
-                diff <= tol,
-                "{category}/{golden}: max |tract − torch| = {diff} > {tol}"
-            );
+        let results = check_category(&dir, category).unwrap();
+        let names: Vec<&str> = results.iter().map(|r| r.name.as_str()).collect();
+        for want in ["encoder", "latentnet", "sdf_decoder"] {
+            assert!(names.contains(&want), "{category}: no golden {want}: {names:?}");
         }
-        if let Some(int8) = &m.nets.encoder_int8 {
-            let (got, want) = run_golden(&dir, &m, "encoder_int8", int8);
-            let d = m.code_dim;
-            for (a, b) in got.chunks(d).zip(want.chunks(d)) {
-                let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-                let na = a.iter().map(|x| x * x).sum::<f32>().sqrt();
-                let nb = b.iter().map(|x| x * x).sum::<f32>().sqrt();
-                let cos = dot / (na * nb).max(1e-12);
-                assert!(cos >= 0.995, "{category}/encoder_int8: cosine {cos}");
+        for r in &results {
+            assert!(r.passed, "{category}: {r:?}");
+            if r.tolerance.is_none() {
+                assert!(r.min_cosine >= MIN_COSINE, "{category}: {r:?}");
             }
         }
         // The whole category loads through the public entry point as well.
@@ -87,6 +40,39 @@ fn every_shipped_model_reproduces_its_golden_outputs_in_tract() {
     }
     // All six categories are shipped; a missing one is a packaging error.
     assert_eq!(checked, Category::ALL.len(), "models/ lacks categories");
+}
+
+#[test]
+fn a_wrong_recorded_output_fails_the_check() {
+    let category = Category::Can;
+    let src = shipped(category).unwrap();
+    let tmp = std::env::temp_dir().join(format!("icaps_golden_{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    for e in std::fs::read_dir(&src).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, tmp.join(p.file_name().unwrap())).unwrap();
+    }
+    // Perturb the recorded LatentNet output by 0.01 (a wrong export would differ by more) and
+    // record the new file's hash, as a re-export with a bug would.
+    let m = Manifest::load(&tmp, category).unwrap();
+    let g = &m.golden["latentnet"];
+    let out = tmp.join(&g.output_file);
+    let mut arr = icaps::npy::read_f32(&out).unwrap();
+    arr.data[0] += 0.01;
+    icaps::npy::write(&out, &arr.shape, &arr.data).unwrap();
+    let text = std::fs::read_to_string(tmp.join("manifest.toml")).unwrap();
+    let sha = icaps::nn::manifest::sha256_file(&out).unwrap();
+    std::fs::write(
+        tmp.join("manifest.toml"),
+        text.replacen(&g.output_sha256, &sha, 1),
+    )
+    .unwrap();
+    let results = check_category(&tmp, category).unwrap();
+    let latent = results.iter().find(|r| r.name == "latentnet").unwrap();
+    assert!(!latent.passed, "{latent:?}");
+    assert!((latent.max_abs_diff - 0.01).abs() < 2e-3, "{latent:?}");
+    assert!(results.iter().filter(|r| r.name != "latentnet").all(|r| r.passed));
+    std::fs::remove_dir_all(&tmp).ok();
 }
 
 #[test]

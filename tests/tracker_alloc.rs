@@ -22,7 +22,7 @@ use icaps::world::suite::SuiteSpec;
 #[test]
 fn the_particle_filter_never_allocates_after_construction() {
     let grid = RotationGrid::new(GridSpec::level(2));
-    let params = TrackerParams::defaults(Category::Mug).filter;
+    let params = TrackerParams::shipped(Category::Mug).unwrap().filter;
     let mut f = Rbpf::new(params, grid.len(), 300);
     let mut rng = Rng::new(9);
     let truth = Hypothesis {
@@ -76,7 +76,7 @@ fn a_tracking_step_allocates_the_same_every_frame() {
     opts.cache = std::env::temp_dir().join(format!("icaps-alloc-cache-{}", std::process::id()));
     opts.show_progress = false;
     let kit = load_kit(Category::Can, &opts).expect("models");
-    let mut params = TrackerParams::defaults(Category::Can);
+    let mut params = TrackerParams::shipped(Category::Can).unwrap();
     params.filter.particles = 50;
     params.shape.refine_every_frames = 0;
     let mut tracker = make_tracker(&kit, Intrinsics::NOCS_REAL, params, 1).expect("tracker");

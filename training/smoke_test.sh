@@ -2,7 +2,9 @@
 # Smoke test of the training pipeline: fake data -> a few steps of each net -> export ->
 # onnxruntime checks -> manifest (hashes and golden pairs verified). Resuming is covered by
 # tests/test_loop.py. One thread, small sizes: about 45 s of CPU time. Exits non-zero on any failure.
-#   PYTHON=/path/to/venv/bin/python training/smoke_test.sh
+#   PYTHON=/path/to/venv/bin/python ICAPS_BIN=target/debug/icaps training/smoke_test.sh
+# With ICAPS_BIN (the icaps binary; .ci/run sets it) the export is also loaded in tract and its
+# golden pairs compared there (`icaps models check`), as the tracker would load it.
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 PYTHON="${PYTHON:-$HERE/.venv/bin/python}"
@@ -45,5 +47,12 @@ for p in problems:
     print("FAIL:", p)
 sys.exit(1 if problems else 0)
 PY
+
+if [ -n "${ICAPS_BIN:-}" ]; then
+    echo "== load the export in tract and compare the golden pairs"
+    "$ICAPS_BIN" models check "$WORK/models/mug"
+else
+    echo "== tract check skipped: set ICAPS_BIN to the icaps binary (.ci/run does)"
+fi
 
 echo "smoke test passed"

@@ -7,6 +7,7 @@ pub mod datagen;
 pub mod demo;
 pub mod eval;
 pub mod gates;
+pub mod models;
 pub mod oracle;
 pub mod progress;
 pub mod stream;

@@ -10,8 +10,7 @@ use crate::sink::jsonl::JsonlSink;
 use crate::sink::tum::TumSink;
 use crate::source::Pacing;
 use crate::source::replay::ReplaySource;
-use crate::tracker::TrackerParams;
-use crate::tracker::processor::{StreamTracker, Track};
+use crate::tracker::processor::{StartOn, StreamTracker, Track};
 use std::path::Path;
 
 /// Options of `icaps stream`.
@@ -45,16 +44,15 @@ pub fn run(dataset: &Path, out: &Path, opts: &StreamOptions) -> crate::Result<Pi
         })?
         .clone();
     let rate = ds.info().rate_hz;
+    let tracker_config = opts.track.load_config()?;
     let mut tracks = Vec::new();
     for o in scene.objects.iter().filter(|o| o.target) {
         let kit = load_kit(o.category, &opts.track)?;
-        let mut params = TrackerParams::defaults(o.category);
-        if let Some(n) = opts.track.particles {
-            params.filter.particles = n;
-        }
+        let params = opts.track.tracker_params(&tracker_config, o.category);
         tracks.push(Track {
             tracker: make_tracker(&kit, k, params, opts.track.threads)?,
             track_id: o.instance_id as u32,
+            start: StartOn::Hint(o.instance_id as u32),
             default_extents: kit.canonical_extents,
         });
     }
@@ -71,13 +69,20 @@ pub fn run(dataset: &Path, out: &Path, opts: &StreamOptions) -> crate::Result<Pi
     let mut jsonl = JsonlSink::create(out.join("predictions.jsonl"), &scene.name)?;
     let mut tum = TumSink::new(out, &scene.name)?;
     let mut sinks: [&mut dyn PoseSink; 2] = [&mut jsonl, &mut tum];
+    // The config's queue; the drop policy follows the replay mode (a realtime replay behaves as
+    // a live sensor, an offline one processes every frame).
     let config = PipelineConfig {
         drop_policy: if opts.realtime {
             DropPolicy::LatestWins
         } else {
             DropPolicy::Block
         },
-        ..PipelineConfig::default()
+        frame_budget_ms: if opts.realtime {
+            tracker_config.budget.frame_s * 1000.0
+        } else {
+            0.0
+        },
+        ..tracker_config.pipeline
     };
     let mut processor = StreamTracker::new(tracks);
     pipeline::run(&mut source, &mut processor, &mut sinks, &config)

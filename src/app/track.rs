@@ -8,6 +8,7 @@
 use crate::Category;
 use crate::app::progress;
 use crate::codebook::{self, Codebook, CodebookError, CodebookHeader};
+use crate::config::{Config, ConfigError};
 use crate::dataset::Dataset;
 use crate::eval::prediction::{Prediction, write_predictions};
 use crate::filter::crop::DepthView;
@@ -39,8 +40,13 @@ pub struct TrackOptions {
     pub categories: Option<Vec<Category>>,
     /// At most this many frames per sequence.
     pub max_frames: Option<u32>,
-    /// Refine shape and pose every this many frames (0: never; overrides the default 10).
+    /// Refine shape and pose every this many frames (0: never; overrides the config's).
     pub refine_every: Option<u32>,
+    /// The tracker configuration file (`None`: the shipped `firmware_config/tracker.toml`).
+    pub config: Option<PathBuf>,
+    /// Apply the config's frame budget (live streams). Off, every keyframe is refined whatever
+    /// it costs, so that offline results do not depend on the machine's speed.
+    pub frame_budget: bool,
     pub show_progress: bool,
 }
 
@@ -58,8 +64,38 @@ impl TrackOptions {
             categories: None,
             max_frames: None,
             refine_every: None,
+            config: None,
+            frame_budget: false,
             show_progress: true,
         }
+    }
+
+    /// The tracker configuration these options name: [`TrackOptions::config`], else the
+    /// shipped defaults.
+    ///
+    /// # Errors
+    /// The file cannot be read or is invalid (the error names the file and the key).
+    pub fn load_config(&self) -> Result<Config, ConfigError> {
+        match &self.config {
+            Some(path) => Config::load(path),
+            None => Config::shipped(),
+        }
+    }
+
+    /// The tracker parameters of `category`: the configuration's, with this run's overrides.
+    pub fn tracker_params(&self, config: &Config, category: Category) -> TrackerParams {
+        let mut params = TrackerParams::from_config(config, category);
+        if let Some(n) = self.particles {
+            params.filter.particles = n;
+            params.init.hypotheses = params.init.hypotheses.max(n);
+        }
+        if let Some(every) = self.refine_every {
+            params.shape.refine_every_frames = every;
+        }
+        if !self.frame_budget {
+            params.frame_budget_ms = 0.0;
+        }
+        params
     }
 }
 
@@ -245,6 +281,7 @@ fn percentile(v: &mut [f32], q: f32) -> f32 {
 pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<TrackSummary> {
     let ds = Dataset::open(dataset)?;
     let k = ds.info().intrinsics;
+    let config = opts.load_config()?;
     let mut kits: HashMap<Category, CategoryKit> = HashMap::new();
     let mut preds = Vec::new();
     let mut times = Vec::new();
@@ -276,13 +313,7 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             kits.insert(*category, load_kit(*category, opts)?);
         }
         let kit = &kits[category];
-        let mut params = TrackerParams::defaults(*category);
-        if let Some(n) = opts.particles {
-            params.filter.particles = n;
-        }
-        if let Some(every) = opts.refine_every {
-            params.shape.refine_every_frames = every;
-        }
+        let params = opts.tracker_params(&config, *category);
         let mut tracker = make_tracker(kit, k, params, opts.threads)?;
         bar.set_message(format!("{scene}/{}", category.name()));
         summary.sequences += 1;

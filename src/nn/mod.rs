@@ -3,6 +3,7 @@
 //! anything runs. The SDF decoder's pose refinement runs in Rust from its raw weights
 //! (`shape::sdf_mlp`); its ONNX file is loaded here only for the golden tests.
 
+pub mod golden;
 pub mod manifest;
 pub mod models;
 pub mod net;

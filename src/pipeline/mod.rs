@@ -137,7 +137,10 @@ where
     let (width, height) = source.size();
     let exchange = FrameExchange::new(config.queue_frames, width, height);
     let mut telemetry = Telemetry::new();
-    if let Ok(budget) = Duration::try_from_secs_f64(config.frame_budget_ms as f64 / 1e3) {
+    // A budget of 0 is "none" (offline evaluation): no frame counts as an overrun.
+    if config.frame_budget_ms > 0.0
+        && let Ok(budget) = Duration::try_from_secs_f64(config.frame_budget_ms as f64 / 1e3)
+    {
         telemetry.set_budget(Stage::Total, budget);
     }
     let policy = config.drop_policy;

@@ -12,6 +12,7 @@ pub mod processor;
 pub mod refine;
 
 use crate::Category;
+use crate::config::Config;
 use crate::codebook::Codebook;
 use crate::filter::crop::DepthView;
 use crate::filter::{Estimate, FilterParams, Rbpf};
@@ -56,67 +57,80 @@ pub struct TrackerParams {
 }
 
 impl TrackerParams {
-    /// The defaults for `category` (what `firmware_config/tracker.toml` ships): the reference's
-    /// filter constants where they carry over (§3.2), the size prior from the range our
-    /// procedural instances span (`world::shapes::size_range_m`).
-    pub fn defaults(category: Category) -> TrackerParams {
-        let (lo, hi) = crate::world::shapes::size_range_m(category);
-        let prior = 0.5 * (lo + hi);
+    /// The parameters for `category` that `config` gives: its tables map one to one onto these
+    /// fields (`firmware_config/tracker.toml` documents each), the size limits and prior are the
+    /// category's `[category.<name>]` entry.
+    pub fn from_config(config: &Config, category: Category) -> TrackerParams {
+        let f = &config.filter;
+        let i = &config.init;
+        let s = &config.shape;
+        let prior = config.prior(category);
         TrackerParams {
             filter: FilterParams {
-                particles: 100,
-                uv_noise_px: 6.0,
-                z_noise_m: 0.01,
-                size_noise_m: 0.004,
-                velocity_gain: 0.5,
-                rotation_diffusion: 1,
-                likelihood_sigma: 0.075,
-                detection_prior_fraction: 0.3,
-                detection_prior_uv_noise_px: 8.0,
+                particles: f.particles,
+                uv_noise_px: f.uv_noise_px,
+                z_noise_m: f.z_noise_m,
+                size_noise_m: f.size_noise_m,
+                velocity_gain: f.velocity_gain,
+                rotation_diffusion: f.rotation_diffusion as usize,
+                likelihood_sigma: f.likelihood_sigma,
+                detection_prior_fraction: f.detection_prior_fraction,
+                detection_prior_uv_noise_px: f.detection_prior_uv_noise_px,
                 rotation_mean: crate::filter::RotationMeanParams {
-                    top_k: 200,
-                    gate_rad: 25f32.to_radians(),
-                    weight_sigma_rad: 8f32.to_radians(),
-                    min_gated_mass: 0.05,
+                    top_k: f.rotation_top_k,
+                    gate_rad: f.rotation_gate_rad,
+                    weight_sigma_rad: f.rotation_weight_sigma_rad,
+                    min_gated_mass: f.rotation_min_gated_mass,
                 },
-                posterior_floor: 1e-6,
-                size_min_m: 0.8 * lo,
-                size_max_m: 1.2 * hi,
+                posterior_floor: f.posterior_floor,
+                size_min_m: prior.size_min_m,
+                size_max_m: prior.size_max_m,
             },
             init: InitParams {
-                hypotheses: 300,
-                steps: 3,
-                modes: 6,
-                uv_noise_box_fraction: 0.15,
-                depth_offset_sizes: (0.05, 0.45),
-                size_prior_m: prior,
-                size_spread: 0.4,
-                likelihood_sigma: 0.1,
+                hypotheses: i.hypotheses,
+                steps: i.steps as usize,
+                modes: i.modes,
+                uv_noise_box_fraction: i.uv_noise_box_fraction,
+                depth_offset_sizes: (i.depth_offset_sizes[0], i.depth_offset_sizes[1]),
+                size_prior_m: prior.size_prior_m,
+                size_spread: i.size_spread,
+                likelihood_sigma: i.likelihood_sigma,
             },
             lost: LostParams {
-                min_similarity: 0.5,
-                frames_to_lose: 8,
-                min_box_iou: 0.1,
+                min_similarity: config.lost.min_similarity,
+                frames_to_lose: config.lost.frames_to_lose,
+                min_box_iou: config.lost.min_box_iou,
             },
             shape: ShapeParams {
-                refine_every_frames: 10,
-                rounds: 2,
-                points: 400,
-                mask_erosion_px: 2,
-                extents_resolution: 12,
+                refine_every_frames: s.refine_every_frames,
+                rounds: s.rounds as usize,
+                points: s.points,
+                mask_erosion_px: s.mask_erosion_px,
+                extents_resolution: s.extents_resolution,
                 refine: crate::shape::refine::RefineConfig {
-                    iterations: 8,
-                    refine_size: true,
+                    iterations: s.lm_iterations as usize,
+                    refine_size: s.refine_size,
                     ..Default::default()
                 },
-                max_shift_sizes: 0.3,
-                max_turn_deg: 30.0,
-                max_size_change: 1.5,
-                min_inlier_fraction: 0.5,
+                max_shift_sizes: s.max_shift_sizes,
+                max_turn_deg: s.max_turn_rad.to_degrees(),
+                max_size_change: s.max_size_change,
+                min_inlier_fraction: s.min_inlier_fraction,
             },
-            frame_budget_ms: 0.0,
-            seed: 1,
+            frame_budget_ms: config.budget.frame_s * 1000.0,
+            seed: config.seed,
         }
+    }
+
+    /// The shipped defaults (`firmware_config/tracker.toml`, compiled in) for `category`, with
+    /// the frame budget off (offline use; a live stream sets it from its config).
+    ///
+    /// # Errors
+    /// Only if the shipped file is broken, which `config::tests` rules out.
+    pub fn shipped(category: Category) -> Result<TrackerParams, crate::config::ConfigError> {
+        let mut p = TrackerParams::from_config(&Config::shipped()?, category);
+        p.frame_budget_ms = 0.0;
+        Ok(p)
     }
 }
 
@@ -570,5 +584,38 @@ impl Tracker {
             skipped_refinement: self.skipped_now,
             extents: self.extents,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn every_config_key_reaches_the_tracker() {
+        let shipped = TrackerParams::shipped(Category::Mug).unwrap();
+        assert_eq!(shipped.filter.particles, 100);
+        assert_eq!(shipped.frame_budget_ms, 0.0, "offline defaults carry no budget");
+        assert!((shipped.init.size_prior_m - 0.167).abs() < 1e-6);
+        assert!((shipped.filter.size_max_m - 0.240).abs() < 1e-6);
+        let text = crate::config::SHIPPED_TRACKER
+            .replacen("particles = 100", "particles = 42", 1)
+            .replacen("lm_iterations = 8", "lm_iterations = 3", 1)
+            .replacen("max_turn_deg = 30.0", "max_turn_deg = 12.0", 1)
+            .replacen("modes = 6", "modes = 2", 1)
+            .replacen("frames_to_lose = 8", "frames_to_lose = 4", 1)
+            .replacen("frame_ms = 33.0", "frame_ms = 50.0", 1)
+            .replacen("seed = 1", "seed = 9", 1);
+        let config = Config::from_toml(&text, Path::new("edited.toml")).unwrap();
+        let p = TrackerParams::from_config(&config, Category::Bottle);
+        assert_eq!(p.filter.particles, 42);
+        assert_eq!(p.shape.refine.iterations, 3);
+        assert!((p.shape.max_turn_deg - 12.0).abs() < 1e-4);
+        assert_eq!(p.init.modes, 2);
+        assert_eq!(p.lost.frames_to_lose, 4);
+        assert!((p.frame_budget_ms - 50.0).abs() < 1e-3);
+        assert_eq!(p.seed, 9);
+        assert!((p.init.size_prior_m - 0.279).abs() < 1e-6);
     }
 }

@@ -1,7 +1,11 @@
 //! The tracker thread's work in the pipeline: every object tracked in a stream, as a
-//! [`FrameProcessor`]. Each track is started on the detection whose detector track hint is the
-//! one the user asked for (`targets`); after that each track picks its own detection by box
-//! overlap.
+//! [`FrameProcessor`]. A track starts either on the detection whose detector track hint is the
+//! one the user asked for ([`StartOn::Hint`]), or on any detection of its category that no
+//! other track has taken ([`StartOn::Unclaimed`]: a live camera, a recording without
+//! annotations); after that each track picks its own detection by box overlap.
+//!
+//! The tracks are created up front (a fixed pool: no allocation while streaming); a lost track
+//! returns to the pool and restarts on the next unclaimed detection.
 
 use super::{ObjectMask, TrackState, Tracker};
 use crate::filter::crop::DepthView;
@@ -11,11 +15,21 @@ use crate::pipeline::telemetry::{Stage, Telemetry};
 use crate::sink::{PoseReport, StageTimings, TrackedObject};
 use std::time::Duration;
 
-/// One track of the stream: its tracker and the detector track hint it starts on.
+/// Which detection a waiting (or lost) track starts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartOn {
+    /// The detection with this detector track hint (the object the user picked).
+    Hint(u32),
+    /// The first detection of the track's category that no running track uses this frame.
+    Unclaimed,
+}
+
+/// One track of the stream: its tracker, its id in the outputs and how it starts.
 #[derive(Debug)]
 pub struct Track {
     pub tracker: Tracker,
     pub track_id: u32,
+    pub start: StartOn,
     /// Box extents (diagonal 1) used until the shape is decoded.
     pub default_extents: [f32; 3],
 }
@@ -27,10 +41,14 @@ pub struct StreamTracker {
 }
 
 impl StreamTracker {
+    /// The stream's tracks (at most [`MAX_TRACKS`]; more are never stepped).
     pub fn new(tracks: Vec<Track>) -> StreamTracker {
         StreamTracker { tracks }
     }
 }
+
+/// Most tracks one stream runs.
+pub const MAX_TRACKS: usize = 16;
 
 fn ms(d: f32) -> Duration {
     Duration::from_secs_f32(d.max(0.0) * 1e-3)
@@ -44,24 +62,50 @@ impl FrameProcessor for StreamTracker {
             height: frame.height(),
             depth_mm: frame.depth_mm(),
         };
-        for track in &mut self.tracks {
+        // Running tracks go first and claim their detections; waiting ones may then start only
+        // on what is left, so two tracks never follow one object.
+        let mut claimed = [false; crate::frame::MAX_DETECTIONS];
+        let running_first = |t: &Track| t.tracker.state() != TrackState::Tracking;
+        let mut order: heapless::Vec<usize, MAX_TRACKS> = heapless::Vec::new();
+        for (i, _) in self.tracks.iter().enumerate().take(MAX_TRACKS) {
+            let _ = order.push(i);
+        }
+        order.sort_unstable_by_key(|&i| running_first(&self.tracks[i]));
+        for &ti in &order {
+            let track = &mut self.tracks[ti];
             let category = track.tracker.category();
-            let started = track.tracker.state() != TrackState::Waiting;
-            // The mask list borrows the frame only for this call: a fixed-capacity stack list.
+            let state = track.tracker.state();
+            // The mask list borrows the frame only for this call: a fixed-capacity stack list,
+            // with the index of each entry in `frame.detections`.
             let mut masks: heapless::Vec<ObjectMask<'_>, { crate::frame::MAX_DETECTIONS }> =
                 heapless::Vec::new();
-            for d in frame.detections.iter().filter(|d| d.category == category) {
-                if started || d.track_hint == Some(track.track_id) {
+            let mut index: heapless::Vec<usize, { crate::frame::MAX_DETECTIONS }> =
+                heapless::Vec::new();
+            for (di, d) in frame.detections.iter().enumerate() {
+                let eligible = d.category == category
+                    && match (state, track.start) {
+                        (TrackState::Tracking, _) => true,
+                        // A picked object, once lost, restarts on the detection nearest its
+                        // last estimate (the tracker associates).
+                        (TrackState::Lost, StartOn::Hint(_)) => true,
+                        (TrackState::Waiting, StartOn::Hint(h)) => d.track_hint == Some(h),
+                        (_, StartOn::Unclaimed) => !claimed[di],
+                    };
+                if eligible {
                     let _ = masks.push(ObjectMask {
                         bbox_px: d.box_px,
                         mask: frame.detection_mask(),
                         id: d.mask_id,
                     });
+                    let _ = index.push(di);
                 }
             }
             let Ok(out) = track.tracker.step(depth, &masks) else {
                 continue;
             };
+            if let Some(&di) = out.detection.and_then(|i| index.get(i)) {
+                claimed[di] = true;
+            }
             let t = out.times;
             telemetry.record(Stage::Crop, ms(t.crop_ms));
             telemetry.record(Stage::Encode, ms(t.encode_ms));
@@ -81,8 +125,8 @@ impl FrameProcessor for StreamTracker {
                     let _ = latent.push(v);
                 }
             }
-            let mut state = heapless::String::new();
-            let _ = state.push_str(match out.state {
+            let mut state_name = heapless::String::new();
+            let _ = state_name.push_str(match out.state {
                 TrackState::Waiting => "waiting",
                 TrackState::Tracking => "tracking",
                 TrackState::Lost => "lost",
@@ -93,7 +137,7 @@ impl FrameProcessor for StreamTracker {
                 camera_from_object: pose,
                 extents_m: extents.map(|e| e * pose.size_m),
                 confidence: out.confidence,
-                state,
+                state: state_name,
                 latent,
                 timings: StageTimings {
                     crop_ms: t.crop_ms,

@@ -8,5 +8,6 @@ pub mod canvas;
 pub mod colormap;
 pub mod font;
 pub mod overlay;
+pub mod stream;
 
 pub use canvas::Canvas;

@@ -1,0 +1,57 @@
+//! `icaps models check DIR`: load a category's model folder (manifest, hashes, shapes) in
+//! tract and compare every golden pair. The training smoke test runs it on what it exported.
+
+use crate::Category;
+use crate::nn::golden::{self, GoldenResult};
+use crate::nn::{CategoryModels, Precision};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Check the models in `dir` (a `models/<category>` folder): every network loads in tract
+/// against the manifest, at both precisions where shipped, and reproduces its golden outputs.
+/// Returns the report to print.
+///
+/// # Errors
+/// A file is missing, changed or unloadable ([`crate::nn::ModelError`], naming it), or a golden
+/// pair disagrees ([`crate::Error::Usage`] with the report).
+pub fn check(dir: &Path, category: Category) -> crate::Result<String> {
+    let f32_models = CategoryModels::load(dir, category, Precision::F32)?;
+    if f32_models.manifest.nets.encoder_int8.is_some() {
+        CategoryModels::load(dir, category, Precision::Int8)?;
+    }
+    let results = golden::check_category(dir, category)?;
+    let report = format_report(dir, category, &results);
+    if results.is_empty() || results.iter().any(|r| !r.passed) {
+        return Err(crate::Error::Usage(format!(
+            "{report}golden check failed{}",
+            if results.is_empty() {
+                ": the manifest lists no golden pairs"
+            } else {
+                ""
+            }
+        )));
+    }
+    Ok(report)
+}
+
+fn format_report(dir: &Path, category: Category, results: &[GoldenResult]) -> String {
+    let mut s = format!("{} ({category}): tract loads every network\n", dir.display());
+    for r in results {
+        let bound = match r.tolerance {
+            Some(t) => format!("max |diff| {:.2e} ≤ {t:.1e}", r.max_abs_diff),
+            None => format!(
+                "min cosine {:.5} ≥ {} (int8)",
+                r.min_cosine,
+                golden::MIN_COSINE
+            ),
+        };
+        let _ = writeln!(
+            s,
+            "  {:<14} {:<28} {bound}: {}",
+            r.name,
+            r.net,
+            if r.passed { "ok" } else { "FAILED" }
+        );
+    }
+    s
+}
