@@ -154,6 +154,12 @@ enum Command {
         /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Write overlay pictures and the reconstructed shapes (PLY) here.
+        #[arg(long)]
+        viz: Option<PathBuf>,
+        /// One overlay picture every this many frames.
+        #[arg(long, default_value_t = 1)]
+        viz_every: u64,
     },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
@@ -230,6 +236,35 @@ enum ModelsCommand {
         #[arg(long)]
         category: Option<icaps::Category>,
     },
+}
+
+/// Print what a streaming run did: telemetry, frame counts, outputs.
+fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
+    let s = &r.pipeline;
+    println!("{}", s.telemetry);
+    println!(
+        "{} frames captured, {} processed, {} dropped, {} skipped in {:.1} s; outputs in {}",
+        s.frames_captured,
+        s.frames_processed,
+        s.frames_dropped,
+        s.frames_skipped,
+        s.wall_s,
+        out.display()
+    );
+    if let Some(first) = &s.first_skip {
+        println!("first skipped frame: {first}");
+    }
+    if r.pictures > 0 || !r.shapes.is_empty() {
+        println!(
+            "{} overlay pictures; shapes: {}",
+            r.pictures,
+            r.shapes
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
 }
 
 fn run(cli: Cli) -> icaps::Result<()> {
@@ -402,6 +437,8 @@ fn run(cli: Cli) -> icaps::Result<()> {
             particles,
             threads,
             config,
+            viz,
+            viz_every,
         } => {
             let mut track = app::track::TrackOptions::new();
             track.particles = particles;
@@ -413,18 +450,14 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 scene,
                 realtime,
                 track,
+                output: app::stream::OutputOptions {
+                    out: out.clone(),
+                    viz,
+                    viz_every,
+                },
             };
-            let s = app::stream::run(&dataset, &out, &opts)?;
-            println!("{}", s.telemetry);
-            println!(
-                "{} frames captured, {} processed, {} dropped, {} skipped in {:.1} s; outputs in {}",
-                s.frames_captured,
-                s.frames_processed,
-                s.frames_dropped,
-                s.frames_skipped,
-                s.wall_s,
-                out.display()
-            );
+            let r = app::stream::run(&dataset, &opts)?;
+            print_stream_report(&r, &out);
             Ok(())
         }
         Command::Codebook {

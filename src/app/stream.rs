@@ -1,17 +1,47 @@
-//! `icaps stream`: one scene of a recording through the real-time pipeline: a capture thread
-//! replays it (at the recorded rate, or as fast as possible), the tracker thread follows every
-//! target the user names (by the detector's track hint), and the poses go to a prediction file
-//! and one TUM trajectory per object. Prints the per-stage telemetry and the dropped frames.
+//! The real-time path: a source through the pipeline (capture thread → lock-free exchange →
+//! tracker thread → sinks). `icaps stream` replays one scene of our dataset layout and follows
+//! the targets the user names (by the detector's track hint); `icaps track --source SPEC`
+//! ([`run_source`]) follows every detection of the named categories that any source gives (a
+//! recording, a camera), a track per object from a fixed pool. The poses go to a prediction
+//! file and one TUM trajectory per object, optionally to overlay pictures and the reconstructed
+//! shapes as PLY (`--viz`). Prints the per-stage telemetry and the dropped frames.
 
+use crate::Category;
 use crate::app::track::{TrackOptions, load_kit, make_tracker};
+use crate::config::Config;
 use crate::pipeline::{self, DropPolicy, PipelineConfig, PipelineSummary};
 use crate::sink::PoseSink;
 use crate::sink::jsonl::JsonlSink;
 use crate::sink::tum::TumSink;
-use crate::source::Pacing;
 use crate::source::replay::ReplaySource;
-use crate::tracker::processor::{StartOn, StreamTracker, Track};
-use std::path::Path;
+use crate::source::{DepthSource, Pacing};
+use crate::tracker::processor::{MAX_TRACKS, StartOn, StreamTracker, Track};
+use crate::viz::stream::StreamViz;
+use std::path::{Path, PathBuf};
+
+/// Grid resolution of the reconstructed shapes written as PLY.
+const PLY_RESOLUTION: usize = 48;
+
+/// What every streaming run shares.
+#[derive(Debug, Clone)]
+pub struct OutputOptions {
+    /// Predictions (`predictions.jsonl`) and TUM trajectories go here.
+    pub out: PathBuf,
+    /// Overlay pictures and the reconstructed shapes (PLY) go here.
+    pub viz: Option<PathBuf>,
+    /// One picture every this many frames.
+    pub viz_every: u64,
+}
+
+/// What a streaming run did.
+#[derive(Debug)]
+pub struct StreamReport {
+    pub pipeline: PipelineSummary,
+    /// Overlay pictures written.
+    pub pictures: u64,
+    /// Reconstructed shapes written as PLY.
+    pub shapes: Vec<PathBuf>,
+}
 
 /// Options of `icaps stream`.
 #[derive(Debug, Clone)]
@@ -21,13 +51,14 @@ pub struct StreamOptions {
     /// possible, every frame processed.
     pub realtime: bool,
     pub track: TrackOptions,
+    pub output: OutputOptions,
 }
 
 /// Run the scene through the pipeline; writes `out/predictions.jsonl` and `out/<scene>_track<id>.txt`.
 ///
 /// # Errors
 /// The recording, the models or the outputs cannot be read or written.
-pub fn run(dataset: &Path, out: &Path, opts: &StreamOptions) -> crate::Result<PipelineSummary> {
+pub fn run(dataset: &Path, opts: &StreamOptions) -> crate::Result<StreamReport> {
     let ds = crate::dataset::Dataset::open(dataset)?;
     let k = ds.info().intrinsics;
     let scene = ds
@@ -62,22 +93,106 @@ pub fn run(dataset: &Path, out: &Path, opts: &StreamOptions) -> crate::Result<Pi
         Pacing::AsFastAsPossible
     };
     let mut source = ReplaySource::new(ds, &scene.name, pacing)?;
+    stream(
+        &mut source,
+        tracks,
+        &scene.name,
+        &tracker_config,
+        opts.realtime,
+        &opts.output,
+    )
+}
+
+/// Options of `icaps track --source`.
+#[derive(Debug, Clone)]
+pub struct SourceRunOptions {
+    /// Track every detection of these categories.
+    pub categories: Vec<Category>,
+    /// At most this many objects of each category at once.
+    pub objects_per_category: usize,
+    /// A live source: latest frame wins, the config's frame budget applies.
+    pub realtime: bool,
+    pub track: TrackOptions,
+    pub output: OutputOptions,
+}
+
+/// Track every object of the named categories that `source`'s detections show; `name` names
+/// the stream in the outputs.
+///
+/// # Errors
+/// No category named, too many tracks, the models or the outputs fail, or the source fails for
+/// good.
+pub fn run_source(
+    source: &mut dyn DepthSource,
+    name: &str,
+    opts: &SourceRunOptions,
+) -> crate::Result<StreamReport> {
+    if opts.categories.is_empty() {
+        return Err(crate::Error::Usage(
+            "name the categories to track (--categories mug,bowl)".into(),
+        ));
+    }
+    let count = opts.categories.len() * opts.objects_per_category;
+    if count == 0 || count > MAX_TRACKS {
+        return Err(crate::Error::Usage(format!(
+            "{} categories × {} objects = {count} tracks; 1 to {MAX_TRACKS} are supported",
+            opts.categories.len(),
+            opts.objects_per_category
+        )));
+    }
+    let tracker_config = opts.track.load_config()?;
+    let k = source.intrinsics();
+    let mut tracks = Vec::with_capacity(count);
+    for &category in &opts.categories {
+        let kit = load_kit(category, &opts.track)?;
+        let params = opts.track.tracker_params(&tracker_config, category);
+        for _ in 0..opts.objects_per_category {
+            tracks.push(Track {
+                tracker: make_tracker(&kit, k, params, opts.track.threads)?,
+                track_id: tracks.len() as u32,
+                start: StartOn::Unclaimed,
+                default_extents: kit.canonical_extents,
+            });
+        }
+    }
+    stream(
+        source,
+        tracks,
+        name,
+        &tracker_config,
+        opts.realtime,
+        &opts.output,
+    )
+}
+
+/// Run `tracks` over `source` through the pipeline into the prediction file, the TUM
+/// trajectories and the overlays; then write the reconstructed shapes.
+fn stream(
+    source: &mut dyn DepthSource,
+    tracks: Vec<Track>,
+    name: &str,
+    tracker_config: &Config,
+    realtime: bool,
+    output: &OutputOptions,
+) -> crate::Result<StreamReport> {
+    let out = &output.out;
     std::fs::create_dir_all(out).map_err(|source| crate::Error::Io {
         path: out.to_path_buf(),
         source,
     })?;
-    let mut jsonl = JsonlSink::create(out.join("predictions.jsonl"), &scene.name)?;
-    let mut tum = TumSink::new(out, &scene.name)?;
+    let mut jsonl = JsonlSink::create(out.join("predictions.jsonl"), name)?;
+    let stem = name.replace(['/', '\\'], "_");
+    let mut tum = TumSink::new(out, &stem)?;
     let mut sinks: [&mut dyn PoseSink; 2] = [&mut jsonl, &mut tum];
-    // The config's queue; the drop policy follows the replay mode (a realtime replay behaves as
-    // a live sensor, an offline one processes every frame).
+    // The config's queue; the drop policy follows the mode (a realtime run behaves as a live
+    // sensor, an offline one processes every frame).
     let config = PipelineConfig {
-        drop_policy: if opts.realtime {
+        drop_policy: if realtime {
             DropPolicy::LatestWins
         } else {
             DropPolicy::Block
         },
-        frame_budget_ms: if opts.realtime {
+        frame_budget_ms: if realtime {
             tracker_config.budget.frame_s * 1000.0
         } else {
             0.0
@@ -85,5 +200,36 @@ pub fn run(dataset: &Path, out: &Path, opts: &StreamOptions) -> crate::Result<Pi
         ..tracker_config.pipeline
     };
     let mut processor = StreamTracker::new(tracks);
-    pipeline::run(&mut source, &mut processor, &mut sinks, &config)
+    if let Some(dir) = &output.viz {
+        let (w, h) = source.size();
+        processor.viz = Some(StreamViz::new(dir, output.viz_every, w, h)?);
+    }
+    let pipeline = pipeline::run(source, &mut processor, &mut sinks, &config)?;
+    let mut report = StreamReport {
+        pipeline,
+        pictures: 0,
+        shapes: Vec::new(),
+    };
+    if let Some(viz) = &mut processor.viz {
+        report.pictures = viz.finish()?;
+        let dir = viz.dir().to_path_buf();
+        for track in &mut processor.tracks {
+            let Some(mut mesh) = track.tracker.surface(PLY_RESOLUTION) else {
+                continue;
+            };
+            // Metres in the object frame: the canonical shape times the estimated size.
+            if let Some(pose) = track.tracker.pose() {
+                let s = pose.size_m;
+                mesh.map_vertices(|p| p * s);
+            }
+            let path = dir.join(format!(
+                "shape_track{}_{}.ply",
+                track.track_id,
+                track.tracker.category().name()
+            ));
+            mesh.write_ply(&path)?;
+            report.shapes.push(path);
+        }
+    }
+    Ok(report)
 }

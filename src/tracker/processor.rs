@@ -13,6 +13,7 @@ use crate::frame::DepthFrame;
 use crate::pipeline::FrameProcessor;
 use crate::pipeline::telemetry::{Stage, Telemetry};
 use crate::sink::{PoseReport, StageTimings, TrackedObject};
+use crate::viz::stream::StreamViz;
 use std::time::Duration;
 
 /// Which detection a waiting (or lost) track starts on.
@@ -34,16 +35,21 @@ pub struct Track {
     pub default_extents: [f32; 3],
 }
 
-/// All tracks of a stream.
+/// All tracks of a stream, and optionally the overlay pictures.
 #[derive(Debug)]
 pub struct StreamTracker {
     pub tracks: Vec<Track>,
+    /// Overlay pictures (`icaps track --viz`), drawn after each frame's tracking.
+    pub viz: Option<StreamViz>,
 }
+
+/// Grid resolution of the shapes drawn in the overlay pictures.
+const VIZ_SHAPE_RESOLUTION: usize = 24;
 
 impl StreamTracker {
     /// The stream's tracks (at most [`MAX_TRACKS`]; more are never stepped).
     pub fn new(tracks: Vec<Track>) -> StreamTracker {
-        StreamTracker { tracks }
+        StreamTracker { tracks, viz: None }
     }
 }
 
@@ -113,6 +119,11 @@ impl FrameProcessor for StreamTracker {
             telemetry.record(Stage::Filter, ms(t.filter_ms));
             if out.refined {
                 telemetry.record(Stage::Refine, ms(t.refine_ms));
+                if let Some(viz) = &mut self.viz
+                    && let Some(mesh) = track.tracker.surface(VIZ_SHAPE_RESOLUTION)
+                {
+                    viz.set_shape(track.track_id, mesh);
+                }
             }
             if out.skipped_refinement {
                 telemetry.record_skip(Stage::Refine);
@@ -149,6 +160,9 @@ impl FrameProcessor for StreamTracker {
                 },
                 skipped_refinement: out.skipped_refinement,
             });
+        }
+        if let Some(viz) = &mut self.viz {
+            viz.record(frame, &report);
         }
         report
     }

@@ -107,7 +107,7 @@ impl StreamViz {
             canvas.text(4, caption_y, &text, colour, 1);
             caption_y += 10;
         }
-        let footer = format!("{}  frame {}", report.name, report.frame);
+        let footer = format!("{}  frame {}", report.name, report.frame_index);
         canvas.text(4, frame.height() as i64 - 12, &footer, [255, 255, 255], 1);
         canvas
     }
