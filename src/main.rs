@@ -161,6 +161,31 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         viz_every: u64,
     },
+    /// The timing-budget benchmark: every target of a dataset through the pipeline at each
+    /// particle count; prints per-stage p50/p99, FPS, accuracy and peak memory.
+    Bench {
+        /// Dataset root (default: data/synth275, made by `icaps synth --suite synth275`).
+        #[arg(long, default_value = "data/synth275")]
+        dataset: PathBuf,
+        /// Particle counts (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "100")]
+        particles: Vec<usize>,
+        /// Only the first N scenes.
+        #[arg(long)]
+        scenes: Option<usize>,
+        /// Refine every this many frames (0: never; default: the config's).
+        #[arg(long)]
+        refine_every: Option<u32>,
+        /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Encoder threads (1 or 2).
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Outputs (per-run predictions, bench.json, bench.md).
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+    },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
         #[arg(long)]
@@ -458,6 +483,41 @@ fn run(cli: Cli) -> icaps::Result<()> {
             };
             let r = app::stream::run(&dataset, &opts)?;
             print_stream_report(&r, &out);
+            Ok(())
+        }
+        Command::Bench {
+            dataset,
+            particles,
+            scenes,
+            refine_every,
+            config,
+            threads,
+            out,
+        } => {
+            let mut track = app::track::TrackOptions::new();
+            track.config = config;
+            track.refine_every = refine_every;
+            track.threads = threads;
+            track.show_progress = false;
+            track.grid_level = track.load_config()?.codebook.grid_level;
+            let opts = app::bench::BenchOptions {
+                particles,
+                scenes,
+                track,
+                out: out.clone(),
+            };
+            let (rows, text) = app::bench::run(&dataset, &opts)?;
+            let write = |name: &str, body: String| {
+                let path = out.join(name);
+                std::fs::write(&path, body).map_err(|source| icaps::Error::Io { path, source })
+            };
+            write(
+                "bench.json",
+                serde_json::to_string_pretty(&rows)
+                    .map_err(|e| icaps::Error::Usage(e.to_string()))?,
+            )?;
+            write("bench.md", text.clone())?;
+            print!("{text}");
             Ok(())
         }
         Command::Codebook {

@@ -87,11 +87,29 @@ pub fn evaluate_first_frames(
     pred: &Path,
     max_frames: Option<u32>,
 ) -> crate::Result<Report> {
+    evaluate_scenes(dataset, pred, max_frames, None)
+}
+
+/// As [`evaluate_first_frames`], on the named scenes only (all when `None`).
+///
+/// # Errors
+/// As [`evaluate_files`].
+pub fn evaluate_scenes(
+    dataset: &Path,
+    pred: &Path,
+    max_frames: Option<u32>,
+    scenes: Option<&[String]>,
+) -> crate::Result<Report> {
     let limit = max_frames.unwrap_or(u32::MAX);
     let ds = Dataset::open(dataset)?;
     let predictions = read_predictions(pred)?;
     let mut per_scene: Vec<(String, Vec<FrameAnnotation>, Vec<u8>)> = Vec::new();
-    for scene in &ds.info().scenes {
+    for scene in ds
+        .info()
+        .scenes
+        .iter()
+        .filter(|s| scenes.is_none_or(|names| names.contains(&s.name)))
+    {
         let targets: Vec<u8> = scene
             .objects
             .iter()

@@ -2,6 +2,7 @@
 //!
 //! `main.rs` only parses arguments and prints errors; every command lives here, one file each.
 
+pub mod bench;
 pub mod config;
 pub mod datagen;
 pub mod demo;

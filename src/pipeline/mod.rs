@@ -103,6 +103,9 @@ pub struct PipelineSummary {
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     pub telemetry: TelemetryReport,
+    /// The statistics behind `telemetry`, to merge several runs ([`Telemetry::merge`]).
+    #[serde(skip)]
+    pub histograms: Telemetry,
 }
 
 /// What the capture thread reports back.
@@ -191,6 +194,7 @@ where
         first_skip: outcome.first_skip,
         wall_s: start.elapsed().as_secs_f64(),
         telemetry: telemetry.report(),
+        histograms: telemetry,
     })
 }
 

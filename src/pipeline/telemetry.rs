@@ -95,7 +95,7 @@ impl fmt::Display for Stage {
 }
 
 /// One stage's statistics.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 struct StageStats {
     bins: [u32; BINS],
     count: u64,
@@ -150,7 +150,7 @@ fn bin_of(ns: u64) -> usize {
 }
 
 /// Per-stage timing statistics of a run, in fixed memory.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Telemetry {
     stages: Box<[StageStats; Stage::COUNT]>,
     dropped: u64,
@@ -215,6 +215,23 @@ impl Telemetry {
     /// Set the number of frames dropped so far (the exchange counts them).
     pub fn set_dropped(&mut self, dropped: u64) {
         self.dropped = dropped;
+    }
+
+    /// Add `other`'s recordings to these (to gather several runs in one set of statistics;
+    /// the budgets stay these).
+    pub fn merge(&mut self, other: &Telemetry) {
+        for (s, o) in self.stages.iter_mut().zip(other.stages.iter()) {
+            for (b, ob) in s.bins.iter_mut().zip(o.bins.iter()) {
+                *b = b.saturating_add(*ob);
+            }
+            s.count += o.count;
+            s.sum_ns = s.sum_ns.saturating_add(o.sum_ns);
+            s.min_ns = s.min_ns.min(o.min_ns);
+            s.max_ns = s.max_ns.max(o.max_ns);
+            s.overruns += o.overruns;
+            s.skipped += o.skipped;
+        }
+        self.dropped += other.dropped;
     }
 
     /// Times `stage` was recorded.
@@ -413,5 +430,24 @@ mod tests {
         let json = serde_json::to_string(&r).unwrap();
         let back: TelemetryReport = serde_json::from_str(&json).unwrap();
         assert_eq!(back, r);
+    }
+
+    #[test]
+    fn merged_statistics_are_those_of_all_recordings() {
+        let mut a = Telemetry::new();
+        let mut b = Telemetry::new();
+        for ms in 1..=50u64 {
+            a.record(Stage::Total, Duration::from_millis(ms));
+        }
+        for ms in 51..=100u64 {
+            b.record(Stage::Total, Duration::from_millis(ms));
+        }
+        b.record_skip(Stage::Refine);
+        a.merge(&b);
+        assert_eq!(a.count(Stage::Total), 100);
+        assert_eq!(a.max(Stage::Total), Duration::from_millis(100));
+        let p50 = a.quantile(Stage::Total, 0.5).as_secs_f64() * 1e3;
+        assert!((45.0..56.0).contains(&p50), "{p50}");
+        assert_eq!(a.report().stages.iter().find(|s| s.stage == Stage::Refine).unwrap().skipped, 1);
     }
 }
