@@ -32,7 +32,7 @@
 pub mod annotation;
 pub mod meta;
 mod nocs;
-mod png;
+pub(crate) mod png;
 mod reader;
 mod writer;
 

@@ -1,17 +1,29 @@
 //! Depth sources: where frames come from. [`DepthSource`] is what the capture thread of
 //! [`crate::pipeline::run`] drives; the implementations are a recorded dataset
-//! ([`replay::ReplaySource`]) and the live synthetic world ([`synthetic::SyntheticSource`]).
+//! in our layout ([`replay::ReplaySource`]), the live synthetic world
+//! ([`synthetic::SyntheticSource`]), and recordings in other layouts: TUM RGB-D
+//! ([`tum::TumSource`]), a BOP scene ([`bop::BopSource`]) and raw 16-bit dumps
+//! ([`raw::RawSource`]). [`spec::SourceSpec`] opens any of them from a command-line string.
 //!
 //! A source fills a caller-owned, preallocated [`DepthFrame`] (one copy from its own buffers)
 //! with the depth, the detections and their masks. It never passes ground truth on.
 
+pub mod bop;
+pub mod raw;
+pub mod recorded;
 pub mod replay;
+pub mod spec;
 pub mod synthetic;
+pub mod tum;
 #[cfg(test)]
 pub(crate) mod test_data;
 
+pub use bop::BopSource;
+pub use raw::RawSource;
 pub use replay::ReplaySource;
+pub use spec::{Playback, SourceOptions, SourceSpec};
 pub use synthetic::SyntheticSource;
+pub use tum::TumSource;
 
 use crate::dataset::{DatasetError, FrameData};
 use crate::frame::{DepthFrame, FrameDetection, FrameError};
@@ -40,7 +52,9 @@ pub enum SourceError {
     #[error("frame {frame}: {source}")]
     DoesNotFit { frame: u64, source: FrameError },
     /// The recording cannot be used at all: `dataset.json` or the scene's annotations are
-    /// missing or invalid, or the scene is not in the dataset (the inner error names the file).
+    /// missing or invalid, the scene is not in the dataset, a frame list or camera file is
+    /// missing or malformed, or a recorded image has another size than the stream (every
+    /// later frame would be wrong too). The inner error names the file.
     #[error(transparent)]
     Recording(DatasetError),
     /// The synthetic world could not render a frame (an invalid scene spec, or a bug).
@@ -71,6 +85,18 @@ pub trait DepthSource: Send {
 
     /// Frame size `(width, height)`, pixels (the intrinsics' image size).
     fn size(&self) -> (u32, u32);
+
+    /// How many frames the stream will yield, where that is known (a recording), for progress
+    /// bars; `None` for a live or open-ended stream.
+    fn frames_hint(&self) -> Option<u64> {
+        None
+    }
+
+    /// The stream's nominal frame rate, Hz, where the source knows it (a recording's or a
+    /// device's; what [`Pacing::Recorded`] calls real time).
+    fn nominal_rate_hz(&self) -> Option<f32> {
+        None
+    }
 
     /// Fill `frame` (preallocated at [`DepthSource::size`]) with the next frame: depth,
     /// detections and detection mask, camera, index, timestamp, name and `capture_ms`. A paced

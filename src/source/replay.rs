@@ -85,6 +85,14 @@ impl DepthSource for ReplaySource {
         (k.width, k.height)
     }
 
+    fn nominal_rate_hz(&self) -> Option<f32> {
+        Some(self.dataset.info().rate_hz)
+    }
+
+    fn frames_hint(&self) -> Option<u64> {
+        Some(self.frames as u64)
+    }
+
     /// Read the next frame's PNGs (the decoder allocates its temporaries), then copy depth,
     /// detections and detection mask into `frame`.
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {

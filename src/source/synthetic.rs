@@ -17,6 +17,8 @@ pub struct SyntheticSource {
     name: String,
     generator: SceneGenerator,
     intrinsics: Intrinsics,
+    /// The scene's nominal frame rate, Hz.
+    rate_hz: f32,
     /// The generator's output buffers, reused for every frame.
     scratch: FrameData,
     /// Frames rendered so far: the index of the next one.
@@ -32,6 +34,7 @@ impl SyntheticSource {
     /// invalid.
     pub fn new(name: &str, spec: SceneSpec, pacing: Pacing) -> Result<Self, SourceError> {
         let intrinsics = spec.intrinsics;
+        let rate_hz = spec.rate_hz;
         let pacer = Pacer::new(pacing, spec.rate_hz);
         let generator = SceneGenerator::new(spec).map_err(|e| SourceError::World {
             frame: 0,
@@ -42,6 +45,7 @@ impl SyntheticSource {
             name: name.to_string(),
             generator,
             intrinsics,
+            rate_hz,
             scratch: FrameData {
                 width: intrinsics.width,
                 height: intrinsics.height,
@@ -74,6 +78,14 @@ impl DepthSource for SyntheticSource {
 
     fn size(&self) -> (u32, u32) {
         (self.intrinsics.width, self.intrinsics.height)
+    }
+
+    fn nominal_rate_hz(&self) -> Option<f32> {
+        Some(self.rate_hz)
+    }
+
+    fn frames_hint(&self) -> Option<u64> {
+        Some(self.generator.frame_count() as u64)
     }
 
     /// Render the next frame (the renderer and detector allocate their temporaries), then copy

@@ -1,0 +1,309 @@
+//! Which source to open, from a command-line string: [`SourceSpec`], with the options that go
+//! beside it ([`SourceOptions`]: camera file, depth unit, rate, BOP categories, pacing).
+//!
+//! | form                 | source                                                             |
+//! |----------------------|--------------------------------------------------------------------|
+//! | `synthetic[:SEED]`   | the live synthetic world: the first scene of the `synth275` suite   |
+//! |                      | (3 targets, clutter, noise) with that seed (default 275)            |
+//! | `dataset:DIR[#SCENE]`| a dataset in our layout ([`super::ReplaySource`]); SCENE may be     |
+//! |                      | left out when there is only one                                     |
+//! | `tum:DIR`            | a TUM RGB-D style folder ([`super::TumSource`])                     |
+//! | `bop:DIR[#SCENE]`    | a BOP scene: DIR itself, or DIR/SCENE (`3` means `000003`)          |
+//! | `raw:FILE`           | a raw little-endian u16 dump ([`super::RawSource`])                 |
+//!
+//! `tum:` and `raw:` need a camera: [`SourceOptions::camera`], or else a `camera.toml` in the
+//! recording's folder (what `icaps export` writes). The depth unit is TUM's 0.2 mm (5000 per
+//! metre) for `tum:`, the camera file's for `raw:`, BOP's per-frame `depth_scale` for `bop:`;
+//! [`SourceOptions::depth_unit_mm`] overrides the first two.
+
+use super::bop::{BopCategoryMap, BopDetections, BopSource};
+use super::raw::{RawFormat, RawSource};
+use super::recorded::{DepthScale, FALLBACK_RATE_HZ};
+use super::tum::{TUM_UNITS_PER_M, TumSource};
+use super::{DepthSource, Pacing, ReplaySource, SyntheticSource};
+use crate::Error;
+use crate::config::CameraConfig;
+use crate::dataset::Dataset;
+use crate::world::suite::SuiteSpec;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// The forms [`SourceSpec`] accepts, for messages.
+pub const ACCEPTED_FORMS: &str =
+    "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE";
+
+/// A depth source named on the command line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceSpec {
+    /// The live synthetic world; `None`: the suite's own seed.
+    Synthetic { seed: Option<u64> },
+    /// A dataset in our layout.
+    Dataset { root: PathBuf, scene: Option<String> },
+    /// A TUM RGB-D style folder.
+    Tum { dir: PathBuf },
+    /// A BOP scene folder (`dir` itself, or `dir/scene`).
+    Bop { dir: PathBuf, scene: Option<String> },
+    /// A raw depth dump.
+    Raw { file: PathBuf },
+}
+
+/// A string that is not a [`SourceSpec`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("source `{spec}`: {reason}; accepted forms: {ACCEPTED_FORMS}")]
+pub struct SpecError {
+    pub spec: String,
+    pub reason: String,
+}
+
+impl From<SpecError> for Error {
+    fn from(e: SpecError) -> Self {
+        Error::Usage(e.to_string())
+    }
+}
+
+impl FromStr for SourceSpec {
+    type Err = SpecError;
+
+    fn from_str(s: &str) -> Result<Self, SpecError> {
+        let bad = |reason: &str| SpecError {
+            spec: s.to_string(),
+            reason: reason.to_string(),
+        };
+        let (scheme, rest) = s.split_once(':').unwrap_or((s, ""));
+        let path = |p: &str| {
+            if p.is_empty() {
+                Err(bad("the path is empty"))
+            } else {
+                Ok(PathBuf::from(p))
+            }
+        };
+        let with_scene = |rest: &str| -> Result<(PathBuf, Option<String>), SpecError> {
+            match rest.rsplit_once('#') {
+                Some((_, "")) => Err(bad("the scene after `#` is empty")),
+                Some((dir, scene)) => Ok((path(dir)?, Some(scene.to_string()))),
+                None => Ok((path(rest)?, None)),
+            }
+        };
+        match scheme {
+            "synthetic" if !s.contains(':') => Ok(SourceSpec::Synthetic { seed: None }),
+            "synthetic" => rest
+                .parse()
+                .map(|seed| SourceSpec::Synthetic { seed: Some(seed) })
+                .map_err(|_| bad("the seed is not an unsigned integer")),
+            "dataset" => {
+                let (root, scene) = with_scene(rest)?;
+                Ok(SourceSpec::Dataset { root, scene })
+            }
+            "tum" => Ok(SourceSpec::Tum { dir: path(rest)? }),
+            "bop" => {
+                let (dir, scene) = with_scene(rest)?;
+                Ok(SourceSpec::Bop { dir, scene })
+            }
+            "raw" => Ok(SourceSpec::Raw { file: path(rest)? }),
+            other => Err(bad(&format!("unknown kind `{other}`"))),
+        }
+    }
+}
+
+impl std::fmt::Display for SourceSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let scene = |s: &Option<String>| s.as_ref().map_or(String::new(), |s| format!("#{s}"));
+        match self {
+            SourceSpec::Synthetic { seed: None } => write!(f, "synthetic"),
+            SourceSpec::Synthetic { seed: Some(s) } => write!(f, "synthetic:{s}"),
+            SourceSpec::Dataset { root, scene: s } => {
+                write!(f, "dataset:{}{}", root.display(), scene(s))
+            }
+            SourceSpec::Tum { dir } => write!(f, "tum:{}", dir.display()),
+            SourceSpec::Bop { dir, scene: s } => write!(f, "bop:{}{}", dir.display(), scene(s)),
+            SourceSpec::Raw { file } => write!(f, "raw:{}", file.display()),
+        }
+    }
+}
+
+/// How fast a stream plays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Playback {
+    /// Every frame as soon as it is read (offline evaluation).
+    AsFastAsPossible,
+    /// At the recorded rate times `speed` (1: real time, as a live sensor).
+    Recorded { speed: f32 },
+}
+
+impl Playback {
+    /// The [`Pacing`] for a stream recorded at `rate_hz`.
+    pub fn pacing(self, rate_hz: f32) -> Pacing {
+        match self {
+            Playback::AsFastAsPossible => Pacing::AsFastAsPossible,
+            Playback::Recorded { speed } => Pacing::Recorded {
+                fps: rate_hz * speed,
+            },
+        }
+    }
+}
+
+/// What goes beside a [`SourceSpec`]. Every field has a default ([`SourceOptions::default`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceOptions {
+    /// Camera file (`firmware_config/cameras/*.toml` format) for `tum:` and `raw:`; default the
+    /// recording folder's `camera.toml`.
+    pub camera: Option<PathBuf>,
+    /// Millimetres per raw depth unit, overriding TUM's 0.2 or the camera file's (`raw:`).
+    pub depth_unit_mm: Option<f64>,
+    /// Rate of `bop:` and `raw:` streams, which record no time, Hz (default 30).
+    pub rate_hz: Option<f32>,
+    /// `bop:` detections from the visible masks of the objects this maps to categories;
+    /// `None`: frames carry no detections.
+    pub bop_categories: Option<BopCategoryMap>,
+    /// Frames of the `synthetic` scene (default the suite's 300).
+    pub synthetic_frames: Option<u32>,
+    pub playback: Playback,
+}
+
+impl Default for SourceOptions {
+    fn default() -> Self {
+        SourceOptions {
+            camera: None,
+            depth_unit_mm: None,
+            rate_hz: None,
+            bop_categories: None,
+            synthetic_frames: None,
+            playback: Playback::AsFastAsPossible,
+        }
+    }
+}
+
+impl SourceSpec {
+    /// Open the source.
+    ///
+    /// # Errors
+    /// [`Error::Usage`] (listing the accepted forms) for a path that does not exist, a dataset
+    /// scene that is not there or not given where there are several, or a `tum:`/`raw:` stream
+    /// without a camera; [`Error::Config`] for a camera file that does not load; a
+    /// [`Error::Source`] or [`Error::Dataset`] error naming the file for a recording that
+    /// cannot be used.
+    pub fn open(&self, opts: &SourceOptions) -> crate::Result<Box<dyn DepthSource>> {
+        let rate = opts.rate_hz.unwrap_or(FALLBACK_RATE_HZ);
+        match self {
+            SourceSpec::Synthetic { seed } => {
+                let mut suite = SuiteSpec::named("synth275")
+                    .ok_or_else(|| Error::Usage("the synth275 suite is missing".into()))?;
+                suite.scenes = 1;
+                if let Some(s) = seed {
+                    suite.seed = *s;
+                }
+                if let Some(n) = opts.synthetic_frames {
+                    suite.frames_per_scene = n.max(1);
+                }
+                let scene = suite
+                    .scene_specs()
+                    .into_iter()
+                    .next()
+                    .ok_or_else(|| Error::Usage("the synth275 suite has no scene".into()))?;
+                let pacing = opts.playback.pacing(scene.rate_hz);
+                Ok(Box::new(SyntheticSource::new(
+                    &format!("synthetic_{}", suite.seed),
+                    scene,
+                    pacing,
+                )?))
+            }
+            SourceSpec::Dataset { root, scene } => {
+                self.must_exist(root)?;
+                let ds = Dataset::open(root)?;
+                let names: Vec<&str> = ds.scenes().iter().map(|s| s.name.as_str()).collect();
+                let scene = match (scene, names.as_slice()) {
+                    (Some(s), _) => s.clone(),
+                    (None, [only]) => only.to_string(),
+                    (None, _) => {
+                        return Err(Error::Usage(format!(
+                            "source `{self}`: name the scene as `dataset:DIR#SCENE`, one of: {}",
+                            names.join(", ")
+                        )));
+                    }
+                };
+                let pacing = opts.playback.pacing(ds.info().rate_hz);
+                Ok(Box::new(ReplaySource::new(ds, &scene, pacing)?))
+            }
+            SourceSpec::Tum { dir } => {
+                self.must_exist(dir)?;
+                let camera = self.camera(opts, dir)?;
+                let scale = opts
+                    .depth_unit_mm
+                    .map_or(DepthScale::per_metre(TUM_UNITS_PER_M), |mm| DepthScale {
+                        mm_per_unit: mm,
+                    });
+                let mut source =
+                    TumSource::open(dir, camera.intrinsics, scale, Pacing::AsFastAsPossible)?;
+                // The nominal rate is known once the list is read.
+                source.set_pacing(opts.playback.pacing(source.rate_hz()));
+                Ok(Box::new(source))
+            }
+            SourceSpec::Bop { dir, scene } => {
+                let dir = match scene {
+                    Some(s) => dir.join(bop_scene_folder(s)),
+                    None => dir.clone(),
+                };
+                self.must_exist(&dir)?;
+                let detections = opts
+                    .bop_categories
+                    .clone()
+                    .map_or(BopDetections::None, BopDetections::FromMasks);
+                let pacing = opts.playback.pacing(rate);
+                Ok(Box::new(BopSource::open(dir, &detections, rate, pacing)?))
+            }
+            SourceSpec::Raw { file } => {
+                self.must_exist(file)?;
+                let folder = file.parent().unwrap_or(Path::new("."));
+                let camera = self.camera(opts, folder)?;
+                let scale = DepthScale {
+                    mm_per_unit: opts
+                        .depth_unit_mm
+                        .unwrap_or(camera.depth_unit_m as f64 * 1000.0),
+                };
+                let format = RawFormat {
+                    intrinsics: camera.intrinsics,
+                    scale,
+                    rate_hz: rate,
+                };
+                let pacing = opts.playback.pacing(rate);
+                Ok(Box::new(RawSource::open(file, format, pacing)?))
+            }
+        }
+    }
+
+    fn must_exist(&self, path: &Path) -> crate::Result<()> {
+        if path.exists() {
+            Ok(())
+        } else {
+            Err(Error::Usage(format!(
+                "source `{self}`: {} does not exist; accepted forms: {ACCEPTED_FORMS}",
+                path.display()
+            )))
+        }
+    }
+
+    /// The camera file of `opts`, or else `folder/camera.toml`.
+    fn camera(&self, opts: &SourceOptions, folder: &Path) -> crate::Result<CameraConfig> {
+        let beside = folder.join("camera.toml");
+        let path = match &opts.camera {
+            Some(p) => p.clone(),
+            None if beside.is_file() => beside,
+            None => {
+                return Err(Error::Usage(format!(
+                    "source `{self}` needs a camera: give a camera file (e.g. \
+                     firmware_config/cameras/tum_freiburg1.toml) or put one at {}",
+                    beside.display()
+                )));
+            }
+        };
+        Ok(CameraConfig::load(&path)?)
+    }
+}
+
+/// A BOP scene folder name: a number is zero-padded to 6 digits (`3` → `000003`).
+fn bop_scene_folder(scene: &str) -> String {
+    match scene.parse::<u32>() {
+        Ok(n) => format!("{n:06}"),
+        Err(_) => scene.to_string(),
+    }
+}
