@@ -1,7 +1,7 @@
 //! The `icaps` command line: argument parsing and error printing only; the commands live in
 //! `icaps::app`.
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use icaps::app;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -149,6 +149,30 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         threads: usize,
     },
+    /// Record a source (e.g. `synthetic`, a device, any recording) into our dataset layout:
+    /// depth, detections and masks, no ground truth.
+    Record {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Output dataset folder (must not hold a finished dataset).
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this many frames.
+        #[arg(long)]
+        frames: Option<u64>,
+    },
+    /// Write one scene of a dataset as a TUM RGB-D folder, a BOP scene or a raw u16 dump.
+    Export {
+        #[arg(long)]
+        dataset: PathBuf,
+        #[arg(long)]
+        scene: String,
+        /// tum, bop or raw.
+        #[arg(long)]
+        format: app::export::ExportFormat,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
         #[arg(long)]
@@ -197,6 +221,49 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// A depth source and the options beside it (see `icaps::source::spec`).
+#[derive(Args)]
+struct SourceArgs {
+    /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE] or raw:FILE.
+    #[arg(long)]
+    source: icaps::source::SourceSpec,
+    /// Camera file for tum: and raw: (default: camera.toml in the recording's folder).
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Millimetres per raw depth unit (default: TUM's 0.2 for tum:, the camera's for raw:).
+    #[arg(long)]
+    depth_unit_mm: Option<f64>,
+    /// Frame rate of bop: and raw: streams, which record none (default 30).
+    #[arg(long)]
+    rate_hz: Option<f32>,
+    /// bop: detections from the visible masks of these objects, e.g. 1=mug,5=bowl.
+    #[arg(long)]
+    bop_categories: Option<icaps::source::bop::BopCategoryMap>,
+    /// Frames of the synthetic scene (default 300).
+    #[arg(long)]
+    synthetic_frames: Option<u32>,
+    /// Play at the recorded rate instead of as fast as possible.
+    #[arg(long)]
+    realtime: bool,
+}
+
+impl SourceArgs {
+    fn open(&self) -> icaps::Result<Box<dyn icaps::source::DepthSource>> {
+        self.source.open(&icaps::source::SourceOptions {
+            camera: self.camera.clone(),
+            depth_unit_mm: self.depth_unit_mm,
+            rate_hz: self.rate_hz,
+            bop_categories: self.bop_categories.clone(),
+            synthetic_frames: self.synthetic_frames,
+            playback: if self.realtime {
+                icaps::source::Playback::Recorded { speed: 1.0 }
+            } else {
+                icaps::source::Playback::AsFastAsPossible
+            },
+        })
+    }
 }
 
 #[derive(Subcommand)]
@@ -391,6 +458,41 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 s.frames_skipped,
                 s.wall_s,
                 out.display()
+            );
+            Ok(())
+        }
+        Command::Record {
+            source,
+            out,
+            frames,
+        } => {
+            let mut src = source.open()?;
+            let opts = app::record::RecordOptions {
+                frames,
+                show_progress: true,
+            };
+            let s = app::record::run(src.as_mut(), &out, &opts)?;
+            println!(
+                "recorded {} frames of {} ({} bad frames skipped) at {} Hz into {}",
+                s.frames,
+                source.source,
+                s.bad_frames,
+                s.rate_hz,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Export {
+            dataset,
+            scene,
+            format,
+            out,
+        } => {
+            let s = app::export::run(&dataset, &scene, format, &out)?;
+            println!(
+                "exported {} frames ({} pixels too far for the format, stored as no data); \
+                 replay with --source {} {}",
+                s.frames, s.clipped_px, s.source, s.options
             );
             Ok(())
         }

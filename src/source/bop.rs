@@ -88,8 +88,8 @@ pub enum BopDetections {
     /// None: frames carry no detections (a detector adapter adds them).
     None,
     /// The visible masks and `bbox_visib` of the objects the map names, as a stand-in detector
-    /// (score 1, the object's index in the image's ground-truth list as track hint: BOP lists a
-    /// scene's objects in the same order in every image).
+    /// (score 1; track hint and mask id both the object's 1-based position in the image's
+    /// ground-truth list: BOP lists a scene's objects in the same order in every image).
     FromMasks(BopCategoryMap),
 }
 
@@ -166,7 +166,7 @@ struct GtObjId {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct GtInfoJson {
     /// `[x, y, w, h]` of the visible part, pixels; `[-1, -1, -1, -1]` when invisible.
-    bbox_visib: [f32; 4],
+    bbox_visib: [i32; 4],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     px_count_visib: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -423,7 +423,7 @@ fn mask_detections(
             .enumerate()
             .filter_map(|(i, (o, b))| {
                 let category = *map.0.get(&o.obj_id)?;
-                let [x, y, w, h] = b.bbox_visib;
+                let [x, y, w, h] = b.bbox_visib.map(|v| v as f32);
                 (w > 0.0 && h > 0.0 && i < 254).then_some(MaskDetection {
                     gt_index: i as u32,
                     category,
@@ -495,7 +495,7 @@ impl DepthSource for BopSource {
                     box_px: d.box_px,
                     score: 1.0,
                     mask_id: mask_id(d.gt_index),
-                    track_hint: Some(d.gt_index),
+                    track_hint: Some(d.gt_index + 1),
                 })
                 .map_err(does_not_fit)?;
         }
@@ -619,14 +619,9 @@ impl BopWriter {
                 &mut self.png,
             )?;
             let bbox_visib = if count == 0 {
-                [-1.0; 4]
+                [-1; 4]
             } else {
-                [
-                    x0 as f32,
-                    y0 as f32,
-                    (x1 - x0 + 1) as f32,
-                    (y1 - y0 + 1) as f32,
-                ]
+                [x0, y0, x1 - x0 + 1, y1 - y0 + 1].map(|v| v as i32)
             };
             infos.push(GtInfoJson {
                 bbox_visib,
