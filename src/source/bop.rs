@@ -676,3 +676,218 @@ impl BopWriter {
         Ok(self.cameras.len())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::source::test_data;
+
+    fn mugs() -> BopCategoryMap {
+        "1=mug".parse().unwrap()
+    }
+
+    /// Export scene_1 of a fresh test dataset as BOP; returns the dataset and the scene folder.
+    fn export(tag: &str, frames: u32) -> (Dataset, PathBuf) {
+        let root = test_data::dataset(tag, frames);
+        let ds = Dataset::open(&root).unwrap();
+        let s = crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
+        assert_eq!(s.frames, frames);
+        assert!(s.options.contains("--bop-categories 1=mug"), "{}", s.options);
+        (ds, root.join("bop").join("000001"))
+    }
+
+    fn open(dir: &Path, detections: &BopDetections) -> Result<BopSource, SourceError> {
+        BopSource::open(dir, detections, 30.0, Pacing::AsFastAsPossible)
+    }
+
+    /// The tight `[x0, y0, x1, y1)` box of the pixels equal to `id`.
+    fn tight_box(mask: &[u8], width: u32, id: u8) -> Option<[f32; 4]> {
+        let (mut b, mut any) = ([f32::MAX, f32::MAX, 0.0f32, 0.0f32], false);
+        for (p, _) in mask.iter().enumerate().filter(|(_, m)| **m == id) {
+            let (x, y) = ((p as u32 % width) as f32, (p as u32 / width) as f32);
+            b = [b[0].min(x), b[1].min(y), b[2].max(x + 1.0), b[3].max(y + 1.0)];
+            any = true;
+        }
+        any.then_some(b)
+    }
+
+    #[test]
+    fn replays_depth_timestamps_and_mask_detections_as_written() {
+        let (ds, dir) = export("bop_roundtrip", 4);
+        let mut src = open(&dir, &BopDetections::FromMasks(mugs())).unwrap();
+        assert_eq!(src.frames_hint(), Some(4));
+        assert_eq!(src.size(), (test_data::WIDTH, test_data::HEIGHT));
+        assert_eq!(src.intrinsics(), ds.intrinsics());
+        let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        let mut with_detection = 0;
+        for i in 0..4 {
+            assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::Frame);
+            let f = ds.read_frame("scene_1", i).unwrap();
+            assert_eq!(frame.depth_mm(), &f.depth_mm[..], "frame {i}");
+            assert_eq!(frame.timestamp_s, f.annotation.timestamp_s, "frame {i}");
+            assert_eq!(
+                frame.index,
+                (f.annotation.timestamp_s * 30.0).round() as u64
+            );
+            assert_eq!(*frame.intrinsics(), ds.intrinsics());
+            let mug = f.annotation.objects[0].instance_id;
+            match tight_box(&f.instance_mask, test_data::WIDTH, mug) {
+                None => assert!(frame.detections.is_empty()),
+                Some(b) => {
+                    assert_eq!(frame.detections.len(), 1);
+                    let d = frame.detections[0];
+                    assert_eq!(d.box_px, b, "frame {i}");
+                    assert_eq!((d.category, d.mask_id, d.track_hint), (Category::Mug, 1, Some(1)));
+                    with_detection += 1;
+                }
+            }
+            for (m, g) in frame.detection_mask().iter().zip(&f.instance_mask) {
+                assert_eq!(*m == 1, *g == mug);
+                assert!(*m == 1 || *m == NO_DETECTION);
+            }
+        }
+        assert!(with_detection >= 3, "{with_detection} of 4 frames");
+        assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::EndOfStream);
+        // Without the option, or with a map that names no object of the scene: no detections.
+        for d in [
+            BopDetections::None,
+            BopDetections::FromMasks("7=can".parse().unwrap()),
+        ] {
+            let mut src = open(&dir, &d).unwrap();
+            src.fill(&mut frame).unwrap();
+            assert!(frame.detections.is_empty());
+            assert!(frame.detection_mask().iter().all(|&m| m == NO_DETECTION));
+        }
+        std::fs::remove_dir_all(ds.root()).ok();
+    }
+
+    #[test]
+    fn ground_truth_reads_back_as_written_and_is_our_pose() {
+        let (ds, dir) = export("bop_gt", 3);
+        let gt = read_ground_truth(&dir).unwrap();
+        assert_eq!(gt.len(), 3);
+        for (a, (im_id, objects)) in ds.annotations("scene_1").unwrap().iter().zip(&gt) {
+            assert_eq!(*im_id, (a.timestamp_s * 30.0).round() as u32);
+            assert_eq!(objects.len(), 1);
+            let pose = &a.objects[0].pose;
+            assert_eq!(objects[0], BopGt::from_pose(1, pose), "bit for bit");
+            let (q, t) = objects[0].camera_from_model();
+            assert!(q.angle_to(&pose.rotation) < 1e-5, "{}", q.angle_to(&pose.rotation));
+            assert!((t - pose.translation_m).norm() < 1e-6);
+        }
+        // The model is our canonical mesh scaled to the size in mm: a model point maps to the
+        // same camera point under the BOP pose as the canonical point under ours.
+        let m = Mesh::read(dir.parent().unwrap().join("models/obj_000001.ply")).unwrap();
+        let c = Mesh::read(ds.root().join(&ds.info().models[0].mesh)).unwrap();
+        let pose = &ds.annotations("scene_1").unwrap()[0].objects[0].pose;
+        let (q, t) = gt.values().next().unwrap()[0].camera_from_model();
+        for (pm, pc) in m.vertices.iter().zip(&c.vertices).step_by(97) {
+            let bop = q * (pm.coords / 1000.0) + t;
+            let ours = pose.transform_point(pc).coords;
+            assert!((bop - ours).norm() < 1e-5, "{bop} vs {ours}");
+        }
+        std::fs::remove_dir_all(ds.root()).ok();
+    }
+
+    use crate::world::mesh::Mesh;
+
+    fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        edit(&mut v);
+        std::fs::write(path, serde_json::to_string(&v).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_depth_image_without_a_camera_entry_and_wrong_types_are_fatal() {
+        let (ds, dir) = export("bop_camera_errors", 2);
+        let camera = dir.join("scene_camera.json");
+        let backup = std::fs::read(&camera).unwrap();
+        edit_json(&camera, |v| {
+            v.as_object_mut().unwrap().remove("1");
+        });
+        let err = open(&dir, &BopDetections::None).err().unwrap();
+        assert!(!err.is_transient());
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&camera.display().to_string())
+                && msg.contains("no entry for image 1")
+                && msg.contains("000001.png"),
+            "{msg}"
+        );
+        std::fs::write(&camera, &backup).unwrap();
+        edit_json(&camera, |v| v["0"]["depth_scale"] = "1.0".into());
+        let msg = open(&dir, &BopDetections::None).err().unwrap().to_string();
+        assert!(
+            msg.contains(&camera.display().to_string()) && msg.contains("invalid type"),
+            "{msg}"
+        );
+        std::fs::write(&camera, &backup).unwrap();
+        edit_json(&camera, |v| v["0"]["depth_scale"] = 0.0.into());
+        let msg = open(&dir, &BopDetections::None).err().unwrap().to_string();
+        assert!(msg.contains("image 0: depth_scale 0"), "{msg}");
+        std::fs::write(&camera, &backup).unwrap();
+        // The mask detections need scene_gt.json's entry for every image.
+        let gt = dir.join("scene_gt.json");
+        edit_json(&gt, |v| {
+            v.as_object_mut().unwrap().remove("0");
+        });
+        assert!(open(&dir, &BopDetections::None).is_ok(), "not read without detections");
+        let msg = open(&dir, &BopDetections::FromMasks(mugs()))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            msg.contains(&gt.display().to_string()) && msg.contains("no entry for image 0"),
+            "{msg}"
+        );
+        std::fs::remove_dir_all(ds.root()).ok();
+    }
+
+    #[test]
+    fn missing_truncated_and_wrongly_sized_images() {
+        let (ds, dir) = export("bop_image_errors", 4);
+        let mut src = open(&dir, &BopDetections::FromMasks(mugs())).unwrap();
+        let ids: Vec<u32> = src.image_ids().collect();
+        let truncated = depth_path(&dir, ids[0]);
+        let bytes = std::fs::read(&truncated).unwrap();
+        std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+        let mask = mask_path(&dir, ids[1], 0);
+        std::fs::remove_file(&mask).unwrap();
+        let missing = depth_path(&dir, ids[2]);
+        std::fs::remove_file(&missing).unwrap();
+        let small = depth_path(&dir, ids[3]);
+        png::write_l16(&small, 8, 8, &[0; 64], &mut Vec::new(), &mut Vec::new()).unwrap();
+        let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        for (path, id) in [(&truncated, ids[0]), (&mask, ids[1]), (&missing, ids[2])] {
+            let err = src.fill(&mut frame).unwrap_err();
+            assert!(err.is_transient(), "{err}");
+            assert!(matches!(err, SourceError::BadFrame { frame, .. } if frame == id as u64));
+            assert!(err.to_string().contains(&path.display().to_string()), "{err}");
+            assert!(frame.depth_mm().iter().all(|&d| d == 0), "frame left alone");
+        }
+        let err = src.fill(&mut frame).unwrap_err();
+        assert!(!err.is_transient());
+        assert!(err.to_string().contains("8×8"), "{err}");
+        std::fs::remove_dir_all(ds.root()).ok();
+    }
+
+    #[test]
+    fn category_maps_parse_and_print() {
+        let m: BopCategoryMap = " 1=mug, 5=Bowl ".parse().unwrap();
+        assert_eq!(m.0.len(), 2);
+        assert_eq!(m.0[&5], Category::Bowl);
+        assert_eq!(m.to_string(), "1=mug,5=bowl");
+        for (bad, needle) in [
+            ("1", "not `obj_id=category`"),
+            ("x=mug", "not `obj_id=category`"),
+            ("1=cup", "cup"),
+            ("1=mug,1=can", "mapped twice"),
+            ("", "no `obj_id=category`"),
+        ] {
+            let e = bad.parse::<BopCategoryMap>().unwrap_err();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
+    }
+}
