@@ -307,3 +307,146 @@ fn bop_scene_folder(scene: &str) -> String {
         Err(_) => scene.to_string(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::DepthFrame;
+    use crate::source::{SourceStatus, test_data};
+
+    #[test]
+    fn every_form_parses_and_prints_back() {
+        let p = PathBuf::from;
+        for (text, spec) in [
+            ("synthetic", SourceSpec::Synthetic { seed: None }),
+            ("synthetic:42", SourceSpec::Synthetic { seed: Some(42) }),
+            (
+                "dataset:out/smoke",
+                SourceSpec::Dataset {
+                    root: p("out/smoke"),
+                    scene: None,
+                },
+            ),
+            (
+                "dataset:out/smoke#scene_2",
+                SourceSpec::Dataset {
+                    root: p("out/smoke"),
+                    scene: Some("scene_2".into()),
+                },
+            ),
+            ("tum:rgbd/fr1_desk", SourceSpec::Tum { dir: p("rgbd/fr1_desk") }),
+            (
+                "bop:ycbv/test#48",
+                SourceSpec::Bop {
+                    dir: p("ycbv/test"),
+                    scene: Some("48".into()),
+                },
+            ),
+            ("raw:/tmp/d.raw", SourceSpec::Raw { file: p("/tmp/d.raw") }),
+        ] {
+            assert_eq!(text.parse::<SourceSpec>().unwrap(), spec, "{text}");
+            assert_eq!(spec.to_string(), text);
+        }
+    }
+
+    #[test]
+    fn bad_specs_say_why_and_list_the_forms() {
+        for (text, why) in [
+            ("v4l2:/dev/video0", "unknown kind `v4l2`"),
+            ("/data/scene", "unknown kind `/data/scene`"),
+            ("tum:", "the path is empty"),
+            ("raw:", "the path is empty"),
+            ("synthetic:", "the seed is not an unsigned integer"),
+            ("synthetic:-3", "the seed is not an unsigned integer"),
+            ("bop:ycbv/test#", "the scene after `#` is empty"),
+            ("dataset:#scene_1", "the path is empty"),
+        ] {
+            let e = text.parse::<SourceSpec>().unwrap_err().to_string();
+            assert!(e.contains(why) && e.contains(ACCEPTED_FORMS), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn opens_synthetic_and_dataset_sources() {
+        let opts = SourceOptions {
+            synthetic_frames: Some(2),
+            ..SourceOptions::default()
+        };
+        let mut s = "synthetic:5".parse::<SourceSpec>().unwrap().open(&opts).unwrap();
+        assert_eq!(s.frames_hint(), Some(2));
+        assert_eq!(s.nominal_rate_hz(), Some(30.0));
+        let (w, h) = s.size();
+        let mut frame = DepthFrame::new(w, h);
+        assert_eq!(s.fill(&mut frame).unwrap(), SourceStatus::Frame);
+        assert!(!frame.detections.is_empty(), "the synthetic detector sees a target");
+        assert_eq!(frame.name.as_str(), "synthetic_5/0000");
+
+        let root = test_data::dataset("spec_dataset", 2);
+        let spec = SourceSpec::Dataset {
+            root: root.clone(),
+            scene: None,
+        };
+        let s = spec.open(&SourceOptions::default()).unwrap();
+        assert_eq!(s.frames_hint(), Some(2), "the only scene");
+        let spec = SourceSpec::Dataset {
+            root: root.clone(),
+            scene: Some("scene_9".into()),
+        };
+        let e = spec.open(&SourceOptions::default()).err().unwrap().to_string();
+        assert!(e.contains("scene_9"), "{e}");
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    #[test]
+    fn recordings_find_their_camera_or_say_they_need_one() {
+        let root = test_data::dataset("spec_recordings", 2);
+        let ds = Dataset::open(&root).unwrap();
+        let tum = root.join("tum");
+        crate::app::export::tum(&ds, "scene_1", &tum).unwrap();
+        let spec = SourceSpec::Tum { dir: tum.clone() };
+        let s = spec.open(&SourceOptions::default()).unwrap();
+        assert_eq!((s.frames_hint(), s.intrinsics()), (Some(2), ds.intrinsics()));
+        std::fs::remove_file(tum.join("camera.toml")).unwrap();
+        let e = spec.open(&SourceOptions::default()).err().unwrap().to_string();
+        assert!(e.contains("needs a camera") && e.contains("camera.toml"), "{e}");
+        // A camera file given beside the spec; a bad one is rejected with its name.
+        let nocs = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("firmware_config/cameras/nocs_real275.toml");
+        let opts = SourceOptions {
+            camera: Some(nocs),
+            ..SourceOptions::default()
+        };
+        assert_eq!(spec.open(&opts).unwrap().size(), (640, 480));
+        let opts = SourceOptions {
+            camera: Some(root.join("nope.toml")),
+            ..SourceOptions::default()
+        };
+        let e = spec.open(&opts).err().unwrap().to_string();
+        assert!(e.contains("nope.toml"), "{e}");
+
+        let raw = root.join("raw");
+        crate::app::export::raw(&ds, "scene_1", &raw).unwrap();
+        let spec = SourceSpec::Raw {
+            file: raw.join("depth.raw"),
+        };
+        let opts = SourceOptions {
+            rate_hz: Some(15.0),
+            ..SourceOptions::default()
+        };
+        let s = spec.open(&opts).unwrap();
+        assert_eq!((s.frames_hint(), s.nominal_rate_hz()), (Some(2), Some(15.0)));
+
+        crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
+        let spec: SourceSpec = format!("bop:{}#1", root.join("bop").display())
+            .parse()
+            .unwrap();
+        assert_eq!(spec.open(&opts).unwrap().frames_hint(), Some(2), "1 → 000001");
+
+        let spec = SourceSpec::Tum {
+            dir: root.join("missing"),
+        };
+        let e = spec.open(&opts).err().unwrap().to_string();
+        assert!(e.contains("does not exist") && e.contains(ACCEPTED_FORMS), "{e}");
+        std::fs::remove_dir_all(&root).ok();
+    }
+}
