@@ -709,11 +709,13 @@ mod tests {
             if path.extension().is_some_and(|e| e == "toml") {
                 let cam = CameraConfig::load(&path).unwrap();
                 assert_eq!((cam.intrinsics.width, cam.intrinsics.height), (640, 480));
-                assert_eq!(cam.depth_unit_m, 0.001);
+                // TUM's depth PNGs are 5000 units per metre; the devices give millimetres.
+                let tum = path.file_name().is_some_and(|n| n.to_string_lossy().starts_with("tum_"));
+                assert_eq!(cam.depth_unit_m, if tum { 0.2 / 1000.0 } else { 0.001 });
                 cameras += 1;
             }
         }
-        assert_eq!(cameras, 3);
+        assert_eq!(cameras, 6);
         let nocs = CameraConfig::load(&shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
         assert_eq!(nocs.intrinsics, Intrinsics::NOCS_REAL);
     }
