@@ -217,9 +217,10 @@ pub fn bop(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary
         frames,
         clipped_px: 0,
         source: format!("bop:{}#{scene_id}", out.display()),
-        options: format!(
-            "--rate-hz {} --bop-categories {categories}",
-            info.rate_hz
-        ),
+        options: if categories.0.is_empty() {
+            format!("--rate-hz {}", info.rate_hz)
+        } else {
+            format!("--rate-hz {} --bop-categories {categories}", info.rate_hz)
+        },
     })
 }

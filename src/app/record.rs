@@ -138,3 +138,118 @@ pub fn run(
         rate_hz,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::source::bop::{BopCategoryMap, BopDetections, BopSource};
+    use crate::source::{Pacing, ReplaySource, SyntheticSource, test_data};
+
+    fn temp(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("icaps-record-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn opts(frames: Option<u64>) -> RecordOptions {
+        RecordOptions {
+            frames,
+            show_progress: false,
+        }
+    }
+
+    #[test]
+    fn a_live_source_replays_from_its_recording_frame_for_frame() {
+        let out = temp("live");
+        let spec = test_data::scene_spec(4);
+        let mut live = SyntheticSource::new("live", spec.clone(), Pacing::AsFastAsPossible).unwrap();
+        let s = run(&mut live, &out, &opts(Some(3))).unwrap();
+        assert_eq!((s.frames, s.bad_frames, s.rate_hz), (3, 0, 30.0));
+
+        let ds = Dataset::open(&out).unwrap();
+        assert_eq!(ds.scenes().len(), 1);
+        assert!(ds.scenes()[0].objects.is_empty(), "no ground truth");
+        assert!(ds.info().models.is_empty());
+        assert_eq!(ds.intrinsics(), test_data::intrinsics());
+        let mut replay = ReplaySource::new(ds.clone(), RECORDED_SCENE, Pacing::AsFastAsPossible)
+            .unwrap();
+        let mut again = SyntheticSource::new("live", spec, Pacing::AsFastAsPossible).unwrap();
+        let mut a = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        let mut b = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        let mut detections = 0;
+        for i in 0..3 {
+            assert_eq!(replay.fill(&mut a).unwrap(), SourceStatus::Frame);
+            assert_eq!(again.fill(&mut b).unwrap(), SourceStatus::Frame);
+            assert_eq!(a.depth_mm(), b.depth_mm(), "frame {i}");
+            assert_eq!(a.detection_mask(), b.detection_mask());
+            assert_eq!(a.detections, b.detections);
+            assert_eq!((a.index, a.timestamp_s), (i, b.timestamp_s));
+            let f = ds.read_frame(RECORDED_SCENE, i as u32).unwrap();
+            assert!(f.instance_mask.iter().all(|&m| m == MASK_BACKGROUND));
+            assert!(f.annotation.objects.is_empty());
+            detections += a.detections.len();
+        }
+        assert!(detections >= 2, "{detections}");
+        assert_eq!(replay.fill(&mut a).unwrap(), SourceStatus::EndOfStream, "--frames 3");
+        // A finished dataset is never overwritten.
+        let mut live = SyntheticSource::new("live", test_data::scene_spec(1), Pacing::AsFastAsPossible)
+            .unwrap();
+        let e = run(&mut live, &out, &opts(None)).unwrap_err().to_string();
+        assert!(e.contains("already there"), "{e}");
+        std::fs::remove_dir_all(&out).ok();
+    }
+
+    #[test]
+    fn bad_frames_are_skipped_and_counted_and_frames_renumbered() {
+        let root = test_data::dataset("record_bad", 4);
+        let ds = Dataset::open(&root).unwrap();
+        crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
+        let dir = root.join("bop").join("000001");
+        let map: BopCategoryMap = "1=mug".parse().unwrap();
+        let mut src =
+            BopSource::open(&dir, &BopDetections::FromMasks(map.clone()), 30.0, Pacing::AsFastAsPossible)
+                .unwrap();
+        let second = src.image_ids().nth(1).unwrap();
+        std::fs::remove_file(dir.join("depth").join(format!("{second:06}.png"))).unwrap();
+        let out = root.join("recorded");
+        let s = run(&mut src, &out, &opts(None)).unwrap();
+        assert_eq!((s.frames, s.bad_frames), (3, 1));
+        let rec = Dataset::open(&out).unwrap();
+        let a = rec.annotations(RECORDED_SCENE).unwrap();
+        let truth = ds.annotations("scene_1").unwrap();
+        assert_eq!(
+            a.iter().map(|f| (f.frame, f.timestamp_s)).collect::<Vec<_>>(),
+            [0, 2, 3]
+                .iter()
+                .enumerate()
+                .map(|(i, &j)| (i as u32, truth[j].timestamp_s))
+                .collect::<Vec<_>>()
+        );
+        for f in a {
+            assert!(f.detections.iter().all(|d| d.category == crate::Category::Mug && d.track_id == 1));
+        }
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    #[test]
+    fn a_source_without_frames_records_nothing() {
+        let root = test_data::dataset("record_empty", 1);
+        let ds = Dataset::open(&root).unwrap();
+        crate::app::export::tum(&ds, "scene_1", &root.join("tum")).unwrap();
+        let tum = root.join("tum");
+        for e in std::fs::read_dir(tum.join("depth")).unwrap() {
+            std::fs::remove_file(e.unwrap().path()).unwrap();
+        }
+        let mut src = crate::source::TumSource::open(
+            &tum,
+            ds.intrinsics(),
+            crate::source::recorded::DepthScale::per_metre(5000.0),
+            Pacing::AsFastAsPossible,
+        )
+        .unwrap();
+        let e = run(&mut src, &root.join("rec"), &opts(None)).unwrap_err().to_string();
+        assert!(e.contains("no frame (1 bad)"), "{e}");
+        std::fs::remove_dir_all(&root).ok();
+    }
+}
