@@ -710,7 +710,9 @@ mod tests {
                 let cam = CameraConfig::load(&path).unwrap();
                 assert_eq!((cam.intrinsics.width, cam.intrinsics.height), (640, 480));
                 // TUM's depth PNGs are 5000 units per metre; the devices give millimetres.
-                let tum = path.file_name().is_some_and(|n| n.to_string_lossy().starts_with("tum_"));
+                let tum = path
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("tum_"));
                 assert_eq!(cam.depth_unit_m, if tum { 0.2 / 1000.0 } else { 0.001 });
                 cameras += 1;
             }

@@ -98,7 +98,13 @@ fn the_record_command_writes_a_replayable_dataset_without_ground_truth() {
     let bin = env!("CARGO_BIN_EXE_icaps");
     let live = root.join("live");
     let status = Command::new(bin)
-        .args(["record", "--source", "synthetic:3", "--synthetic-frames", "4"])
+        .args([
+            "record",
+            "--source",
+            "synthetic:3",
+            "--synthetic-frames",
+            "4",
+        ])
         .arg("--out")
         .arg(&live)
         .args(["--frames", "3"])
@@ -124,14 +130,21 @@ fn the_record_command_writes_a_replayable_dataset_without_ground_truth() {
         .arg(&again)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let back = Dataset::open(&again).unwrap();
     for i in 0..3 {
         let a = ds.read_frame("scene_1", i).unwrap();
         let b = back.read_frame("scene_1", i).unwrap();
         assert_eq!(a.depth_mm, b.depth_mm);
         assert_eq!(a.annotation.timestamp_s, b.annotation.timestamp_s);
-        assert!(b.annotation.detections.is_empty(), "TUM carries no detections");
+        assert!(
+            b.annotation.detections.is_empty(),
+            "TUM carries no detections"
+        );
     }
 
     // A bad spec fails with the accepted forms.
@@ -142,6 +155,9 @@ fn the_record_command_writes_a_replayable_dataset_without_ground_truth() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("unknown kind `kinect`") && err.contains("tum:DIR"), "{err}");
+    assert!(
+        err.contains("unknown kind `kinect`") && err.contains("tum:DIR"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&root).ok();
 }

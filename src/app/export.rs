@@ -88,11 +88,7 @@ fn frame_count(ds: &Dataset, scene: &str) -> crate::Result<u32> {
 /// As [`run`].
 pub fn tum(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary> {
     let n = frame_count(ds, scene)?;
-    let mut w = TumWriter::create(
-        out,
-        ds.intrinsics(),
-        DepthScale::per_metre(TUM_UNITS_PER_M),
-    )?;
+    let mut w = TumWriter::create(out, ds.intrinsics(), DepthScale::per_metre(TUM_UNITS_PER_M))?;
     let mut frame = ds.empty_frame();
     for i in 0..n {
         ds.read_frame_into(scene, i, &mut frame)?;

@@ -101,7 +101,8 @@ pub fn run(
         data.depth_mm.clear();
         data.depth_mm.extend_from_slice(frame.depth_mm());
         data.detection_mask.clear();
-        data.detection_mask.extend_from_slice(frame.detection_mask());
+        data.detection_mask
+            .extend_from_slice(frame.detection_mask());
         data.annotation.frame = frames;
         data.annotation.timestamp_s = frame.timestamp_s;
         data.annotation.detections.clear();
@@ -163,7 +164,8 @@ mod tests {
     fn a_live_source_replays_from_its_recording_frame_for_frame() {
         let out = temp("live");
         let spec = test_data::scene_spec(4);
-        let mut live = SyntheticSource::new("live", spec.clone(), Pacing::AsFastAsPossible).unwrap();
+        let mut live =
+            SyntheticSource::new("live", spec.clone(), Pacing::AsFastAsPossible).unwrap();
         let s = run(&mut live, &out, &opts(Some(3))).unwrap();
         assert_eq!((s.frames, s.bad_frames, s.rate_hz), (3, 0, 30.0));
 
@@ -172,8 +174,8 @@ mod tests {
         assert!(ds.scenes()[0].objects.is_empty(), "no ground truth");
         assert!(ds.info().models.is_empty());
         assert_eq!(ds.intrinsics(), test_data::intrinsics());
-        let mut replay = ReplaySource::new(ds.clone(), RECORDED_SCENE, Pacing::AsFastAsPossible)
-            .unwrap();
+        let mut replay =
+            ReplaySource::new(ds.clone(), RECORDED_SCENE, Pacing::AsFastAsPossible).unwrap();
         let mut again = SyntheticSource::new("live", spec, Pacing::AsFastAsPossible).unwrap();
         let mut a = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
         let mut b = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
@@ -191,10 +193,15 @@ mod tests {
             detections += a.detections.len();
         }
         assert!(detections >= 2, "{detections}");
-        assert_eq!(replay.fill(&mut a).unwrap(), SourceStatus::EndOfStream, "--frames 3");
+        assert_eq!(
+            replay.fill(&mut a).unwrap(),
+            SourceStatus::EndOfStream,
+            "--frames 3"
+        );
         // A finished dataset is never overwritten.
-        let mut live = SyntheticSource::new("live", test_data::scene_spec(1), Pacing::AsFastAsPossible)
-            .unwrap();
+        let mut live =
+            SyntheticSource::new("live", test_data::scene_spec(1), Pacing::AsFastAsPossible)
+                .unwrap();
         let e = run(&mut live, &out, &opts(None)).unwrap_err().to_string();
         assert!(e.contains("already there"), "{e}");
         std::fs::remove_dir_all(&out).ok();
@@ -207,9 +214,13 @@ mod tests {
         crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
         let dir = root.join("bop").join("000001");
         let map: BopCategoryMap = "1=mug".parse().unwrap();
-        let mut src =
-            BopSource::open(&dir, &BopDetections::FromMasks(map.clone()), 30.0, Pacing::AsFastAsPossible)
-                .unwrap();
+        let mut src = BopSource::open(
+            &dir,
+            &BopDetections::FromMasks(map.clone()),
+            30.0,
+            Pacing::AsFastAsPossible,
+        )
+        .unwrap();
         let second = src.image_ids().nth(1).unwrap();
         std::fs::remove_file(dir.join("depth").join(format!("{second:06}.png"))).unwrap();
         let out = root.join("recorded");
@@ -219,7 +230,9 @@ mod tests {
         let a = rec.annotations(RECORDED_SCENE).unwrap();
         let truth = ds.annotations("scene_1").unwrap();
         assert_eq!(
-            a.iter().map(|f| (f.frame, f.timestamp_s)).collect::<Vec<_>>(),
+            a.iter()
+                .map(|f| (f.frame, f.timestamp_s))
+                .collect::<Vec<_>>(),
             [0, 2, 3]
                 .iter()
                 .enumerate()
@@ -227,7 +240,11 @@ mod tests {
                 .collect::<Vec<_>>()
         );
         for f in a {
-            assert!(f.detections.iter().all(|d| d.category == crate::Category::Mug && d.track_id == 1));
+            assert!(
+                f.detections
+                    .iter()
+                    .all(|d| d.category == crate::Category::Mug && d.track_id == 1)
+            );
         }
         std::fs::remove_dir_all(&root).ok();
     }
@@ -248,7 +265,9 @@ mod tests {
             Pacing::AsFastAsPossible,
         )
         .unwrap();
-        let e = run(&mut src, &root.join("rec"), &opts(None)).unwrap_err().to_string();
+        let e = run(&mut src, &root.join("rec"), &opts(None))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no frame (1 bad)"), "{e}");
         std::fs::remove_dir_all(&root).ok();
     }

@@ -654,7 +654,8 @@ impl BopWriter {
                 depth_scale: 1.0,
             },
         );
-        self.gt.insert(im_id, objects.iter().map(|o| o.gt).collect());
+        self.gt
+            .insert(im_id, objects.iter().map(|o| o.gt).collect());
         self.info.insert(im_id, infos);
         Ok(())
     }
@@ -693,7 +694,11 @@ mod tests {
         let ds = Dataset::open(&root).unwrap();
         let s = crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
         assert_eq!(s.frames, frames);
-        assert!(s.options.contains("--bop-categories 1=mug"), "{}", s.options);
+        assert!(
+            s.options.contains("--bop-categories 1=mug"),
+            "{}",
+            s.options
+        );
         (ds, root.join("bop").join("000001"))
     }
 
@@ -706,7 +711,12 @@ mod tests {
         let (mut b, mut any) = ([f32::MAX, f32::MAX, 0.0f32, 0.0f32], false);
         for (p, _) in mask.iter().enumerate().filter(|(_, m)| **m == id) {
             let (x, y) = ((p as u32 % width) as f32, (p as u32 / width) as f32);
-            b = [b[0].min(x), b[1].min(y), b[2].max(x + 1.0), b[3].max(y + 1.0)];
+            b = [
+                b[0].min(x),
+                b[1].min(y),
+                b[2].max(x + 1.0),
+                b[3].max(y + 1.0),
+            ];
             any = true;
         }
         any.then_some(b)
@@ -738,7 +748,10 @@ mod tests {
                     assert_eq!(frame.detections.len(), 1);
                     let d = frame.detections[0];
                     assert_eq!(d.box_px, b, "frame {i}");
-                    assert_eq!((d.category, d.mask_id, d.track_hint), (Category::Mug, 1, Some(1)));
+                    assert_eq!(
+                        (d.category, d.mask_id, d.track_hint),
+                        (Category::Mug, 1, Some(1))
+                    );
                     with_detection += 1;
                 }
             }
@@ -773,7 +786,11 @@ mod tests {
             let pose = &a.objects[0].pose;
             assert_eq!(objects[0], BopGt::from_pose(1, pose), "bit for bit");
             let (q, t) = objects[0].camera_from_model();
-            assert!(q.angle_to(&pose.rotation) < 1e-5, "{}", q.angle_to(&pose.rotation));
+            assert!(
+                q.angle_to(&pose.rotation) < 1e-5,
+                "{}",
+                q.angle_to(&pose.rotation)
+            );
             assert!((t - pose.translation_m).norm() < 1e-6);
         }
         // The model is our canonical mesh scaled to the size in mm: a model point maps to the
@@ -833,7 +850,10 @@ mod tests {
         edit_json(&gt, |v| {
             v.as_object_mut().unwrap().remove("0");
         });
-        assert!(open(&dir, &BopDetections::None).is_ok(), "not read without detections");
+        assert!(
+            open(&dir, &BopDetections::None).is_ok(),
+            "not read without detections"
+        );
         let msg = open(&dir, &BopDetections::FromMasks(mugs()))
             .err()
             .unwrap()
@@ -864,7 +884,10 @@ mod tests {
             let err = src.fill(&mut frame).unwrap_err();
             assert!(err.is_transient(), "{err}");
             assert!(matches!(err, SourceError::BadFrame { frame, .. } if frame == id as u64));
-            assert!(err.to_string().contains(&path.display().to_string()), "{err}");
+            assert!(
+                err.to_string().contains(&path.display().to_string()),
+                "{err}"
+            );
             assert!(frame.depth_mm().iter().all(|&d| d == 0), "frame left alone");
         }
         let err = src.fill(&mut frame).unwrap_err();

@@ -14,9 +14,9 @@ pub mod recorded;
 pub mod replay;
 pub mod spec;
 pub mod synthetic;
-pub mod tum;
 #[cfg(test)]
 pub(crate) mod test_data;
+pub mod tum;
 
 pub use bop::BopSource;
 pub use raw::RawSource;

@@ -65,7 +65,10 @@ impl RawSource {
             )));
         }
         if !(format.rate_hz.is_finite() && format.rate_hz > 0.0) {
-            return Err(fatal(format!("rate {} Hz must be positive", format.rate_hz)));
+            return Err(fatal(format!(
+                "rate {} Hz must be positive",
+                format.rate_hz
+            )));
         }
         let file = std::fs::File::open(&path)
             .map_err(|e| SourceError::Recording(DatasetError::io(&path, e, "raw depth dump")))?;
@@ -300,10 +303,7 @@ mod tests {
             );
             let mut src = RawSource::open(
                 &path,
-                RawFormat {
-                    scale,
-                    ..format()
-                },
+                RawFormat { scale, ..format() },
                 Pacing::AsFastAsPossible,
             )
             .unwrap();

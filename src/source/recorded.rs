@@ -203,7 +203,10 @@ mod tests {
     fn camera_files_read_back_exactly() {
         let k = Intrinsics::NOCS_REAL.crop(0.0, 0.0, 2.0, 320, 240);
         let text = camera_file_text(&k, 0.2, "written by a test\nsecond line");
-        assert!(text.starts_with("# written by a test\n# second line\n"), "{text}");
+        assert!(
+            text.starts_with("# written by a test\n# second line\n"),
+            "{text}"
+        );
         let c = CameraConfig::from_toml(&text, Path::new("test.toml")).unwrap();
         assert_eq!(c.intrinsics, k);
         assert_eq!(c.depth_unit_m, 0.2 / 1000.0);

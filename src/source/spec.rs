@@ -38,7 +38,10 @@ pub enum SourceSpec {
     /// The live synthetic world; `None`: the suite's own seed.
     Synthetic { seed: Option<u64> },
     /// A dataset in our layout.
-    Dataset { root: PathBuf, scene: Option<String> },
+    Dataset {
+        root: PathBuf,
+        scene: Option<String>,
+    },
     /// A TUM RGB-D style folder.
     Tum { dir: PathBuf },
     /// A BOP scene folder (`dir` itself, or `dir/scene`).
@@ -334,7 +337,12 @@ mod tests {
                     scene: Some("scene_2".into()),
                 },
             ),
-            ("tum:rgbd/fr1_desk", SourceSpec::Tum { dir: p("rgbd/fr1_desk") }),
+            (
+                "tum:rgbd/fr1_desk",
+                SourceSpec::Tum {
+                    dir: p("rgbd/fr1_desk"),
+                },
+            ),
             (
                 "bop:ycbv/test#48",
                 SourceSpec::Bop {
@@ -342,7 +350,12 @@ mod tests {
                     scene: Some("48".into()),
                 },
             ),
-            ("raw:/tmp/d.raw", SourceSpec::Raw { file: p("/tmp/d.raw") }),
+            (
+                "raw:/tmp/d.raw",
+                SourceSpec::Raw {
+                    file: p("/tmp/d.raw"),
+                },
+            ),
         ] {
             assert_eq!(text.parse::<SourceSpec>().unwrap(), spec, "{text}");
             assert_eq!(spec.to_string(), text);
@@ -372,13 +385,20 @@ mod tests {
             synthetic_frames: Some(2),
             ..SourceOptions::default()
         };
-        let mut s = "synthetic:5".parse::<SourceSpec>().unwrap().open(&opts).unwrap();
+        let mut s = "synthetic:5"
+            .parse::<SourceSpec>()
+            .unwrap()
+            .open(&opts)
+            .unwrap();
         assert_eq!(s.frames_hint(), Some(2));
         assert_eq!(s.nominal_rate_hz(), Some(30.0));
         let (w, h) = s.size();
         let mut frame = DepthFrame::new(w, h);
         assert_eq!(s.fill(&mut frame).unwrap(), SourceStatus::Frame);
-        assert!(!frame.detections.is_empty(), "the synthetic detector sees a target");
+        assert!(
+            !frame.detections.is_empty(),
+            "the synthetic detector sees a target"
+        );
         assert_eq!(frame.name.as_str(), "synthetic_5/0000");
 
         let root = test_data::dataset("spec_dataset", 2);
@@ -392,7 +412,11 @@ mod tests {
             root: root.clone(),
             scene: Some("scene_9".into()),
         };
-        let e = spec.open(&SourceOptions::default()).err().unwrap().to_string();
+        let e = spec
+            .open(&SourceOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("scene_9"), "{e}");
         std::fs::remove_dir_all(&root).ok();
     }
@@ -405,10 +429,20 @@ mod tests {
         crate::app::export::tum(&ds, "scene_1", &tum).unwrap();
         let spec = SourceSpec::Tum { dir: tum.clone() };
         let s = spec.open(&SourceOptions::default()).unwrap();
-        assert_eq!((s.frames_hint(), s.intrinsics()), (Some(2), ds.intrinsics()));
+        assert_eq!(
+            (s.frames_hint(), s.intrinsics()),
+            (Some(2), ds.intrinsics())
+        );
         std::fs::remove_file(tum.join("camera.toml")).unwrap();
-        let e = spec.open(&SourceOptions::default()).err().unwrap().to_string();
-        assert!(e.contains("needs a camera") && e.contains("camera.toml"), "{e}");
+        let e = spec
+            .open(&SourceOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("needs a camera") && e.contains("camera.toml"),
+            "{e}"
+        );
         // A camera file given beside the spec; a bad one is rejected with its name.
         let nocs = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("firmware_config/cameras/nocs_real275.toml");
@@ -434,19 +468,29 @@ mod tests {
             ..SourceOptions::default()
         };
         let s = spec.open(&opts).unwrap();
-        assert_eq!((s.frames_hint(), s.nominal_rate_hz()), (Some(2), Some(15.0)));
+        assert_eq!(
+            (s.frames_hint(), s.nominal_rate_hz()),
+            (Some(2), Some(15.0))
+        );
 
         crate::app::export::bop(&ds, "scene_1", &root.join("bop")).unwrap();
         let spec: SourceSpec = format!("bop:{}#1", root.join("bop").display())
             .parse()
             .unwrap();
-        assert_eq!(spec.open(&opts).unwrap().frames_hint(), Some(2), "1 → 000001");
+        assert_eq!(
+            spec.open(&opts).unwrap().frames_hint(),
+            Some(2),
+            "1 → 000001"
+        );
 
         let spec = SourceSpec::Tum {
             dir: root.join("missing"),
         };
         let e = spec.open(&opts).err().unwrap().to_string();
-        assert!(e.contains("does not exist") && e.contains(ACCEPTED_FORMS), "{e}");
+        assert!(
+            e.contains("does not exist") && e.contains(ACCEPTED_FORMS),
+            "{e}"
+        );
         std::fs::remove_dir_all(&root).ok();
     }
 }

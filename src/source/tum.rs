@@ -252,8 +252,7 @@ impl TumWriter {
             ));
         }
         let depth = dir.join("depth");
-        std::fs::create_dir_all(&depth)
-            .map_err(|e| DatasetError::io(&depth, e, "depth folder"))?;
+        std::fs::create_dir_all(&depth).map_err(|e| DatasetError::io(&depth, e, "depth folder"))?;
         Ok(TumWriter {
             dir,
             intrinsics,
@@ -349,7 +348,8 @@ mod tests {
         let mut w = TumWriter::create(&dir, ds.intrinsics(), tum_scale()).unwrap();
         for i in 0..frames {
             let f = ds.read_frame("scene_1", i).unwrap();
-            w.write_frame(f.annotation.timestamp_s, &f.depth_mm).unwrap();
+            w.write_frame(f.annotation.timestamp_s, &f.depth_mm)
+                .unwrap();
         }
         assert_eq!(w.finish().unwrap(), (frames, 0));
         (ds, dir)
@@ -467,13 +467,23 @@ mod tests {
             let err = src.fill(&mut frame).unwrap_err();
             assert!(err.is_transient(), "{err}");
             assert!(matches!(err, SourceError::BadFrame { frame, .. } if frame == index));
-            assert!(err.to_string().contains(&path.display().to_string()), "{err}");
-            assert_eq!(frame.depth_mm(), &before[..], "a failed frame changes nothing");
+            assert!(
+                err.to_string().contains(&path.display().to_string()),
+                "{err}"
+            );
+            assert_eq!(
+                frame.depth_mm(),
+                &before[..],
+                "a failed frame changes nothing"
+            );
         }
         let err = src.fill(&mut frame).unwrap_err();
         assert!(!err.is_transient(), "{err}");
         let msg = err.to_string();
-        assert!(msg.contains(&small.display().to_string()) && msg.contains("4×4"), "{msg}");
+        assert!(
+            msg.contains(&small.display().to_string()) && msg.contains("4×4"),
+            "{msg}"
+        );
         std::fs::remove_dir_all(ds.root()).ok();
     }
 }
