@@ -33,6 +33,8 @@ impl RawFormat {
 /// A raw depth dump, frame by frame.
 pub struct RawSource {
     path: PathBuf,
+    /// The file's stem, for frame names.
+    name: String,
     file: std::fs::File,
     format: RawFormat,
     /// Complete frames in the file.
@@ -88,6 +90,9 @@ impl RawSource {
             bytes: vec![0; frame_bytes as usize],
             pacer: Pacer::new(pacing, format.rate_hz),
             format,
+            name: path
+                .file_stem()
+                .map_or_else(|| "raw".into(), |n| n.to_string_lossy().into_owned()),
             path,
         })
     }
@@ -115,8 +120,8 @@ impl DepthSource for RawSource {
         Some(self.frames + u64::from(self.tail_bytes > 0))
     }
 
-    /// Read the next frame's bytes (no allocation) and convert them into `frame`'s depth. A
-    /// truncated last frame is a transient [`SourceError::BadFrame`] naming its byte offset,
+    /// Read the next frame's bytes and convert them into `frame`'s depth. Allocation-free
+    /// (but for errors); called once per frame on the capture thread. A truncated last frame is a transient [`SourceError::BadFrame`] naming its byte offset,
     /// then the stream ends.
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
         let index = self.next;
@@ -167,11 +172,7 @@ impl DepthSource for RawSource {
         clear_detections(frame);
         frame.index = index;
         frame.timestamp_s = index as f64 * (1.0 / self.format.rate_hz as f64);
-        let name = self
-            .path
-            .file_stem()
-            .map_or_else(|| "raw".into(), |n| n.to_string_lossy());
-        frame.set_name(format_args!("{name}/{index:04}"));
+        frame.set_name(format_args!("{}/{index:04}", self.name));
         frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
         self.pacer.wait_until_due(frame.timestamp_s);
         Ok(SourceStatus::Frame)

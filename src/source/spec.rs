@@ -261,7 +261,8 @@ impl SourceSpec {
                 let scale = DepthScale {
                     mm_per_unit: opts
                         .depth_unit_mm
-                        .unwrap_or(camera.depth_unit_m as f64 * 1000.0),
+                        // In f32 first: 0.001 m · 1000 is exactly 1 there (the mm fast path).
+                        .unwrap_or(f64::from(camera.depth_unit_m * 1000.0)),
                 };
                 let format = RawFormat {
                     intrinsics: camera.intrinsics,
