@@ -3,7 +3,7 @@
 
 use clap::{Args, Parser, Subcommand};
 use icaps::app;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -96,12 +96,28 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f32,
     },
-    /// Track every target sequence of a dataset and write the prediction file.
+    /// Track objects: every target sequence of a dataset (--dataset, for `icaps eval`), or every
+    /// detection of --categories in a depth stream (--source: a recording, a camera).
+    #[command(group(clap::ArgGroup::new("input").required(true).args(["dataset", "source"])))]
     Track {
-        /// Dataset root (ours or NOCS-REAL275 converted).
+        /// Dataset root (ours or NOCS-REAL275 converted): every target sequence is tracked from
+        /// its first detection and the prediction file written, for `icaps eval`.
         #[arg(long)]
-        dataset: PathBuf,
-        /// Output prediction file (JSON lines).
+        dataset: Option<PathBuf>,
+        /// Or any depth source (a recording, a camera; see --source below): every detection of
+        /// --categories is tracked through the real-time pipeline.
+        #[command(flatten)]
+        input: SourceArgs,
+        /// With --source: at most this many objects of each category at once.
+        #[arg(long, default_value_t = 1)]
+        objects: usize,
+        /// With --source: write overlay pictures and the reconstructed shapes (PLY) here.
+        #[arg(long)]
+        viz: Option<PathBuf>,
+        /// One overlay picture every this many frames.
+        #[arg(long, default_value_t = 1)]
+        viz_every: u64,
+        /// Output prediction file (JSON lines); with --source, all outputs go to its folder.
         #[arg(long, default_value = "out/track/predictions.jsonl")]
         out: PathBuf,
         /// Model root (default: the shipped models/).
@@ -270,7 +286,7 @@ enum Command {
 struct SourceArgs {
     /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE] or raw:FILE.
     #[arg(long)]
-    source: icaps::source::SourceSpec,
+    source: Option<icaps::source::SourceSpec>,
     /// Camera file for tum: and raw: (default: camera.toml in the recording's folder).
     #[arg(long)]
     camera: Option<PathBuf>,
@@ -292,8 +308,13 @@ struct SourceArgs {
 }
 
 impl SourceArgs {
-    fn open(&self) -> icaps::Result<Box<dyn icaps::source::DepthSource>> {
-        self.source.open(&icaps::source::SourceOptions {
+    /// The source named by `--source`, with its name for the outputs.
+    fn open(&self) -> icaps::Result<(Box<dyn icaps::source::DepthSource>, String)> {
+        let spec = self
+            .source
+            .as_ref()
+            .ok_or_else(|| icaps::Error::Usage("--source SPEC is required".into()))?;
+        let source = spec.open(&icaps::source::SourceOptions {
             camera: self.camera.clone(),
             depth_unit_mm: self.depth_unit_mm,
             rate_hz: self.rate_hz,
@@ -304,7 +325,8 @@ impl SourceArgs {
             } else {
                 icaps::source::Playback::AsFastAsPossible
             },
-        })
+        })?;
+        Ok((source, spec.to_string()))
     }
 }
 
@@ -463,6 +485,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
         }
         Command::Track {
             dataset,
+            input,
+            objects,
+            viz,
+            viz_every,
             out,
             models,
             precision,
@@ -491,6 +517,26 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.single_frame = single_frame;
             opts.categories = categories;
             opts.max_frames = max_frames;
+            let Some(dataset) = dataset else {
+                // A source through the pipeline.
+                let (mut source, name) = input.open()?;
+                opts.frame_budget = input.realtime;
+                let out_dir = out.parent().unwrap_or(Path::new(".")).to_path_buf();
+                let run = app::stream::SourceRunOptions {
+                    categories: opts.categories.clone().unwrap_or_default(),
+                    objects_per_category: objects,
+                    realtime: input.realtime,
+                    track: opts,
+                    output: app::stream::OutputOptions {
+                        out: out_dir.clone(),
+                        viz,
+                        viz_every,
+                    },
+                };
+                let r = app::stream::run_source(source.as_mut(), &name, &run)?;
+                print_stream_report(&r, &out_dir);
+                return Ok(());
+            };
             if let Some(dir) = out.parent() {
                 std::fs::create_dir_all(dir).map_err(|source| icaps::Error::Io {
                     path: dir.to_path_buf(),
@@ -592,7 +638,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             out,
             frames,
         } => {
-            let mut src = source.open()?;
+            let (mut src, name) = source.open()?;
             let opts = app::record::RecordOptions {
                 frames,
                 show_progress: true,
@@ -601,7 +647,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             println!(
                 "recorded {} frames of {} ({} bad frames skipped) at {} Hz into {}",
                 s.frames,
-                source.source,
+                name,
                 s.bad_frames,
                 s.rate_hz,
                 out.display()
