@@ -196,7 +196,7 @@ mod tests {
             Vector3::new(0.0, 0.0, 0.8),
             0.2,
         );
-        r.objects[0].extents_m = [0.1, 0.15, 0.1];
+        r.objects[0].extents_m = [0.2, 0.2, 0.2];
         let dir = std::env::temp_dir().join(format!("icaps_viz_{}", std::process::id()));
         let mut viz = StreamViz::new(&dir, 2, 160, 120).unwrap();
         let colour = id_colour(1);
@@ -204,8 +204,12 @@ mod tests {
         let plain = viz.draw(&frame, &r);
         let boxed = count(&plain);
         assert!(boxed > 50, "the box is drawn: {boxed} pixels");
-        // A 0.1 m cube's outline at 0.8 m spans ~25 px a side: ~100 outline pixels more.
-        viz.set_shape(0, Mesh::cuboid(0.25, 0.25, 0.25));
+        // A 0.1 m cube inside a 0.2 m box: its outline at 0.8 m spans ~25 px a side, ~100 more
+        // pixels of the colour.
+        viz.set_shape(
+            0,
+            crate::world::mesh::test_shapes::cuboid(0.25, 0.25, 0.25),
+        );
         let outlined = count(&viz.draw(&frame, &r));
         assert!(outlined > boxed + 40, "{outlined} vs {boxed}");
         // Only every second frame is written.
