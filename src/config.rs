@@ -77,6 +77,7 @@ struct TrackerToml {
     lost: LostToml,
     budget: BudgetToml,
     pipeline: PipelineToml,
+    device: DeviceToml,
     category: BTreeMap<String, CategoryToml>,
 }
 
@@ -146,6 +147,17 @@ struct PipelineToml {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
+struct DeviceToml {
+    fps: f32,
+    timeout_ms: u32,
+    timeouts_before_reconnect: u32,
+    reconnect_interval_ms: u32,
+    reconnect_attempts: u32,
+    buffers: u32,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct CategoryToml {
     size_prior_mm: f32,
     size_min_mm: f32,
@@ -178,6 +190,7 @@ pub struct Config {
     pub lost: LostConfig,
     pub budget: BudgetConfig,
     pub pipeline: PipelineConfig,
+    pub device: DeviceConfig,
     /// Size priors, one per category in [`Category::ALL`] order.
     pub categories: Vec<CategoryPrior>,
 }
@@ -280,6 +293,55 @@ impl BudgetConfig {
     /// The refinement budget as a duration.
     pub fn refine(&self) -> Duration {
         Duration::from_secs_f32(self.refine_s)
+    }
+}
+
+/// Live depth cameras (`[device]`): the rate asked for and what to do when frames stop coming.
+///
+/// A frame not delivered within `timeout_s` is lost (a transient error); after
+/// `timeouts_before_reconnect` such losses in a row, or at once when the device reports that it
+/// is gone (unplugged), the source closes it and tries to reopen it every `reconnect_interval_s`,
+/// up to `reconnect_attempts` times, then fails for good.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeviceConfig {
+    /// Frame rate asked of the camera, frames per second.
+    pub fps: f32,
+    /// Longest wait for one frame, seconds.
+    pub timeout_s: f32,
+    /// Consecutive timeouts after which the device counts as lost.
+    pub timeouts_before_reconnect: u32,
+    /// Wait between two attempts to reopen a lost device, seconds.
+    pub reconnect_interval_s: f32,
+    /// Attempts to reopen a lost device before the source fails (0: fail at once).
+    pub reconnect_attempts: u32,
+    /// Driver buffers (V4L2 mmap buffers).
+    pub buffers: u32,
+}
+
+impl DeviceConfig {
+    /// The frame timeout as a duration.
+    pub fn timeout(&self) -> Duration {
+        Duration::from_secs_f32(self.timeout_s)
+    }
+
+    /// The wait between reconnection attempts as a duration.
+    pub fn reconnect_interval(&self) -> Duration {
+        Duration::from_secs_f32(self.reconnect_interval_s)
+    }
+}
+
+impl Default for DeviceConfig {
+    /// The shipped `[device]` values (30 fps, 1 s timeout, 3 timeouts, 20 attempts 0.5 s apart,
+    /// 4 buffers); a test checks that they are the file's.
+    fn default() -> Self {
+        DeviceConfig {
+            fps: 30.0,
+            timeout_s: 1.0,
+            timeouts_before_reconnect: 3,
+            reconnect_interval_s: 0.5,
+            reconnect_attempts: 20,
+            buffers: 4,
+        }
     }
 }
 
@@ -636,6 +698,32 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         drop_policy: raw.pipeline.drop_policy,
     };
 
+    let d = &raw.device;
+    let device = DeviceConfig {
+        fps: c.range("device.fps", d.fps, 1.0, 1000.0)?,
+        timeout_s: c.range("device.timeout_ms", d.timeout_ms, 1, 60_000)? as f32 / 1000.0,
+        timeouts_before_reconnect: c.range(
+            "device.timeouts_before_reconnect",
+            d.timeouts_before_reconnect,
+            1,
+            1000,
+        )?,
+        reconnect_interval_s: c.range(
+            "device.reconnect_interval_ms",
+            d.reconnect_interval_ms,
+            1,
+            60_000,
+        )? as f32
+            / 1000.0,
+        reconnect_attempts: c.range(
+            "device.reconnect_attempts",
+            d.reconnect_attempts,
+            0,
+            100_000,
+        )?,
+        buffers: c.range("device.buffers", d.buffers, 2, 32)?,
+    };
+
     let mut priors: [Option<CategoryPrior>; 6] = Default::default();
     for (name, p) in &raw.category {
         let key = |leaf: &str| format!("category.{name}.{leaf}");
@@ -677,6 +765,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         lost,
         budget,
         pipeline,
+        device,
         categories,
     })
 }
@@ -696,6 +785,8 @@ mod tests {
         assert_eq!(tracker, Config::shipped().unwrap());
         assert_eq!(tracker.filter.particles, 100);
         assert_eq!(tracker.pipeline, PipelineConfig::default());
+        assert_eq!(tracker.device, DeviceConfig::default());
+        assert_eq!(tracker.device.timeout(), Duration::from_secs(1));
         assert!((tracker.filter.z_noise_m - 0.015).abs() < 1e-7);
         assert!((tracker.filter.rotation_gate_rad - 25f32.to_radians()).abs() < 1e-7);
         assert_eq!(tracker.filter.init_depth_offset_m, [-0.25, 0.05]);
@@ -703,17 +794,36 @@ mod tests {
         for c in Category::ALL {
             assert_eq!(tracker.prior(c).category, c);
         }
-        let mut cameras = 0;
+        let mut cameras = Vec::new();
         for entry in std::fs::read_dir(shipped_dir().join("cameras")).unwrap() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
                 let cam = CameraConfig::load(&path).unwrap();
                 assert_eq!((cam.intrinsics.width, cam.intrinsics.height), (640, 480));
-                assert_eq!(cam.depth_unit_m, 0.001);
-                cameras += 1;
+                let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+                // The SR300's raw unit is 1/8 mm; every other shipped camera's is 1 mm.
+                let unit_mm = if name.contains("sr300") { 0.125 } else { 1.0 };
+                assert!((cam.depth_unit_m - unit_mm / 1000.0).abs() < 1e-9, "{name}");
+                // Every file but the dataset's says that its values are nominal defaults.
+                let text = std::fs::read_to_string(&path).unwrap();
+                assert!(
+                    name == "nocs_real275" || text.contains("DEFAULT, NOT A CALIBRATION"),
+                    "{name}"
+                );
+                cameras.push(name);
             }
         }
-        assert_eq!(cameras, 3);
+        cameras.sort();
+        assert_eq!(
+            cameras,
+            [
+                "nocs_real275",
+                "orbbec_astra_640x480",
+                "primesense_640x480",
+                "realsense_d435_640x480",
+                "realsense_sr300_640x480"
+            ]
+        );
         let nocs = CameraConfig::load(&shipped_dir().join("cameras/nocs_real275.toml")).unwrap();
         assert_eq!(nocs.intrinsics, Intrinsics::NOCS_REAL);
     }
@@ -1042,6 +1152,44 @@ mod tests {
                 "at least size_min_mm (205)",
             ),
             case(
+                "timeout_ms = 1000",
+                "timeout_msec = 1000",
+                "device.timeout_msec",
+                "unknown field",
+            ),
+            case(
+                "reconnect_attempts = 20",
+                "reconnect_attempts = -1",
+                "device.reconnect_attempts",
+                "invalid value",
+            ),
+            case("fps = 30.0", "fps = 0.5", "device.fps", "[1, 1000]"),
+            case(
+                "timeout_ms = 1000",
+                "timeout_ms = 0",
+                "device.timeout_ms",
+                "[1, 60000]",
+            ),
+            case(
+                "timeouts_before_reconnect = 3",
+                "timeouts_before_reconnect = 0",
+                "device.timeouts_before_reconnect",
+                "[1, 1000]",
+            ),
+            case(
+                "reconnect_interval_ms = 500",
+                "reconnect_interval_ms = 70000",
+                "device.reconnect_interval_ms",
+                "[1, 60000]",
+            ),
+            case(
+                "reconnect_attempts = 20",
+                "reconnect_attempts = 100001",
+                "device.reconnect_attempts",
+                "[0, 100000]",
+            ),
+            case("buffers = 4", "buffers = 1", "device.buffers", "[2, 32]"),
+            case(
                 "[category.mug]",
                 "[category.cup]",
                 "category.cup",
@@ -1104,6 +1252,26 @@ mod tests {
         let missing = Config::load(Path::new("/no/such/tracker.toml")).unwrap_err();
         assert!(matches!(missing, ConfigError::Io { .. }));
         assert!(missing.to_string().contains("/no/such/tracker.toml"));
+    }
+
+    #[test]
+    fn a_typo_in_the_device_table_names_file_line_and_key() {
+        let text = SHIPPED_TRACKER.replacen("reconnect_attempts = 20", "reconect_attempts = 20", 1);
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("reconect_attempts"))
+            .unwrap()
+            + 1;
+        let err = Config::from_toml(&text, Path::new("fw/tracker.toml")).unwrap_err();
+        assert!(
+            matches!(err, ConfigError::Parse { line: l, .. } if l == line),
+            "{err}"
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.starts_with(&format!("fw/tracker.toml:{line}: key `device.reconect_attempts`")),
+            "{msg}"
+        );
     }
 
     #[test]

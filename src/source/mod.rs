@@ -1,15 +1,24 @@
 //! Depth sources: where frames come from. [`DepthSource`] is what the capture thread of
 //! [`crate::pipeline::run`] drives; the implementations are a recorded dataset
-//! ([`replay::ReplaySource`]) and the live synthetic world ([`synthetic::SyntheticSource`]).
+//! ([`replay::ReplaySource`]), the live synthetic world ([`synthetic::SyntheticSource`]), and
+//! live depth cameras ([`live::LiveSource`] over a V4L2 or OpenNI2 driver, features `v4l` and
+//! `openni`; [`live::open_live`] opens one from a spec such as `v4l:/dev/video2`).
 //!
 //! A source fills a caller-owned, preallocated [`DepthFrame`] (one copy from its own buffers)
 //! with the depth, the detections and their masks. It never passes ground truth on.
 
+pub mod depth_format;
+pub mod live;
+#[cfg(feature = "openni")]
+pub mod openni;
 pub mod replay;
 pub mod synthetic;
+#[cfg(all(feature = "v4l", target_os = "linux"))]
+pub mod v4l;
 #[cfg(test)]
 pub(crate) mod test_data;
 
+pub use live::{DeviceProblem, LiveSource, open_live};
 pub use replay::ReplaySource;
 pub use synthetic::SyntheticSource;
 
@@ -49,6 +58,13 @@ pub enum SourceError {
         frame: u64,
         source: Box<crate::Error>,
     },
+    /// A live camera (V4L2, OpenNI2) failed; `device` is its path, URI or file. Transient when
+    /// [`DeviceProblem::is_transient`] says so (a lost frame, a reconnection that worked).
+    #[error("{device}: {problem}")]
+    Device {
+        device: String,
+        problem: DeviceProblem,
+    },
 }
 
 impl SourceError {
@@ -59,6 +75,7 @@ impl SourceError {
             SourceError::DoesNotFit { source, .. } => {
                 matches!(source, FrameError::TooManyDetections { .. })
             }
+            SourceError::Device { problem, .. } => problem.is_transient(),
             SourceError::Recording(_) | SourceError::World { .. } => false,
         }
     }
