@@ -1269,7 +1269,9 @@ mod tests {
         );
         let msg = err.to_string();
         assert!(
-            msg.starts_with(&format!("fw/tracker.toml:{line}: key `device.reconect_attempts`")),
+            msg.starts_with(&format!(
+                "fw/tracker.toml:{line}: key `device.reconect_attempts`"
+            )),
             "{msg}"
         );
     }

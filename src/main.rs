@@ -176,6 +176,8 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// List the depth cameras this build can open (V4L2, OpenNI2) with their depth modes.
+    Devices,
     /// Check configuration files.
     Config {
         #[command(subcommand)]
@@ -460,6 +462,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     .map_err(|e| icaps::Error::Usage(e.to_string()))?;
                 std::fs::write(&path, text).map_err(|source| icaps::Error::Io { path, source })?;
             }
+            Ok(())
+        }
+        Command::Devices => {
+            print!("{}", app::devices::run());
             Ok(())
         }
         Command::Config {

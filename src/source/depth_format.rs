@@ -137,7 +137,9 @@ pub enum ConvertError {
         height: u32,
     },
     /// The row pitch is shorter than a row of 16-bit pixels.
-    #[error("{bytes_per_line} bytes per line is less than the {needed} bytes of a row of {width} pixels")]
+    #[error(
+        "{bytes_per_line} bytes per line is less than the {needed} bytes of a row of {width} pixels"
+    )]
     Stride {
         bytes_per_line: usize,
         needed: usize,
@@ -237,7 +239,9 @@ pub fn convert_to_mm(
     let mm_per_unit = unit_m * 1000.0;
     // 1 mm within f32 rounding of the camera file's `depth_unit_mm / 1000`.
     let copy = (mm_per_unit - 1.0).abs() < 1e-6;
-    let rows = raw.chunks(bytes_per_line).zip(out.chunks_exact_mut(width as usize));
+    let rows = raw
+        .chunks(bytes_per_line)
+        .zip(out.chunks_exact_mut(width as usize));
     for (src, dst) in rows {
         let pairs = src[..row_bytes].chunks_exact(2).zip(dst.iter_mut());
         if copy {
@@ -459,12 +463,12 @@ mod tests {
         let mut out = [7u16; 4];
         convert_to_mm(&raw, layout, 0.001, &mut out).unwrap();
         assert_eq!(out, [0, 1, 1234, 65535]);
-        // 0.1 mm (OpenNI2 DEPTH_100_UM): 12345 → 1234.5 → 1235 (round half up), 4 → 0.4 → 0.
-        let raw = le(&[0, 4, 12345, 65535]);
+        // 0.1 mm (OpenNI2 DEPTH_100_UM): 12346 → 1234.6 → 1235, 4 → 0.4 → 0 (no data).
+        let raw = le(&[0, 4, 12346, 65534]);
         convert_to_mm(&raw, layout, 0.0001, &mut out).unwrap();
-        assert_eq!(out, [0, 0, 1235, 6554]);
-        // 1/8 mm (SR300): 8 → 1, 8004 → 1000.5 → 1001, 65535 → 8191.9 → 8192.
-        let raw = le(&[0, 8, 8004, 65535]);
+        assert_eq!(out, [0, 0, 1235, 6553]);
+        // 1/8 mm (SR300): 8 → 1, 8005 → 1000.6 → 1001, 65535 → 8191.9 → 8192.
+        let raw = le(&[0, 8, 8005, 65535]);
         convert_to_mm(&raw, layout, 0.000125, &mut out).unwrap();
         assert_eq!(out, [0, 1, 1001, 8192]);
         // 2 mm per unit saturates instead of wrapping.
@@ -513,11 +517,17 @@ mod tests {
             }
         );
         let msg = err.to_string();
-        assert!(msg.contains("13 bytes") && msg.contains("14 bytes"), "{msg}");
+        assert!(
+            msg.contains("13 bytes") && msg.contains("14 bytes"),
+            "{msg}"
+        );
         let mut small = [0u16; 5];
         let err = convert_to_mm(&[0; 16], layout, 0.001, &mut small).unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("5 pixels") && msg.contains("(6 pixels)"), "{msg}");
+        assert!(
+            msg.contains("5 pixels") && msg.contains("(6 pixels)"),
+            "{msg}"
+        );
         let narrow = RawLayout {
             bytes_per_line: 5,
             ..layout

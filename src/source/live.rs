@@ -160,9 +160,9 @@ impl DeviceProblem {
             | DeviceProblem::BadBuffer(_)
             | DeviceProblem::Reconnected { .. }
             | DeviceProblem::Renegotiated { .. } => true,
-            DeviceProblem::Open(_) | DeviceProblem::FormatChanged { .. } | DeviceProblem::Lost { .. } => {
-                false
-            }
+            DeviceProblem::Open(_)
+            | DeviceProblem::FormatChanged { .. }
+            | DeviceProblem::Lost { .. } => false,
         }
     }
 }
@@ -442,7 +442,9 @@ impl<C: Capture> LiveSource<C> {
                 let in_a_row = self.timeouts_in_a_row;
                 let timeout_ms = (self.policy.timeout_s * 1000.0).round() as u32;
                 if in_a_row >= self.policy.timeouts_before_reconnect {
-                    Err(self.reconnect(format!("no frame within {timeout_ms} ms {in_a_row} times in a row")))
+                    Err(self.reconnect(format!(
+                        "no frame within {timeout_ms} ms {in_a_row} times in a row"
+                    )))
                 } else {
                     Err(self.error(DeviceProblem::Timeout {
                         timeout_ms,
@@ -700,8 +702,8 @@ mod tests {
             Event::Frame(vec![0, 8, 8000, 16], 100.0),
             Event::Frame(vec![80, 0, 0, 0], 100.1),
         ];
-        let mut src = LiveSource::new(Fake::new(z16(2, 2), events), camera(2, 2, 0.125), policy())
-            .unwrap();
+        let mut src =
+            LiveSource::new(Fake::new(z16(2, 2), events), camera(2, 2, 0.125), policy()).unwrap();
         assert_eq!(src.size(), (2, 2));
         let mut frame = DepthFrame::new(2, 2);
         frame.detection_mask_mut().fill(3);
@@ -715,7 +717,11 @@ mod tests {
         assert_eq!(frame.depth_mm(), &[10, 0, 0, 0]);
         assert_eq!(frame.index, 1);
         // The second stamp is on the device's clock: exactly 0.1 s after the first.
-        assert!((frame.timestamp_s - t0 - 0.1).abs() < 1e-9, "{}", frame.timestamp_s - t0);
+        assert!(
+            (frame.timestamp_s - t0 - 0.1).abs() < 1e-9,
+            "{}",
+            frame.timestamp_s - t0
+        );
     }
 
     #[test]
@@ -728,9 +734,12 @@ mod tests {
         assert!(msg.starts_with("/dev/fake7: streams 4×2"), "{msg}");
         assert!(msg.contains("for 2×2"), "{msg}");
         let mut fake = Fake::new(z16(2, 2), vec![]);
-        fake.opens
-            .push_back(Err(CaptureError::Unsupported("no 16-bit depth mode".into())));
-        let err = LiveSource::new(fake, camera(2, 2, 1.0), policy()).err().unwrap();
+        fake.opens.push_back(Err(CaptureError::Unsupported(
+            "no 16-bit depth mode".into(),
+        )));
+        let err = LiveSource::new(fake, camera(2, 2, 1.0), policy())
+            .err()
+            .unwrap();
         assert!(matches!(problem(&err), DeviceProblem::Open(m) if m == "no 16-bit depth mode"));
     }
 
@@ -760,7 +769,9 @@ mod tests {
         // The frame reset the count: two more timeouts are plain losses, the third reconnects.
         for in_a_row in 1..=2 {
             let e = src.fill(&mut frame).unwrap_err();
-            assert!(matches!(problem(&e), DeviceProblem::Timeout { in_a_row: n, .. } if *n == in_a_row));
+            assert!(
+                matches!(problem(&e), DeviceProblem::Timeout { in_a_row: n, .. } if *n == in_a_row)
+            );
         }
         assert_eq!(src.capture().open_calls, 1);
         let e = src.fill(&mut frame).unwrap_err();
@@ -780,7 +791,11 @@ mod tests {
         let events = vec![Event::Unplug, Event::Frame(vec![5; 4], 0.0)];
         let mut fake = Fake::new(z16(2, 2), events);
         let mut src = {
-            let gone = || Err(CaptureError::Disconnected("/dev/fake7: no such file".into()));
+            let gone = || {
+                Err(CaptureError::Disconnected(
+                    "/dev/fake7: no such file".into(),
+                ))
+            };
             fake.opens.push_back(Ok(z16(2, 2))); // the first open, in new()
             fake.opens.push_back(gone());
             fake.opens.push_back(gone());
@@ -798,7 +813,11 @@ mod tests {
             }
         );
         // Three attempts, each after a 4 ms wait.
-        assert!(t.elapsed() >= Duration::from_millis(12), "{:?}", t.elapsed());
+        assert!(
+            t.elapsed() >= Duration::from_millis(12),
+            "{:?}",
+            t.elapsed()
+        );
         let opens = &src.capture().open_times;
         assert_eq!(opens.len(), 4);
         for w in opens[1..].windows(2) {
@@ -841,7 +860,10 @@ mod tests {
         )
         .unwrap();
         let e = src.fill(&mut frame).unwrap_err();
-        assert!(matches!(problem(&e), DeviceProblem::Lost { attempts: 0, .. }), "{e}");
+        assert!(
+            matches!(problem(&e), DeviceProblem::Lost { attempts: 0, .. }),
+            "{e}"
+        );
     }
 
     #[test]
@@ -853,13 +875,19 @@ mod tests {
             },
             ..z16(2, 2)
         };
-        let events = vec![Event::Switch(padded), Event::Frame(vec![7, 7, 0, 0, 7, 7], 0.0)];
+        let events = vec![
+            Event::Switch(padded),
+            Event::Frame(vec![7, 7, 0, 0, 7, 7], 0.0),
+        ];
         let mut src =
             LiveSource::new(Fake::new(z16(2, 2), events), camera(2, 2, 1.0), policy()).unwrap();
         let mut frame = DepthFrame::new(2, 2);
         let e = src.fill(&mut frame).unwrap_err();
         assert!(e.is_transient(), "{e}");
-        assert!(matches!(problem(&e), DeviceProblem::Renegotiated { .. }), "{e}");
+        assert!(
+            matches!(problem(&e), DeviceProblem::Renegotiated { .. }),
+            "{e}"
+        );
         assert!(e.to_string().contains("(8 bytes per line)"), "{e}");
         assert_eq!(src.format(), padded);
         assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::Frame);
@@ -872,7 +900,10 @@ mod tests {
         let e = src.fill(&mut frame).unwrap_err();
         assert!(!e.is_transient(), "{e}");
         let msg = e.to_string();
-        assert!(msg.contains("from Z16 2×2") && msg.contains("to Z16 4×2"), "{msg}");
+        assert!(
+            msg.contains("from Z16 2×2") && msg.contains("to Z16 4×2"),
+            "{msg}"
+        );
         assert!(msg.contains("camera file's 2×2"), "{msg}");
     }
 
@@ -888,7 +919,11 @@ mod tests {
         let mut frame = DepthFrame::new(2, 2);
         let e = src.fill(&mut frame).unwrap_err();
         assert!(e.is_transient());
-        assert!(e.to_string().contains("7 bytes is shorter than the 8 bytes"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("7 bytes is shorter than the 8 bytes"),
+            "{e}"
+        );
         assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::Frame);
         assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::EndOfStream);
     }
@@ -938,11 +973,18 @@ mod tests {
         let cam = camera(2, 2, 1.0);
         let err = open_live("kinect", cam.clone(), &policy()).err().unwrap();
         assert!(err.to_string().contains("`v4l:PATH_OR_NAME`"), "{err}");
-        let err = open_live("usb:/dev/x", cam.clone(), &policy()).err().unwrap();
-        assert!(err.to_string().contains("unknown live source `usb:`"), "{err}");
+        let err = open_live("usb:/dev/x", cam.clone(), &policy())
+            .err()
+            .unwrap();
+        assert!(
+            err.to_string().contains("unknown live source `usb:`"),
+            "{err}"
+        );
         #[cfg(not(all(feature = "v4l", target_os = "linux")))]
         {
-            let err = open_live("v4l:/dev/video2", cam.clone(), &policy()).err().unwrap();
+            let err = open_live("v4l:/dev/video2", cam.clone(), &policy())
+                .err()
+                .unwrap();
             assert!(!err.is_transient());
             assert!(err.to_string().contains("--features v4l"), "{err}");
         }

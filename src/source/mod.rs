@@ -13,10 +13,10 @@ pub mod live;
 pub mod openni;
 pub mod replay;
 pub mod synthetic;
-#[cfg(all(feature = "v4l", target_os = "linux"))]
-pub mod v4l;
 #[cfg(test)]
 pub(crate) mod test_data;
+#[cfg(all(feature = "v4l", target_os = "linux"))]
+pub mod v4l;
 
 pub use live::{DeviceProblem, LiveSource, open_live};
 pub use replay::ReplaySource;

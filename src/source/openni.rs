@@ -355,7 +355,10 @@ impl OniCapture {
         }
     }
 
-    fn open_handles(&mut self, request: ModeRequest) -> Result<(Handles, StreamFormat), CaptureError> {
+    fn open_handles(
+        &mut self,
+        request: ModeRequest,
+    ) -> Result<(Handles, StreamFormat), CaptureError> {
         init().map_err(CaptureError::Unsupported)?;
         let uri = match &self.target {
             Target::First => {
@@ -564,7 +567,11 @@ impl Capture for OniCapture {
             layout: RawLayout {
                 width,
                 height,
-                bytes_per_line: if stride == 0 { 2 * width as usize } else { stride },
+                bytes_per_line: if stride == 0 {
+                    2 * width as usize
+                } else {
+                    stride
+                },
             },
             unit_m: mode.unit_m(),
             fps: mode.fps as f32,
@@ -714,7 +721,10 @@ mod tests {
             .err()
             .unwrap();
         let msg = err.to_string();
-        assert!(msg.starts_with(file) && msg.contains("no such recording"), "{msg}");
+        assert!(
+            msg.starts_with(file) && msg.contains("no such recording"),
+            "{msg}"
+        );
         let err = OpenNiSource::open("1d27/0601@99/99", primesense(), DeviceConfig::default())
             .err()
             .unwrap();

@@ -167,8 +167,9 @@ impl Capture for V4lCapture {
                         unit_m: None,
                         fps: mode.interval.fps(),
                     };
-                    let stream = MmapStream::with_buffers(&device, Type::VideoCapture, self.buffers)
-                        .map_err(|e| io_error(path, "cannot map the buffers of", e))?;
+                    let stream =
+                        MmapStream::with_buffers(&device, Type::VideoCapture, self.buffers)
+                            .map_err(|e| io_error(path, "cannot map the buffers of", e))?;
                     self.label = if self.target.starts_with('/') {
                         self.target.clone()
                     } else {
@@ -227,7 +228,9 @@ impl Capture for V4lCapture {
             return Err(CaptureError::Disconnected(format!("{label}: not open")));
         };
         let Some(stream) = open.stream.as_mut() else {
-            return Err(CaptureError::Disconnected(format!("{label}: not streaming")));
+            return Err(CaptureError::Disconnected(format!(
+                "{label}: not streaming"
+            )));
         };
         if open.timeout != Some(timeout) {
             stream.set_timeout(timeout);
@@ -451,7 +454,11 @@ pub fn list_devices() -> Vec<V4lDeviceInfo> {
             match queried {
                 Ok((caps, modes)) => V4lDeviceInfo {
                     path,
-                    name: if caps.card.is_empty() { name } else { caps.card },
+                    name: if caps.card.is_empty() {
+                        name
+                    } else {
+                        caps.card
+                    },
                     driver: caps.driver,
                     depth_modes: modes
                         .into_iter()
@@ -520,7 +527,8 @@ mod tests {
     use super::*;
 
     fn nocs() -> CameraConfig {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/cameras/nocs_real275.toml");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/cameras/nocs_real275.toml");
         CameraConfig::load(&path).unwrap()
     }
 
@@ -547,7 +555,10 @@ mod tests {
             .err()
             .unwrap();
         let msg = err.to_string();
-        assert!(msg.contains("no V4L2 device whose name contains `NoSuchCamera-icaps`"), "{msg}");
+        assert!(
+            msg.contains("no V4L2 device whose name contains `NoSuchCamera-icaps`"),
+            "{msg}"
+        );
     }
 
     #[test]
