@@ -114,7 +114,7 @@ impl fmt::Display for DepthPixelFormat {
 }
 
 /// Why a raw buffer could not be converted. Copy and allocation-free, for the hot path.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum ConvertError {
     /// The buffer holds fewer bytes than the image needs (a short or corrupt frame).
     #[error(
