@@ -231,11 +231,11 @@ impl Drop for Handles {
     }
 }
 
-/// The URIs of the attached devices.
+/// The attached devices, without their modes.
 ///
 /// # Errors
 /// When the library does not initialise or cannot list.
-fn device_infos() -> Result<Vec<(String, String, String, u16, u16)>, String> {
+fn device_infos() -> Result<Vec<OpenNiDeviceInfo>, String> {
     init()?;
     let mut list: *mut oni::OniDeviceInfo = std::ptr::null_mut();
     let mut count: c_int = 0;
@@ -251,14 +251,13 @@ fn device_infos() -> Result<Vec<(String, String, String, u16, u16)>, String> {
         let slice = unsafe { std::slice::from_raw_parts(list, count as usize) };
         slice
             .iter()
-            .map(|i| {
-                (
-                    c_text(&i.uri),
-                    c_text(&i.vendor),
-                    c_text(&i.name),
-                    i.usbVendorId,
-                    i.usbProductId,
-                )
+            .map(|i| OpenNiDeviceInfo {
+                uri: c_text(&i.uri),
+                vendor: c_text(&i.vendor),
+                name: c_text(&i.name),
+                usb_vendor_id: i.usbVendorId,
+                usb_product_id: i.usbProductId,
+                depth_modes: Vec::new(),
             })
             .collect()
     } else {
@@ -616,30 +615,18 @@ pub struct OpenNiDeviceInfo {
 /// # Errors
 /// When OpenNI2 does not initialise or cannot list devices.
 pub fn list_devices() -> Result<Vec<OpenNiDeviceInfo>, String> {
-    let infos = device_infos()?;
-    Ok(infos
-        .into_iter()
-        .map(|(uri, vendor, name, usb_vendor_id, usb_product_id)| {
-            let depth_modes = CString::new(uri.clone())
-                .ok()
-                .and_then(|c| open_device(Some(&c)).ok())
-                .map(|device| {
-                    let modes = depth_modes(device);
-                    // SAFETY: the handle just opened, closed once.
-                    unsafe { oni::oniDeviceClose(device) };
-                    modes
-                })
-                .unwrap_or_default();
-            OpenNiDeviceInfo {
-                uri,
-                vendor,
-                name,
-                usb_vendor_id,
-                usb_product_id,
-                depth_modes,
-            }
-        })
-        .collect())
+    let mut infos = device_infos()?;
+    for info in &mut infos {
+        let opened = CString::new(info.uri.clone())
+            .ok()
+            .and_then(|c| open_device(Some(&c)).ok());
+        if let Some(device) = opened {
+            info.depth_modes = depth_modes(device);
+            // SAFETY: the handle just opened, closed once.
+            unsafe { oni::oniDeviceClose(device) };
+        }
+    }
+    Ok(infos)
 }
 
 /// An OpenNI2 device or `.oni` recording as a [`DepthSource`] (see the module doc).

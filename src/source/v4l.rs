@@ -374,7 +374,7 @@ fn offered_modes(device: &Device, request: Option<ModeRequest>) -> io::Result<Ve
                 FrameSizeEnum::Discrete(d) => vec![(d.width, d.height)],
                 FrameSizeEnum::Stepwise(s) => {
                     let on_grid = |v: u32, min: u32, max: u32, step: u32| {
-                        v >= min && v <= max && (v - min) % step.max(1) == 0
+                        v >= min && v <= max && (v - min).is_multiple_of(step.max(1))
                     };
                     match request {
                         Some(r)
