@@ -6,6 +6,7 @@ pub mod bench;
 pub mod config;
 pub mod datagen;
 pub mod demo;
+pub mod devices;
 pub mod eval;
 pub mod export;
 pub mod gates;

@@ -1,14 +1,20 @@
 //! Depth sources: where frames come from. [`DepthSource`] is what the capture thread of
 //! [`crate::pipeline::run`] drives; the implementations are a recorded dataset
 //! in our layout ([`replay::ReplaySource`]), the live synthetic world
-//! ([`synthetic::SyntheticSource`]), and recordings in other layouts: TUM RGB-D
+//! ([`synthetic::SyntheticSource`]), recordings in other layouts: TUM RGB-D
 //! ([`tum::TumSource`]), a BOP scene ([`bop::BopSource`]) and raw 16-bit dumps
-//! ([`raw::RawSource`]). [`spec::SourceSpec`] opens any of them from a command-line string.
+//! ([`raw::RawSource`]), and live depth cameras ([`live::LiveSource`] over a V4L2 or OpenNI2
+//! driver, features `v4l` and `openni`). [`spec::SourceSpec`] opens any of them from a
+//! command-line string such as `tum:DIR` or `v4l:/dev/video2`.
 //!
 //! A source fills a caller-owned, preallocated [`DepthFrame`] (one copy from its own buffers)
 //! with the depth, the detections and their masks. It never passes ground truth on.
 
 pub mod bop;
+pub mod depth_format;
+pub mod live;
+#[cfg(feature = "openni")]
+pub mod openni;
 pub mod raw;
 pub mod recorded;
 pub mod replay;
@@ -17,8 +23,11 @@ pub mod synthetic;
 #[cfg(test)]
 pub(crate) mod test_data;
 pub mod tum;
+#[cfg(all(feature = "v4l", target_os = "linux"))]
+pub mod v4l;
 
 pub use bop::BopSource;
+pub use live::{DeviceProblem, LiveSource, open_live};
 pub use raw::RawSource;
 pub use replay::ReplaySource;
 pub use spec::{Playback, SourceOptions, SourceSpec};
@@ -63,6 +72,13 @@ pub enum SourceError {
         frame: u64,
         source: Box<crate::Error>,
     },
+    /// A live camera (V4L2, OpenNI2) failed; `device` is its path, URI or file. Transient when
+    /// [`DeviceProblem::is_transient`] says so (a lost frame, a reconnection that worked).
+    #[error("{device}: {problem}")]
+    Device {
+        device: String,
+        problem: DeviceProblem,
+    },
 }
 
 impl SourceError {
@@ -73,6 +89,7 @@ impl SourceError {
             SourceError::DoesNotFit { source, .. } => {
                 matches!(source, FrameError::TooManyDetections { .. })
             }
+            SourceError::Device { problem, .. } => problem.is_transient(),
             SourceError::Recording(_) | SourceError::World { .. } => false,
         }
     }
