@@ -286,10 +286,11 @@ enum Command {
 /// A depth source and the options beside it (see `icaps::source::spec`).
 #[derive(Args)]
 struct SourceArgs {
-    /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE] or raw:FILE.
+    /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, or a camera:
+    /// v4l:/dev/videoN, v4l:NAME, openni:, openni:URI, openni:FILE.oni (with --camera).
     #[arg(long)]
     source: Option<icaps::source::SourceSpec>,
-    /// Camera file for tum: and raw: (default: camera.toml in the recording's folder).
+    /// Camera file for tum:, raw: (default: camera.toml in the recording's folder) and cameras.
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Millimetres per raw depth unit (default: TUM's 0.2 for tum:, the camera's for raw:).
@@ -310,8 +311,12 @@ struct SourceArgs {
 }
 
 impl SourceArgs {
-    /// The source named by `--source`, with its name for the outputs.
-    fn open(&self) -> icaps::Result<(Box<dyn icaps::source::DepthSource>, String)> {
+    /// The source named by `--source`, with its name for the outputs; a camera's rate and
+    /// reconnect policy are `device`'s.
+    fn open(
+        &self,
+        device: icaps::config::DeviceConfig,
+    ) -> icaps::Result<(Box<dyn icaps::source::DepthSource>, String)> {
         let spec = self
             .source
             .as_ref()
@@ -322,6 +327,7 @@ impl SourceArgs {
             rate_hz: self.rate_hz,
             bop_categories: self.bop_categories.clone(),
             synthetic_frames: self.synthetic_frames,
+            device,
             playback: if self.realtime {
                 icaps::source::Playback::Recorded { speed: 1.0 }
             } else {
@@ -521,7 +527,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.max_frames = max_frames;
             let Some(dataset) = dataset else {
                 // A source through the pipeline.
-                let (mut source, name) = input.open()?;
+                let (mut source, name) = input.open(opts.load_config()?.device)?;
                 opts.frame_budget = input.realtime;
                 let out_dir = out.parent().unwrap_or(Path::new(".")).to_path_buf();
                 let run = app::stream::SourceRunOptions {
@@ -640,7 +646,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             out,
             frames,
         } => {
-            let (mut src, name) = source.open()?;
+            let (mut src, name) = source.open(icaps::config::Config::shipped()?.device)?;
             let opts = app::record::RecordOptions {
                 frames,
                 show_progress: true,

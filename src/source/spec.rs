@@ -30,7 +30,8 @@ use std::str::FromStr;
 
 /// The forms [`SourceSpec`] accepts, for messages.
 pub const ACCEPTED_FORMS: &str =
-    "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE";
+    "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, \
+     v4l:/dev/videoN|NAME, openni:[URI|FILE.oni]";
 
 /// A depth source named on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -48,6 +49,9 @@ pub enum SourceSpec {
     Bop { dir: PathBuf, scene: Option<String> },
     /// A raw depth dump.
     Raw { file: PathBuf },
+    /// A live camera: `v4l:/dev/video2`, `v4l:NAME`, `openni:`, `openni:URI` or
+    /// `openni:FILE.oni` (features `v4l`, `openni`); the whole spec as written.
+    Live { spec: String },
 }
 
 /// A string that is not a [`SourceSpec`].
@@ -103,6 +107,10 @@ impl FromStr for SourceSpec {
                 Ok(SourceSpec::Bop { dir, scene })
             }
             "raw" => Ok(SourceSpec::Raw { file: path(rest)? }),
+            "v4l" if rest.is_empty() => Err(bad("name the device: v4l:/dev/videoN or v4l:NAME")),
+            "v4l" | "openni" => Ok(SourceSpec::Live {
+                spec: s.to_string(),
+            }),
             other => Err(bad(&format!("unknown kind `{other}`"))),
         }
     }
@@ -120,6 +128,7 @@ impl std::fmt::Display for SourceSpec {
             SourceSpec::Tum { dir } => write!(f, "tum:{}", dir.display()),
             SourceSpec::Bop { dir, scene: s } => write!(f, "bop:{}{}", dir.display(), scene(s)),
             SourceSpec::Raw { file } => write!(f, "raw:{}", file.display()),
+            SourceSpec::Live { spec } => f.write_str(spec),
         }
     }
 }
@@ -161,6 +170,8 @@ pub struct SourceOptions {
     /// Frames of the `synthetic` scene (default the suite's 300).
     pub synthetic_frames: Option<u32>,
     pub playback: Playback,
+    /// Rate and failure policy of a live camera (`[device]` of the tracker config).
+    pub device: crate::config::DeviceConfig,
 }
 
 impl Default for SourceOptions {
@@ -172,6 +183,7 @@ impl Default for SourceOptions {
             bop_categories: None,
             synthetic_frames: None,
             playback: Playback::AsFastAsPossible,
+            device: crate::config::DeviceConfig::default(),
         }
     }
 }
@@ -253,6 +265,18 @@ impl SourceSpec {
                     .map_or(BopDetections::None, BopDetections::FromMasks);
                 let pacing = opts.playback.pacing(rate);
                 Ok(Box::new(BopSource::open(dir, &detections, rate, pacing)?))
+            }
+            SourceSpec::Live { spec } => {
+                let camera = match &opts.camera {
+                    Some(path) => CameraConfig::load(path)?,
+                    None => {
+                        return Err(Error::Usage(format!(
+                            "source `{spec}` needs its camera's intrinsics: --camera \
+                             firmware_config/cameras/NAME.toml (or a calibration of your own)"
+                        )));
+                    }
+                };
+                Ok(crate::source::open_live(spec, camera, &opts.device)?)
             }
             SourceSpec::Raw { file } => {
                 self.must_exist(file)?;
