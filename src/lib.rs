@@ -30,6 +30,7 @@ pub mod codebook;
 pub mod config;
 pub mod datagen;
 pub mod dataset;
+pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod filter;

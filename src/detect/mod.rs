@@ -1,0 +1,18 @@
+//! Detection without an external detector: the tabletop detector finds the support plane,
+//! groups what stands on it into clusters, and proposes a box and a mask for each; the user
+//! names the category (or picks one cluster by index).
+//!
+//! - [`plane`]: the plane fit (RANSAC on back-projected depth samples, least-squares refinement).
+//! - [`tabletop`]: [`TabletopDetector`], its parameters, and the [`Selection`] of proposals.
+//! - [`source`]: [`DetectingSource`], a [`crate::source::DepthSource`] adapter that runs the
+//!   detector on every frame of any source.
+
+pub mod plane;
+pub mod source;
+pub mod tabletop;
+
+pub use plane::Plane;
+pub use source::DetectingSource;
+pub use tabletop::{
+    DetectError, Outcome, PixelClass, Proposal, Selection, TabletopDetector, TabletopParams,
+};

@@ -1,0 +1,712 @@
+//! The tabletop detector: the support plane by RANSAC, the pixels standing on it, grouped
+//! into clusters by 4-connected components with a depth-jump threshold.
+//!
+//! Why image components and not Euclidean clustering in 3D: on an organised depth image the
+//! pixel grid already is the neighbourhood structure, so one flood fill over the object pixels
+//! (O(pixels), a fixed queue, no k-d tree or voxel hash to build per frame) finds the clusters;
+//! the depth-jump test (a ratio of the depth, since the depth noise and the metric size of a
+//! pixel both grow with it) splits objects that touch in the image but stand apart in depth,
+//! which is the only case where a 3D distance would decide differently. On the generated
+//! scenes (`tests/tabletop.rs`) this already gives IoU ≥ 0.7 for every unoccluded target.
+
+use super::plane::{self, Plane};
+use crate::Category;
+use crate::frame::{DepthFrame, FrameDetection, MAX_DETECTIONS, NO_DETECTION};
+use crate::geometry::Intrinsics;
+use crate::rng::Rng;
+use nalgebra::Vector3;
+use std::fmt;
+
+/// Clusters that pass the size test and are measured before the largest [`MAX_DETECTIONS`]
+/// are kept (further ones are dropped as if too small; a table holds far fewer).
+const MAX_CANDIDATES: usize = 254;
+
+/// Fewest valid depth samples worth fitting a plane to.
+const MIN_SAMPLES: usize = 30;
+
+/// Component label of object pixels whose cluster was dropped (too small, or no room).
+const REJECTED: u16 = u16::MAX;
+
+/// The tracked plane is kept while it explains at least this share of the samples it explained
+/// when it was fitted (and [`TabletopParams::min_plane_fraction`]); otherwise RANSAC refits.
+const KEEP_PLANE_RATIO: f32 = 0.8;
+
+/// The detector's parameters, SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TabletopParams {
+    /// A point within this distance of the plane is a plane inlier, metres.
+    pub plane_inlier_m: f32,
+    /// Object points stand at least this high above the plane, metres (≥ `plane_inlier_m`;
+    /// lower points count as table).
+    pub min_height_m: f32,
+    /// Object points stand at most this high above the plane, metres (higher is background,
+    /// e.g. a person or a shelf).
+    pub max_height_m: f32,
+    /// Smallest cluster kept, pixels of the full-resolution image.
+    pub min_cluster_px: u32,
+    /// Pixel stride of the depth samples the plane is fitted to (in both directions).
+    pub stride_px: u32,
+    /// RANSAC hypotheses per refit.
+    pub ransac_iterations: u32,
+    /// Seed of the RANSAC sampling (each frame draws from `Rng::derive(seed, [frame index])`,
+    /// so a frame replays bit for bit).
+    pub seed: u64,
+    /// Neighbouring object pixels belong to one cluster when their depths differ by at most
+    /// this fraction of the nearer depth.
+    pub depth_jump_ratio: f32,
+    /// The plane must explain at least this fraction of the valid samples, or the frame has no
+    /// table.
+    pub min_plane_fraction: f32,
+    /// A cluster keeps the previous frame's track hint when its centroid moved at most this
+    /// far, metres (camera frame).
+    pub track_gate_m: f32,
+}
+
+impl Default for TabletopParams {
+    fn default() -> Self {
+        TabletopParams {
+            plane_inlier_m: 0.01,
+            min_height_m: 0.015,
+            max_height_m: 0.5,
+            min_cluster_px: 200,
+            stride_px: 8,
+            ransac_iterations: 150,
+            seed: 0x7AB1E,
+            depth_jump_ratio: 0.03,
+            min_plane_fraction: 0.15,
+            track_gate_m: 0.1,
+        }
+    }
+}
+
+impl TabletopParams {
+    /// Check ranges and cross-field rules.
+    ///
+    /// # Errors
+    /// [`DetectError::InvalidParams`] naming the field.
+    pub fn validate(&self) -> Result<(), DetectError> {
+        let bad = |key, reason| Err(DetectError::InvalidParams { key, reason });
+        let positive = |x: f32| x.is_finite() && x > 0.0;
+        if !positive(self.plane_inlier_m) {
+            return bad("plane_inlier_m", "must be a positive distance");
+        }
+        if !(self.min_height_m.is_finite() && self.min_height_m >= self.plane_inlier_m) {
+            return bad("min_height_m", "must be at least plane_inlier_m");
+        }
+        if !(self.max_height_m.is_finite() && self.max_height_m > self.min_height_m) {
+            return bad("max_height_m", "must exceed min_height_m");
+        }
+        if self.min_cluster_px == 0 {
+            return bad("min_cluster_px", "must be at least 1");
+        }
+        if self.stride_px == 0 {
+            return bad("stride_px", "must be at least 1");
+        }
+        if !positive(self.depth_jump_ratio) {
+            return bad("depth_jump_ratio", "must be positive");
+        }
+        if !(self.min_plane_fraction > 0.0 && self.min_plane_fraction <= 1.0) {
+            return bad("min_plane_fraction", "must be in (0, 1]");
+        }
+        if !positive(self.track_gate_m) {
+            return bad("track_gate_m", "must be a positive distance");
+        }
+        Ok(())
+    }
+}
+
+/// Why the detector cannot run on a frame. Copy and allocation-free, for the hot path.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum DetectError {
+    /// A parameter is out of range (at construction).
+    #[error("tabletop detector: {key} {reason}")]
+    InvalidParams {
+        key: &'static str,
+        reason: &'static str,
+    },
+    /// The image has more pixels than the detector was built for.
+    #[error("tabletop detector: an image of {got_px} pixels exceeds the {capacity_px} it was built for")]
+    FrameTooLarge { capacity_px: usize, got_px: usize },
+    /// The depth buffer's length is not the intrinsics' image size.
+    #[error("tabletop detector: {got_px} depth pixels for a {expected_px}-pixel camera")]
+    SizeMismatch { expected_px: usize, got_px: usize },
+}
+
+/// What a frame gave: proposals, or the reason there are none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// A plane was found (`plane_tracked`: the previous frame's plane still explained the image,
+    /// no RANSAC was needed) and `proposals` clusters stand on it.
+    Detected {
+        proposals: usize,
+        plane_tracked: bool,
+    },
+    /// Too few pixels have depth to fit a plane.
+    NoDepth { valid_samples: usize },
+    /// No plane explains [`TabletopParams::min_plane_fraction`] of the depth samples.
+    NoPlane { best_inlier_fraction: f32 },
+}
+
+impl fmt::Display for Outcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Outcome::Detected {
+                proposals,
+                plane_tracked,
+            } => write!(
+                f,
+                "{proposals} proposals on the {} plane",
+                if plane_tracked { "tracked" } else { "refitted" }
+            ),
+            Outcome::NoDepth { valid_samples } => write!(
+                f,
+                "no detections: only {valid_samples} depth samples (need {MIN_SAMPLES})"
+            ),
+            Outcome::NoPlane {
+                best_inlier_fraction,
+            } => write!(
+                f,
+                "no detections: no support plane (the best explains {:.0} % of the depth samples)",
+                best_inlier_fraction * 100.0
+            ),
+        }
+    }
+}
+
+/// Which proposals become the frame's detections.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Selection {
+    /// Every proposal, all labelled with the category the user names.
+    Category(Category),
+    /// Only the proposal at `index` (0-based, in the detector's order along the table),
+    /// labelled `category`; none when the frame has fewer proposals.
+    Cluster { index: usize, category: Category },
+}
+
+/// What each pixel of the last frame was taken for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelClass {
+    /// No depth, or no plane to measure it against.
+    Unknown,
+    /// Within `plane_inlier_m` of the plane.
+    Plane,
+    /// Between `min_height_m` and `max_height_m` above the plane, kept after cleaning (it may
+    /// still belong to a cluster too small to propose).
+    Object,
+    /// Below the plane (the floor beyond the table's edge, its sides).
+    Below,
+    /// Anything else: too high, between the plane band and `min_height_m`, or speckle removed
+    /// by the cleaning.
+    Other,
+}
+
+/// One object candidate standing on the plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Proposal {
+    /// Its value in [`TabletopDetector::proposal_mask`]: the index in the order + 1.
+    pub mask_id: u8,
+    /// `[x0, y0, x1, y1]` of the mask, pixels, inclusive-exclusive.
+    pub box_px: [f32; 4],
+    /// Mask pixels.
+    pub pixels: u32,
+    /// Mean of the cluster's back-projected points, camera frame, metres.
+    pub centroid_m: Vector3<f32>,
+    /// Height of its highest point above the plane, metres.
+    pub height_m: f32,
+    /// The centroid's coordinate along the table (the camera's x axis projected onto the
+    /// plane), metres: the proposals' order.
+    pub along_table_m: f32,
+    /// Same number as the previous frame's cluster whose centroid it matched (within
+    /// `track_gate_m`), a fresh one otherwise.
+    pub track_hint: u32,
+    /// Size-based confidence `pixels / (pixels + min_cluster_px)`, in `[0.5, 1)`.
+    pub score: f32,
+}
+
+/// A cluster being measured (before ordering).
+#[derive(Debug, Clone, Copy)]
+struct Cluster {
+    /// Component label in `component`.
+    label: u16,
+    pixels: u32,
+    min: (u32, u32),
+    max: (u32, u32),
+    sum_m: Vector3<f64>,
+    height_m: f32,
+}
+
+/// The tabletop detector (see the module docs). Every buffer is allocated at construction for
+/// a maximum image size; [`TabletopDetector::detect`] allocates nothing.
+pub struct TabletopDetector {
+    params: TabletopParams,
+    capacity_px: usize,
+    /// Back-projected depth samples of the plane fit, camera frame.
+    samples: Box<[Vector3<f32>]>,
+    classes: Box<[PixelClass]>,
+    /// Eroded object mask of the cleaning (1 = object).
+    eroded: Box<[u8]>,
+    /// Per pixel its cluster's label, 0 where none, [`REJECTED`] for dropped clusters.
+    component: Box<[u16]>,
+    /// Flood-fill queue: the pixels of the cluster being filled.
+    queue: Box<[u32]>,
+    proposal_mask: Box<[u8]>,
+    candidates: heapless::Vec<Cluster, MAX_CANDIDATES>,
+    proposals: heapless::Vec<Proposal, MAX_DETECTIONS>,
+    /// The previous frame's proposals' centroids and track hints.
+    previous: heapless::Vec<(Vector3<f32>, u32), MAX_DETECTIONS>,
+    next_hint: u32,
+    /// The last plane and the fraction of the samples it explained when fitted.
+    plane: Option<(Plane, f32)>,
+    /// Size of the last image, pixels.
+    size: (u32, u32),
+}
+
+impl TabletopDetector {
+    /// A detector for images of at most `max_width × max_height` pixels (any shape with that
+    /// many pixels or fewer).
+    ///
+    /// # Errors
+    /// [`DetectError::InvalidParams`] when `params` fail [`TabletopParams::validate`].
+    pub fn new(params: TabletopParams, max_width: u32, max_height: u32) -> Result<Self, DetectError> {
+        params.validate()?;
+        let n = max_width as usize * max_height as usize;
+        let stride = params.stride_px as usize;
+        let max_samples = (max_width as usize).div_ceil(stride) * (max_height as usize).div_ceil(stride);
+        Ok(TabletopDetector {
+            params,
+            capacity_px: n,
+            // Sized for the maximum image's shape; an image of fewer pixels but an odd shape
+            // (far narrower, far taller) may have more grid points, and samples the first ones.
+            samples: vec![Vector3::zeros(); max_samples].into_boxed_slice(),
+            classes: vec![PixelClass::Unknown; n].into_boxed_slice(),
+            eroded: vec![0; n].into_boxed_slice(),
+            component: vec![0; n].into_boxed_slice(),
+            queue: vec![0; n].into_boxed_slice(),
+            proposal_mask: vec![NO_DETECTION; n].into_boxed_slice(),
+            candidates: heapless::Vec::new(),
+            proposals: heapless::Vec::new(),
+            previous: heapless::Vec::new(),
+            next_hint: 0,
+            plane: None,
+            size: (0, 0),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &TabletopParams {
+        &self.params
+    }
+
+    /// The last frame's plane, if it had one.
+    pub fn plane(&self) -> Option<Plane> {
+        self.plane.map(|(p, _)| p)
+    }
+
+    /// The last frame's proposals, in order along the table.
+    pub fn proposals(&self) -> &[Proposal] {
+        &self.proposals
+    }
+
+    /// The last frame's proposal masks: per pixel the [`Proposal::mask_id`], [`NO_DETECTION`]
+    /// where none (row-major, the last image's size).
+    pub fn proposal_mask(&self) -> &[u8] {
+        &self.proposal_mask[..self.pixels()]
+    }
+
+    /// What each pixel of the last frame was taken for (row-major, the last image's size).
+    pub fn pixel_classes(&self) -> &[PixelClass] {
+        &self.classes[..self.pixels()]
+    }
+
+    /// Forget the tracked plane and the track hints (a new sequence starts).
+    pub fn reset(&mut self) {
+        self.plane = None;
+        self.previous.clear();
+    }
+
+    fn pixels(&self) -> usize {
+        self.size.0 as usize * self.size.1 as usize
+    }
+
+    /// Find the plane and the proposals of one depth image (u16 mm, row-major, 0 = no data)
+    /// taken with camera `k`; `frame_index` seeds the RANSAC draw. The results are in
+    /// [`TabletopDetector::proposals`], [`TabletopDetector::proposal_mask`] and
+    /// [`TabletopDetector::pixel_classes`]. Allocation-free; called once per frame on the
+    /// capture thread.
+    ///
+    /// # Errors
+    /// [`DetectError::FrameTooLarge`] or [`DetectError::SizeMismatch`]; the previous results
+    /// are then left as they were.
+    pub fn propose(
+        &mut self,
+        depth_mm: &[u16],
+        k: &Intrinsics,
+        frame_index: u64,
+    ) -> Result<Outcome, DetectError> {
+        let n = k.pixel_count();
+        if n > self.capacity_px {
+            return Err(DetectError::FrameTooLarge {
+                capacity_px: self.capacity_px,
+                got_px: n,
+            });
+        }
+        if depth_mm.len() != n {
+            return Err(DetectError::SizeMismatch {
+                expected_px: n,
+                got_px: depth_mm.len(),
+            });
+        }
+        self.size = (k.width, k.height);
+        self.proposals.clear();
+        self.proposal_mask[..n].fill(NO_DETECTION);
+        self.classes[..n].fill(PixelClass::Unknown);
+
+        let count = self.sample(depth_mm, k);
+        if count < MIN_SAMPLES {
+            self.reset();
+            return Ok(Outcome::NoDepth {
+                valid_samples: count,
+            });
+        }
+        let (plane, plane_tracked) = match self.fit_plane(count, frame_index) {
+            Ok(found) => found,
+            Err(best_inlier_fraction) => {
+                self.reset();
+                return Ok(Outcome::NoPlane {
+                    best_inlier_fraction,
+                });
+            }
+        };
+        self.classify(depth_mm, k, &plane);
+        self.clean(k.width as usize, k.height as usize);
+        self.cluster(depth_mm, k, &plane);
+        self.order_and_track(&plane);
+        Ok(Outcome::Detected {
+            proposals: self.proposals.len(),
+            plane_tracked,
+        })
+    }
+
+    /// Run [`TabletopDetector::propose`] on the frame's depth and camera and make the selected
+    /// proposals its detections and detection mask, replacing what was there (with no plane or
+    /// no depth the frame ends up with no detections). Allocation-free; called once per frame
+    /// on the capture thread.
+    ///
+    /// # Errors
+    /// As [`TabletopDetector::propose`]; the frame's detections are then cleared as well.
+    pub fn detect(
+        &mut self,
+        frame: &mut DepthFrame,
+        selection: Selection,
+    ) -> Result<Outcome, DetectError> {
+        let k = *frame.intrinsics();
+        let result = self.propose(frame.depth_mm(), &k, frame.index);
+        frame.detections.clear();
+        frame.detection_mask_mut().fill(NO_DETECTION);
+        let outcome = result?;
+        let (keep, category) = match selection {
+            Selection::Category(c) => (None, c),
+            Selection::Cluster { index, category } => match self.proposals.get(index) {
+                Some(p) => (Some(p.mask_id), category),
+                None => return Ok(outcome),
+            },
+        };
+        let mask = frame.detection_mask_mut();
+        for (out, &id) in mask.iter_mut().zip(self.proposal_mask.iter()) {
+            if id != NO_DETECTION && keep.is_none_or(|k| k == id) {
+                *out = id;
+            }
+        }
+        for p in &self.proposals {
+            if keep.is_none_or(|k| k == p.mask_id) {
+                // At most MAX_DETECTIONS proposals, the frame's capacity: the push cannot fail.
+                let _ = frame.detections.push(FrameDetection {
+                    category,
+                    box_px: p.box_px,
+                    score: p.score,
+                    mask_id: p.mask_id,
+                    track_hint: Some(p.track_hint),
+                });
+            }
+        }
+        Ok(outcome)
+    }
+
+    /// Back-project every `stride_px`-th pixel with depth into `samples`; returns their number.
+    fn sample(&mut self, depth_mm: &[u16], k: &Intrinsics) -> usize {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let stride = self.params.stride_px as usize;
+        let mut count = 0;
+        for v in (stride / 2..h).step_by(stride) {
+            for u in (stride / 2..w).step_by(stride) {
+                let d = depth_mm[v * w + u];
+                if d > 0 && count < self.samples.len() {
+                    let p = k.backproject(u as f32, v as f32, d as f32 * 1e-3);
+                    self.samples[count] = p.coords;
+                    count += 1;
+                }
+            }
+        }
+        count
+    }
+
+    /// The plane of this frame: the previous one refined while it still explains the samples,
+    /// else a RANSAC refit (with the previous as its first hypothesis), refined by least
+    /// squares. `Err(best inlier fraction)` when no plane explains enough.
+    fn fit_plane(&mut self, count: usize, frame_index: u64) -> Result<(Plane, bool), f32> {
+        let samples = &self.samples[..count];
+        let tol = self.params.plane_inlier_m;
+        let fraction = |p: &Plane| plane::count_inliers(p, samples, tol) as f32 / count as f32;
+        let polish = |p: Plane| {
+            // A wide band first pulls a plane that drifted with the camera back onto the table.
+            let wide = plane::refine(&p, samples, 3.0 * tol).unwrap_or(p);
+            plane::refine(&wide, samples, tol).unwrap_or(wide)
+        };
+        let mut first = None;
+        if let Some((previous, previous_fraction)) = self.plane {
+            let tracked = polish(previous);
+            let f = fraction(&tracked);
+            if f >= self.params.min_plane_fraction && f >= KEEP_PLANE_RATIO * previous_fraction {
+                self.plane = Some((tracked, f));
+                return Ok((tracked, true));
+            }
+            first = Some(tracked);
+        }
+        let mut rng = Rng::derive(self.params.seed, &[frame_index]);
+        let Some((found, _)) =
+            plane::ransac(samples, first, self.params.ransac_iterations, tol, &mut rng)
+        else {
+            return Err(0.0);
+        };
+        let fitted = polish(found);
+        let f = fraction(&fitted);
+        if f < self.params.min_plane_fraction {
+            return Err(f);
+        }
+        self.plane = Some((fitted, f));
+        Ok((fitted, false))
+    }
+
+    /// Label every pixel by its height above the plane.
+    fn classify(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let p = &self.params;
+        let n = plane.normal;
+        for v in 0..h {
+            // height = z · (n · ((u − cx)/fx, (v − cy)/fy, 1)) + d
+            let row = n.y * (v as f32 - k.cy) / k.fy + n.z;
+            for u in 0..w {
+                let i = v * w + u;
+                let d = depth_mm[i];
+                if d == 0 {
+                    continue;
+                }
+                let z = d as f32 * 1e-3;
+                let height = z * (n.x * (u as f32 - k.cx) / k.fx + row) + plane.offset_m;
+                self.classes[i] = if height.abs() <= p.plane_inlier_m {
+                    PixelClass::Plane
+                } else if height < 0.0 {
+                    PixelClass::Below
+                } else if height >= p.min_height_m && height <= p.max_height_m {
+                    PixelClass::Object
+                } else {
+                    PixelClass::Other
+                };
+            }
+        }
+    }
+
+    /// A 3×3 morphological opening of the object pixels: speckle and one-pixel bridges (noise
+    /// at the plane's edge, flying pixels at depth edges) become [`PixelClass::Other`].
+    fn clean(&mut self, w: usize, h: usize) {
+        let is_object = |c: &[PixelClass], x: usize, y: usize| c[y * w + x] == PixelClass::Object;
+        for y in 0..h {
+            for x in 0..w {
+                let inside = x > 0 && y > 0 && x + 1 < w && y + 1 < h;
+                let all = inside
+                    && (y - 1..=y + 1)
+                        .all(|yy| (x - 1..=x + 1).all(|xx| is_object(&self.classes, xx, yy)));
+                self.eroded[y * w + x] = all as u8;
+            }
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if self.classes[i] != PixelClass::Object {
+                    continue;
+                }
+                let (x0, x1) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let (y0, y1) = (y.saturating_sub(1), (y + 1).min(h - 1));
+                let kept = (y0..=y1).any(|yy| (x0..=x1).any(|xx| self.eroded[yy * w + xx] != 0));
+                if !kept {
+                    self.classes[i] = PixelClass::Other;
+                }
+            }
+        }
+    }
+
+    /// Flood-fill the object pixels into clusters (4-neighbours whose depths differ by at most
+    /// `depth_jump_ratio` of the nearer), measure those of at least `min_cluster_px` pixels into
+    /// `candidates` and label the rest [`REJECTED`].
+    fn cluster(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
+        self.component[..n].fill(0);
+        self.candidates.clear();
+        let ratio = self.params.depth_jump_ratio;
+        for seed in 0..n {
+            if self.classes[seed] != PixelClass::Object || self.component[seed] != 0 {
+                continue;
+            }
+            let label = if self.candidates.is_full() {
+                REJECTED
+            } else {
+                self.candidates.len() as u16 + 1
+            };
+            self.component[seed] = label;
+            self.queue[0] = seed as u32;
+            let (mut head, mut tail) = (0usize, 1usize);
+            let mut c = Cluster {
+                label,
+                pixels: 0,
+                min: (u32::MAX, u32::MAX),
+                max: (0, 0),
+                sum_m: Vector3::zeros(),
+                height_m: 0.0,
+            };
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                let z = depth_mm[i] as f32;
+                let p = k.backproject(x as f32, y as f32, z * 1e-3).coords;
+                c.pixels += 1;
+                c.min = (c.min.0.min(x as u32), c.min.1.min(y as u32));
+                c.max = (c.max.0.max(x as u32), c.max.1.max(y as u32));
+                c.sum_m += p.cast::<f64>();
+                c.height_m = c.height_m.max(plane.height_m(&p));
+                let mut visit = |j: usize, queue: &mut [u32], component: &mut [u16]| {
+                    if self.classes[j] == PixelClass::Object && component[j] == 0 {
+                        let zj = depth_mm[j] as f32;
+                        if (z - zj).abs() <= ratio * z.min(zj) {
+                            component[j] = label;
+                            queue[tail] = j as u32;
+                            tail += 1;
+                        }
+                    }
+                };
+                if x > 0 {
+                    visit(i - 1, &mut self.queue, &mut self.component);
+                }
+                if x + 1 < w {
+                    visit(i + 1, &mut self.queue, &mut self.component);
+                }
+                if y > 0 {
+                    visit(i - w, &mut self.queue, &mut self.component);
+                }
+                if y + 1 < h {
+                    visit(i + w, &mut self.queue, &mut self.component);
+                }
+            }
+            if label == REJECTED || c.pixels < self.params.min_cluster_px {
+                for &j in &self.queue[..tail] {
+                    self.component[j as usize] = REJECTED;
+                }
+            } else {
+                // Not full: checked when the label was chosen.
+                let _ = self.candidates.push(c);
+            }
+        }
+    }
+
+    /// Keep the largest [`MAX_DETECTIONS`] clusters, order them along the table, give them
+    /// their track hints and mask ids, and write the proposal mask.
+    fn order_and_track(&mut self, plane: &Plane) {
+        let candidates = &mut self.candidates[..];
+        candidates.sort_unstable_by(|a, b| b.pixels.cmp(&a.pixels).then(a.label.cmp(&b.label)));
+        let kept = candidates.len().min(MAX_DETECTIONS);
+        // The camera's x axis projected onto the plane: "left to right along the table".
+        let nrm = plane.normal;
+        let x_axis = Vector3::x() - nrm * nrm.x;
+        let axis = if x_axis.norm() > 1e-3 {
+            x_axis.normalize()
+        } else {
+            (Vector3::y() - nrm * nrm.y).normalize()
+        };
+        for c in &candidates[..kept] {
+            let centroid_m = (c.sum_m / c.pixels as f64).cast::<f32>();
+            // `kept` ≤ MAX_DETECTIONS, the capacity.
+            let _ = self.proposals.push(Proposal {
+                mask_id: 0,
+                box_px: [
+                    c.min.0 as f32,
+                    c.min.1 as f32,
+                    c.max.0 as f32 + 1.0,
+                    c.max.1 as f32 + 1.0,
+                ],
+                pixels: c.pixels,
+                centroid_m,
+                height_m: c.height_m,
+                along_table_m: axis.dot(&centroid_m),
+                track_hint: c.label as u32,
+                score: c.pixels as f32 / (c.pixels + self.params.min_cluster_px) as f32,
+            });
+        }
+        self.proposals
+            .sort_unstable_by(|a, b| a.along_table_m.total_cmp(&b.along_table_m));
+        // Component label → mask id (the proposal's index + 1); dropped labels stay NO_DETECTION.
+        let mut mask_of_label = [NO_DETECTION; MAX_CANDIDATES + 1];
+        for (i, p) in self.proposals.iter_mut().enumerate() {
+            // `track_hint` carried the component label until here.
+            mask_of_label[p.track_hint as usize] = i as u8 + 1;
+            p.mask_id = i as u8 + 1;
+        }
+        let n = self.pixels();
+        for (out, &label) in self.proposal_mask[..n].iter_mut().zip(&self.component[..n]) {
+            if label != 0 && label != REJECTED {
+                *out = mask_of_label[label as usize];
+            }
+        }
+        self.assign_track_hints();
+    }
+
+    /// Greedy nearest-centroid matching to the previous frame's proposals within
+    /// `track_gate_m`; unmatched proposals get fresh hints.
+    fn assign_track_hints(&mut self) {
+        const PAIRS: usize = MAX_DETECTIONS * MAX_DETECTIONS;
+        let mut pairs = [(0.0f32, 0u8, 0u8); PAIRS];
+        let mut count = 0;
+        for (i, p) in self.proposals.iter().enumerate() {
+            for (j, (c, _)) in self.previous.iter().enumerate() {
+                let d = (p.centroid_m - c).norm();
+                if d <= self.params.track_gate_m {
+                    pairs[count] = (d, i as u8, j as u8);
+                    count += 1;
+                }
+            }
+        }
+        let pairs = &mut pairs[..count];
+        pairs.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        let mut matched_now = [false; MAX_DETECTIONS];
+        let mut matched_before = [false; MAX_DETECTIONS];
+        for &(_, i, j) in pairs.iter() {
+            let (i, j) = (i as usize, j as usize);
+            if !matched_now[i] && !matched_before[j] {
+                matched_now[i] = true;
+                matched_before[j] = true;
+                self.proposals[i].track_hint = self.previous[j].1;
+            }
+        }
+        for (i, p) in self.proposals.iter_mut().enumerate() {
+            if !matched_now[i] {
+                p.track_hint = self.next_hint;
+                self.next_hint = self.next_hint.wrapping_add(1);
+            }
+        }
+        self.previous.clear();
+        for p in &self.proposals {
+            // Same capacity as `proposals`.
+            let _ = self.previous.push((p.centroid_m, p.track_hint));
+        }
+    }
+}
