@@ -176,6 +176,19 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Propose objects with the tabletop detector (no external detector): plane, masks, boxes.
+    Detect {
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Scene folder name, e.g. scene_1.
+        #[arg(long)]
+        scene: String,
+        #[arg(long, default_value_t = 0)]
+        frame: u32,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Check configuration files.
     Config {
         #[command(subcommand)]
@@ -467,6 +480,21 @@ fn run(cli: Cli) -> icaps::Result<()> {
         } => {
             print!("{}", app::config::check(&file)?);
             println!("# {}: OK", file.display());
+            Ok(())
+        }
+        Command::Detect {
+            dataset,
+            scene,
+            frame,
+            out,
+        } => {
+            let opts = app::detect::DetectOptions {
+                scene,
+                frame,
+                params: icaps::detect::TabletopParams::default(),
+            };
+            print!("{}", app::detect::run(&dataset, &opts, &out)?);
+            println!("wrote {}", out.display());
             Ok(())
         }
         Command::View {

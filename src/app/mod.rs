@@ -5,6 +5,7 @@
 pub mod config;
 pub mod datagen;
 pub mod demo;
+pub mod detect;
 pub mod eval;
 pub mod gates;
 pub mod oracle;

@@ -17,9 +17,12 @@ use crate::rng::Rng;
 use nalgebra::Vector3;
 use std::fmt;
 
-/// Clusters that pass the size test and are measured before the largest [`MAX_DETECTIONS`]
-/// are kept (further ones are dropped as if too small; a table holds far fewer).
-const MAX_CANDIDATES: usize = 254;
+/// Fragments of at least [`FRAGMENT_PX`] pixels measured per frame (further ones are dropped
+/// as noise; a table holds far fewer).
+const MAX_CANDIDATES: usize = 1024;
+
+/// Connected fragments smaller than this are noise and dropped before merging, pixels.
+const FRAGMENT_PX: u32 = 20;
 
 /// Fewest valid depth samples worth fitting a plane to.
 const MIN_SAMPLES: usize = 30;
@@ -72,7 +75,7 @@ impl Default for TabletopParams {
             stride_px: 8,
             ransac_iterations: 150,
             seed: 0x7AB1E,
-            depth_jump_ratio: 0.03,
+            depth_jump_ratio: 0.05,
             min_plane_fraction: 0.15,
             track_gate_m: 0.1,
         }
@@ -223,16 +226,57 @@ pub struct Proposal {
     pub score: f32,
 }
 
-/// A cluster being measured (before ordering).
+/// A fragment being measured (before merging and ordering); camera frame, metres.
 #[derive(Debug, Clone, Copy)]
 struct Cluster {
     /// Component label in `component`.
     label: u16,
+    /// Index of the fragment it was merged into (its own index when none).
+    group: u16,
     pixels: u32,
-    min: (u32, u32),
-    max: (u32, u32),
     sum_m: Vector3<f64>,
+    /// Σ |p|², for the in-plane spread.
+    sum_sq_m2: f64,
+    /// Σ h and Σ h² of the points' heights above the plane.
+    sum_h: f64,
+    sum_h2: f64,
+    /// Highest point above the plane.
     height_m: f32,
+}
+
+impl Cluster {
+    fn empty(label: u16) -> Self {
+        Cluster {
+            label,
+            group: 0,
+            pixels: 0,
+            sum_m: Vector3::zeros(),
+            sum_sq_m2: 0.0,
+            sum_h: 0.0,
+            sum_h2: 0.0,
+            height_m: 0.0,
+        }
+    }
+
+    fn add(&mut self, p: &Vector3<f32>, height_m: f32) {
+        let q = p.cast::<f64>();
+        let h = height_m as f64;
+        self.pixels += 1;
+        self.sum_m += q;
+        self.sum_sq_m2 += q.norm_squared();
+        self.sum_h += h;
+        self.sum_h2 += h * h;
+        self.height_m = self.height_m.max(height_m);
+    }
+
+    fn absorb(&mut self, other: &Cluster) {
+        self.pixels += other.pixels;
+        self.sum_m += other.sum_m;
+        self.sum_sq_m2 += other.sum_sq_m2;
+        self.sum_h += other.sum_h;
+        self.sum_h2 += other.sum_h2;
+        self.height_m = self.height_m.max(other.height_m);
+    }
 }
 
 /// The tabletop detector (see the module docs). Every buffer is allocated at construction for
@@ -250,7 +294,8 @@ pub struct TabletopDetector {
     /// Flood-fill queue: the pixels of the cluster being filled.
     queue: Box<[u32]>,
     proposal_mask: Box<[u8]>,
-    candidates: heapless::Vec<Cluster, MAX_CANDIDATES>,
+    /// Fragments being measured and merged (capacity [`MAX_CANDIDATES`], never exceeded).
+    candidates: Vec<Cluster>,
     proposals: heapless::Vec<Proposal, MAX_DETECTIONS>,
     /// The previous frame's proposals' centroids and track hints.
     previous: heapless::Vec<(Vector3<f32>, u32), MAX_DETECTIONS>,
@@ -283,7 +328,7 @@ impl TabletopDetector {
             component: vec![0; n].into_boxed_slice(),
             queue: vec![0; n].into_boxed_slice(),
             proposal_mask: vec![NO_DETECTION; n].into_boxed_slice(),
-            candidates: heapless::Vec::new(),
+            candidates: Vec::with_capacity(MAX_CANDIDATES),
             proposals: heapless::Vec::new(),
             previous: heapless::Vec::new(),
             next_hint: 0,
@@ -380,7 +425,8 @@ impl TabletopDetector {
         self.classify(depth_mm, k, &plane);
         self.clean(k.width as usize, k.height as usize);
         self.cluster(depth_mm, k, &plane);
-        self.order_and_track(&plane);
+        self.merge(&plane);
+        self.order_and_track(k, &plane);
         Ok(Outcome::Detected {
             proposals: self.proposals.len(),
             plane_tracked,
@@ -545,9 +591,9 @@ impl TabletopDetector {
         }
     }
 
-    /// Flood-fill the object pixels into clusters (4-neighbours whose depths differ by at most
-    /// `depth_jump_ratio` of the nearer), measure those of at least `min_cluster_px` pixels into
-    /// `candidates` and label the rest [`REJECTED`].
+    /// Flood-fill the object pixels into fragments (4-neighbours whose depths differ by at
+    /// most `depth_jump_ratio` of the nearer), measure those of at least [`FRAGMENT_PX`] pixels
+    /// into `candidates` and label the rest [`REJECTED`].
     fn cluster(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         let (w, h) = (k.width as usize, k.height as usize);
         let n = w * h;
@@ -558,33 +604,23 @@ impl TabletopDetector {
             if self.classes[seed] != PixelClass::Object || self.component[seed] != 0 {
                 continue;
             }
-            let label = if self.candidates.is_full() {
-                REJECTED
-            } else {
+            let room = self.candidates.len() < self.candidates.capacity();
+            let label = if room {
                 self.candidates.len() as u16 + 1
+            } else {
+                REJECTED
             };
             self.component[seed] = label;
             self.queue[0] = seed as u32;
             let (mut head, mut tail) = (0usize, 1usize);
-            let mut c = Cluster {
-                label,
-                pixels: 0,
-                min: (u32::MAX, u32::MAX),
-                max: (0, 0),
-                sum_m: Vector3::zeros(),
-                height_m: 0.0,
-            };
+            let mut c = Cluster::empty(label);
             while head < tail {
                 let i = self.queue[head] as usize;
                 head += 1;
                 let (x, y) = (i % w, i / w);
                 let z = depth_mm[i] as f32;
                 let p = k.backproject(x as f32, y as f32, z * 1e-3).coords;
-                c.pixels += 1;
-                c.min = (c.min.0.min(x as u32), c.min.1.min(y as u32));
-                c.max = (c.max.0.max(x as u32), c.max.1.max(y as u32));
-                c.sum_m += p.cast::<f64>();
-                c.height_m = c.height_m.max(plane.height_m(&p));
+                c.add(&p, plane.height_m(&p));
                 let mut visit = |j: usize, queue: &mut [u32], component: &mut [u16]| {
                     if self.classes[j] == PixelClass::Object && component[j] == 0 {
                         let zj = depth_mm[j] as f32;
@@ -608,23 +644,91 @@ impl TabletopDetector {
                     visit(i + w, &mut self.queue, &mut self.component);
                 }
             }
-            if label == REJECTED || c.pixels < self.params.min_cluster_px {
+            if label == REJECTED || c.pixels < FRAGMENT_PX {
                 for &j in &self.queue[..tail] {
                     self.component[j as usize] = REJECTED;
                 }
             } else {
-                // Not full: checked when the label was chosen.
-                let _ = self.candidates.push(c);
+                // Within capacity (checked above): no reallocation.
+                self.candidates.push(c);
             }
         }
     }
 
-    /// Keep the largest [`MAX_DETECTIONS`] clusters, order them along the table, give them
-    /// their track hints and mask ids, and write the proposal mask.
-    fn order_and_track(&mut self, plane: &Plane) {
-        let candidates = &mut self.candidates[..];
-        candidates.sort_unstable_by(|a, b| b.pixels.cmp(&a.pixels).then(a.label.cmp(&b.label)));
-        let kept = candidates.len().min(MAX_DETECTIONS);
+    /// Merge fragments whose footprints on the table overlap: objects stand apart on the
+    /// table, so two fragments whose in-plane centroids are closer than the sum of their
+    /// footprint radii are parts of one object (a bottle's cap and body, a mug's
+    /// inside seen over its rim, a laptop's screen and keyboard). The footprint radius of a
+    /// fragment is √2 × its points' in-plane RMS distance from their centroid (exact for a
+    /// uniform disc). Merged fragments share the first fragment's `group`.
+    fn merge(&mut self, plane: &Plane) {
+        let count = self.candidates.len();
+        for (i, c) in self.candidates.iter_mut().enumerate() {
+            c.group = i as u16;
+        }
+        let n = plane.normal.cast::<f64>();
+        let footprint = |c: &Cluster| {
+            let m = c.pixels as f64;
+            let mean = c.sum_m / m;
+            let h = n.dot(&mean);
+            let trace = c.sum_sq_m2 / m - mean.norm_squared();
+            let normal_var = c.sum_h2 / m - (c.sum_h / m).powi(2);
+            let radius = (2.0 * (trace - normal_var).max(0.0)).sqrt();
+            (mean - n * h, radius)
+        };
+        for i in 0..count {
+            for j in i + 1..count {
+                let (ci, ri) = footprint(&self.candidates[i]);
+                let (cj, rj) = footprint(&self.candidates[j]);
+                if (ci - cj).norm() < ri + rj {
+                    let (gi, gj) = (self.root(i), self.root(j));
+                    if gi != gj {
+                        let (lo, hi) = (gi.min(gj), gi.max(gj));
+                        self.candidates[hi].group = lo as u16;
+                    }
+                }
+            }
+        }
+        // Fold every fragment into its group's root (roots come first: a root's index is the
+        // smallest of its group).
+        for i in 0..count {
+            let r = self.root(i);
+            self.candidates[i].group = r as u16;
+            if r != i {
+                let c = self.candidates[i];
+                self.candidates[r].absorb(&c);
+                self.candidates[i].pixels = 0;
+            }
+        }
+    }
+
+    /// The root of fragment `i`'s group (union-find without path compression: a few hundred
+    /// fragments at most).
+    fn root(&self, mut i: usize) -> usize {
+        while self.candidates[i].group as usize != i {
+            i = self.candidates[i].group as usize;
+        }
+        i
+    }
+
+    /// Keep the largest [`MAX_DETECTIONS`] groups of at least `min_cluster_px` pixels, order
+    /// them along the table, write the proposal mask (with the masks cleaned: holes filled, a
+    /// one-pixel rim of undecided pixels added), and give them their track hints.
+    fn order_and_track(&mut self, k: &Intrinsics, plane: &Plane) {
+        // Fragment label → its group root's index; read before the sort reorders them.
+        let mut mask_of_label = [NO_DETECTION; MAX_CANDIDATES + 1];
+        let mut root_of_label = [u16::MAX; MAX_CANDIDATES + 1];
+        for c in self.candidates.iter() {
+            root_of_label[c.label as usize] = c.group;
+        }
+        let roots = &mut self.candidates[..];
+        roots.sort_unstable_by(|a, b| b.pixels.cmp(&a.pixels).then(a.label.cmp(&b.label)));
+        let min_px = self.params.min_cluster_px;
+        let kept = roots
+            .iter()
+            .take(MAX_DETECTIONS)
+            .take_while(|c| c.pixels >= min_px)
+            .count();
         // The camera's x axis projected onto the plane: "left to right along the table".
         let nrm = plane.normal;
         let x_axis = Vector3::x() - nrm * nrm.x;
@@ -633,33 +737,32 @@ impl TabletopDetector {
         } else {
             (Vector3::y() - nrm * nrm.y).normalize()
         };
-        for c in &candidates[..kept] {
+        for c in &roots[..kept] {
             let centroid_m = (c.sum_m / c.pixels as f64).cast::<f32>();
             // `kept` ≤ MAX_DETECTIONS, the capacity.
             let _ = self.proposals.push(Proposal {
                 mask_id: 0,
-                box_px: [
-                    c.min.0 as f32,
-                    c.min.1 as f32,
-                    c.max.0 as f32 + 1.0,
-                    c.max.1 as f32 + 1.0,
-                ],
-                pixels: c.pixels,
+                box_px: [0.0; 4],
+                pixels: 0,
                 centroid_m,
                 height_m: c.height_m,
                 along_table_m: axis.dot(&centroid_m),
-                track_hint: c.label as u32,
-                score: c.pixels as f32 / (c.pixels + self.params.min_cluster_px) as f32,
+                // Carries the group's root index until the track hints are assigned.
+                track_hint: c.group as u32,
+                score: 0.0,
             });
         }
         self.proposals
             .sort_unstable_by(|a, b| a.along_table_m.total_cmp(&b.along_table_m));
-        // Component label → mask id (the proposal's index + 1); dropped labels stay NO_DETECTION.
-        let mut mask_of_label = [NO_DETECTION; MAX_CANDIDATES + 1];
+        let mut mask_of_root = [NO_DETECTION; MAX_CANDIDATES + 1];
         for (i, p) in self.proposals.iter_mut().enumerate() {
-            // `track_hint` carried the component label until here.
-            mask_of_label[p.track_hint as usize] = i as u8 + 1;
+            mask_of_root[p.track_hint as usize] = i as u8 + 1;
             p.mask_id = i as u8 + 1;
+        }
+        for (label, root) in root_of_label.iter().enumerate() {
+            if *root != u16::MAX {
+                mask_of_label[label] = mask_of_root[*root as usize];
+            }
         }
         let n = self.pixels();
         for (out, &label) in self.proposal_mask[..n].iter_mut().zip(&self.component[..n]) {
@@ -667,7 +770,119 @@ impl TabletopDetector {
                 *out = mask_of_label[label as usize];
             }
         }
+        self.refine_masks(k);
         self.assign_track_hints();
+    }
+
+    /// Clean the proposal masks: fill each mask's holes (pixels inside its box that its
+    /// outline encloses, e.g. a bowl's inside at table height, dropouts), then add the
+    /// undecided pixels ([`PixelClass::Unknown`], [`PixelClass::Other`]) next to a mask (the
+    /// silhouette's flying pixels and edge dropouts); then measure box, pixels and score.
+    fn refine_masks(&mut self, k: &Intrinsics) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mask = &mut self.proposal_mask;
+        // Boxes of the masks as they stand.
+        let mut boxes = [(usize::MAX, usize::MAX, 0usize, 0usize); MAX_DETECTIONS];
+        for y in 0..h {
+            for x in 0..w {
+                let id = mask[y * w + x];
+                if id != NO_DETECTION {
+                    let b = &mut boxes[id as usize - 1];
+                    *b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y));
+                }
+            }
+        }
+        for (m, &(x0, y0, x1, y1)) in boxes.iter().enumerate().take(self.proposals.len()) {
+            let id = m as u8 + 1;
+            // Flood the box from its border through pixels not of this mask; what stays
+            // unreached and is not another mask is a hole.
+            for y in y0..=y1 {
+                self.eroded[y * w + x0..=y * w + x1].fill(0);
+            }
+            let mut tail = 0usize;
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let border = x == x0 || x == x1 || y == y0 || y == y1;
+                    let i = y * w + x;
+                    if border && mask[i] != id {
+                        self.eroded[i] = 1;
+                        self.queue[tail] = i as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            let mut head = 0usize;
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                for (ok, j) in [
+                    (x > x0, i.wrapping_sub(1)),
+                    (x < x1, i + 1),
+                    (y > y0, i.wrapping_sub(w)),
+                    (y < y1, i + w),
+                ] {
+                    if ok && self.eroded[j] == 0 && mask[j] != id {
+                        self.eroded[j] = 1;
+                        self.queue[tail] = j as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let i = y * w + x;
+                    if self.eroded[i] == 0 && mask[i] == NO_DETECTION {
+                        mask[i] = id;
+                    }
+                }
+            }
+        }
+        // One-pixel rim: undecided pixels with a 4-neighbour in exactly one mask join it. The
+        // decisions read `eroded` (a copy of the ids before the rim), so the rim is one pixel.
+        self.eroded[..w * h].copy_from_slice(&mask[..w * h]);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if self.eroded[i] != NO_DETECTION
+                    || !matches!(self.classes[i], PixelClass::Unknown | PixelClass::Other)
+                {
+                    continue;
+                }
+                let mut found = NO_DETECTION;
+                let mut conflict = false;
+                for (ok, j) in [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ] {
+                    if ok && self.eroded[j] != NO_DETECTION {
+                        conflict |= found != NO_DETECTION && found != self.eroded[j];
+                        found = self.eroded[j];
+                    }
+                }
+                if found != NO_DETECTION && !conflict {
+                    mask[i] = found;
+                }
+            }
+        }
+        let mut stats = [(usize::MAX, usize::MAX, 0usize, 0usize, 0u32); MAX_DETECTIONS];
+        for y in 0..h {
+            for x in 0..w {
+                let id = mask[y * w + x];
+                if id != NO_DETECTION {
+                    let b = &mut stats[id as usize - 1];
+                    *b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y), b.4 + 1);
+                }
+            }
+        }
+        let min_px = self.params.min_cluster_px;
+        for (p, &(x0, y0, x1, y1, count)) in self.proposals.iter_mut().zip(&stats) {
+            p.box_px = [x0 as f32, y0 as f32, x1 as f32 + 1.0, y1 as f32 + 1.0];
+            p.pixels = count;
+            p.score = count as f32 / (count + min_px) as f32;
+        }
     }
 
     /// Greedy nearest-centroid matching to the previous frame's proposals within
