@@ -66,6 +66,9 @@ fn unoccluded_targets_are_proposed_with_iou_at_least_0_7() {
             assert!(matches!(outcome, Outcome::Detected { .. }), "scene {j} frame {}: {outcome}", data.annotation.frame);
             let plane = detector.plane().unwrap();
             let truth = true_plane(&data);
+            if plane.angle_deg(&truth) > 1.5 || (plane.offset_m - truth.offset_m).abs() > 0.008 {
+                eprintln!("PLANE scene {j} frame {}: {:.2}° {:.1} mm {outcome}", data.annotation.frame, plane.angle_deg(&truth), (plane.offset_m - truth.offset_m) * 1e3);
+            }
             worst_normal_deg = worst_normal_deg.max(plane.angle_deg(&truth));
             worst_offset_m = worst_offset_m.max((plane.offset_m - truth.offset_m).abs());
             if data.annotation.frame % 5 != 0 {

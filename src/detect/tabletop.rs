@@ -32,7 +32,7 @@ const REJECTED: u16 = u16::MAX;
 
 /// The tracked plane is kept while it explains at least this share of the samples it explained
 /// when it was fitted (and [`TabletopParams::min_plane_fraction`]); otherwise RANSAC refits.
-const KEEP_PLANE_RATIO: f32 = 0.8;
+const KEEP_PLANE_RATIO: f32 = 0.95;
 
 /// The detector's parameters, SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,7 +69,7 @@ impl Default for TabletopParams {
     fn default() -> Self {
         TabletopParams {
             plane_inlier_m: 0.01,
-            min_height_m: 0.015,
+            min_height_m: 0.01,
             max_height_m: 0.5,
             min_cluster_px: 200,
             stride_px: 8,
@@ -504,9 +504,10 @@ impl TabletopDetector {
         let tol = self.params.plane_inlier_m;
         let fraction = |p: &Plane| plane::count_inliers(p, samples, tol) as f32 / count as f32;
         let polish = |p: Plane| {
-            // A wide band first pulls a plane that drifted with the camera back onto the table.
-            let wide = plane::refine(&p, samples, 3.0 * tol).unwrap_or(p);
-            plane::refine(&wide, samples, tol).unwrap_or(wide)
+            // Two rounds in the inlier band: a wider band would pull the plane up onto flat
+            // object parts just above it (a laptop's base stands 1–2 cm high).
+            let once = plane::refine(&p, samples, tol).unwrap_or(p);
+            plane::refine(&once, samples, tol).unwrap_or(once)
         };
         let mut first = None;
         if let Some((previous, previous_fraction)) = self.plane {
