@@ -93,3 +93,38 @@ impl<S: DepthSource> DepthSource for DetectingSource<S> {
         Ok(SourceStatus::Frame)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Category;
+    use crate::source::{Pacing, SyntheticSource, test_data};
+
+    #[test]
+    fn detections_of_any_source_are_replaced_by_the_detector() {
+        let inner =
+            SyntheticSource::new("live", test_data::scene_spec(3), Pacing::AsFastAsPossible)
+                .unwrap();
+        let mut src = DetectingSource::new(
+            inner,
+            TabletopParams::default(),
+            Selection::Category(Category::Bottle),
+        )
+        .unwrap();
+        assert_eq!(src.size(), (test_data::WIDTH, test_data::HEIGHT));
+        assert_eq!(src.intrinsics(), test_data::intrinsics());
+        let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
+        let mut frames = 0;
+        while src.fill(&mut frame).unwrap() == SourceStatus::Frame {
+            frames += 1;
+            let outcome = src.last_outcome().unwrap();
+            assert!(matches!(outcome, Outcome::Detected { proposals, .. } if proposals >= 1), "{outcome}");
+            assert_eq!(frame.detections.len(), src.detector().proposals().len());
+            // The scene's only target is a mug: every detection now says what the user named.
+            assert!(frame.detections.iter().all(|d| d.category == Category::Bottle));
+            assert_eq!(frame.detection_mask(), src.detector().proposal_mask());
+        }
+        assert_eq!(frames, 3);
+        assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::EndOfStream);
+    }
+}

@@ -926,3 +926,177 @@ impl TabletopDetector {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: u32 = 160;
+    const H: u32 = 120;
+
+    fn camera() -> Intrinsics {
+        Intrinsics {
+            fx: 150.0,
+            fy: 150.0,
+            cx: 79.5,
+            cy: 59.5,
+            width: W,
+            height: H,
+        }
+    }
+
+    /// A table 1 m in front of the camera, facing it, with two boxes 10 cm high (depth 900 mm)
+    /// at columns 20..50 and 100..140, rows 40..80, and a 3×3 speck in between.
+    fn table_frame() -> DepthFrame {
+        let mut f = DepthFrame::new(W, H);
+        f.set_intrinsics(camera()).unwrap();
+        let depth = f.depth_mm_mut();
+        for v in 0..H as usize {
+            for u in 0..W as usize {
+                let on_box = (40..80).contains(&v) && ((20..50).contains(&u) || (100..140).contains(&u));
+                let speck = (60..63).contains(&v) && (70..73).contains(&u);
+                depth[v * W as usize + u] = if on_box || speck { 900 } else { 1000 };
+            }
+        }
+        f
+    }
+
+    fn detector() -> TabletopDetector {
+        TabletopDetector::new(TabletopParams::default(), W, H).unwrap()
+    }
+
+    #[test]
+    fn boxes_on_a_table_become_two_ordered_proposals() {
+        let mut d = detector();
+        let mut f = table_frame();
+        f.push_detection(FrameDetection {
+            category: Category::Bowl,
+            box_px: [0.0; 4],
+            score: 1.0,
+            mask_id: 9,
+            track_hint: None,
+        })
+        .unwrap();
+        let outcome = d.detect(&mut f, Selection::Category(Category::Can)).unwrap();
+        assert_eq!(
+            outcome,
+            Outcome::Detected {
+                proposals: 2,
+                plane_tracked: false
+            }
+        );
+        let plane = d.plane().unwrap();
+        assert!(plane.normal.dot(&-Vector3::z()) > 0.9999, "{:?}", plane.normal);
+        assert!((plane.offset_m - 1.0).abs() < 1e-3);
+        assert_eq!(f.detections.len(), 2, "the old detection is replaced");
+        let [a, b] = [f.detections[0], f.detections[1]];
+        assert_eq!((a.mask_id, b.mask_id), (1, 2));
+        assert_eq!(a.category, Category::Can);
+        // Left box first (along the table = the camera's x axis here).
+        assert_eq!(a.box_px, [20.0, 40.0, 50.0, 80.0]);
+        assert_eq!(b.box_px, [100.0, 40.0, 140.0, 80.0]);
+        let p = d.proposals()[0];
+        assert_eq!(p.pixels, 30 * 40);
+        assert!((p.height_m - 0.1).abs() < 1e-3, "{}", p.height_m);
+        assert!(p.along_table_m < d.proposals()[1].along_table_m);
+        let in_mask = |id| f.detection_mask().iter().filter(|&&m| m == id).count();
+        assert_eq!((in_mask(1), in_mask(2)), (1200, 1600));
+        assert_eq!(in_mask(NO_DETECTION), (W * H) as usize - 2800, "the speck is cleaned away");
+    }
+
+    #[test]
+    fn cluster_selection_keeps_one_and_hints_persist() {
+        let mut d = detector();
+        let mut f = table_frame();
+        d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        let hints: Vec<_> = f.detections.iter().map(|x| x.track_hint).collect();
+        let outcome = d
+            .detect(
+                &mut f,
+                Selection::Cluster {
+                    index: 1,
+                    category: Category::Laptop,
+                },
+            )
+            .unwrap();
+        assert!(matches!(outcome, Outcome::Detected { proposals: 2, plane_tracked: true }));
+        assert_eq!(f.detections.len(), 1);
+        assert_eq!(f.detections[0].mask_id, 2);
+        assert_eq!(f.detections[0].category, Category::Laptop);
+        assert_eq!(f.detections[0].track_hint, hints[1], "same object, same hint");
+        assert!(f.detection_mask().iter().all(|&m| m == 2 || m == NO_DETECTION));
+        d.detect(&mut f, Selection::Cluster { index: 5, category: Category::Mug }).unwrap();
+        assert!(f.detections.is_empty());
+        assert!(f.detection_mask().iter().all(|&m| m == NO_DETECTION));
+    }
+
+    #[test]
+    fn no_depth_gives_no_detections_and_says_why() {
+        let mut d = detector();
+        let mut f = table_frame();
+        d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        f.depth_mm_mut().fill(0);
+        let outcome = d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        assert_eq!(outcome, Outcome::NoDepth { valid_samples: 0 });
+        assert!(outcome.to_string().contains("depth samples"), "{outcome}");
+        assert!(f.detections.is_empty());
+        assert!(f.detection_mask().iter().all(|&m| m == NO_DETECTION));
+        assert!(d.plane().is_none());
+        assert!(d.proposals().is_empty());
+        // An empty image does not panic either.
+        let mut tiny = TabletopDetector::new(TabletopParams::default(), 0, 0).unwrap();
+        let mut empty = DepthFrame::new(0, 0);
+        empty.set_intrinsics(Intrinsics { width: 0, height: 0, ..camera() }).unwrap();
+        let outcome = tiny.detect(&mut empty, Selection::Category(Category::Mug)).unwrap();
+        assert_eq!(outcome, Outcome::NoDepth { valid_samples: 0 });
+    }
+
+    #[test]
+    fn a_frame_without_a_plane_gives_no_detections_and_says_why() {
+        let mut d = detector();
+        let mut f = table_frame();
+        let mut rng = Rng::new(5);
+        for z in f.depth_mm_mut() {
+            *z = 500 + rng.below(2500) as u16;
+        }
+        let outcome = d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        let Outcome::NoPlane { best_inlier_fraction } = outcome else {
+            panic!("{outcome}");
+        };
+        assert!(best_inlier_fraction < 0.15, "{best_inlier_fraction}");
+        assert!(outcome.to_string().contains("no support plane"), "{outcome}");
+        assert!(f.detections.is_empty());
+        assert!(d.plane().is_none());
+    }
+
+    #[test]
+    fn bad_sizes_and_parameters_are_errors() {
+        let mut d = TabletopDetector::new(TabletopParams::default(), 80, 60).unwrap();
+        let mut f = table_frame();
+        assert_eq!(
+            d.detect(&mut f, Selection::Category(Category::Mug)),
+            Err(DetectError::FrameTooLarge {
+                capacity_px: 4800,
+                got_px: 19200
+            })
+        );
+        assert!(f.detections.is_empty());
+        assert!(matches!(
+            d.propose(&[0; 10], &Intrinsics { width: 4, height: 2, ..camera() }, 0),
+            Err(DetectError::SizeMismatch { expected_px: 8, got_px: 10 })
+        ));
+        let cases: [(&str, fn(&mut TabletopParams)); 5] = [
+            ("plane_inlier_m", |p| p.plane_inlier_m = 0.0),
+            ("min_height_m", |p| p.min_height_m = 0.005),
+            ("max_height_m", |p| p.max_height_m = 0.01),
+            ("stride_px", |p| p.stride_px = 0),
+            ("min_plane_fraction", |p| p.min_plane_fraction = 1.5),
+        ];
+        for (key, spoil) in cases {
+            let mut p = TabletopParams::default();
+            spoil(&mut p);
+            let err = TabletopDetector::new(p, 10, 10).err().unwrap();
+            assert!(err.to_string().contains(key), "{key}: {err}");
+        }
+    }
+}
