@@ -42,8 +42,8 @@ fn detection_is_allocation_free_and_timed() {
             let start = Instant::now();
             let outcome = detector.detect(frame, selection).unwrap();
             *t = start.elapsed().as_secs_f64() * 1e3;
-            detected += matches!(outcome, Outcome::Detected { proposals, .. } if proposals > 0)
-                as usize;
+            detected +=
+                matches!(outcome, Outcome::Detected { proposals, .. } if proposals > 0) as usize;
         }
     });
     assert_eq!(n, 0, "allocations in 200 detections");

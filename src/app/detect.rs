@@ -22,7 +22,12 @@ pub struct DetectOptions {
 }
 
 /// The picture of the detector's last frame (see the module docs): two panels and a caption.
-pub fn picture(depth_mm: &[u16], k: &Intrinsics, detector: &TabletopDetector, caption: &str) -> Canvas {
+pub fn picture(
+    depth_mm: &[u16],
+    k: &Intrinsics,
+    detector: &TabletopDetector,
+    caption: &str,
+) -> Canvas {
     let (w, h) = (k.width, k.height);
     let mut left = depth_canvas(w, h, depth_mm);
     let mut right = left.clone();
@@ -38,7 +43,13 @@ pub fn picture(depth_mm: &[u16], k: &Intrinsics, detector: &TabletopDetector, ca
     for (i, p) in detector.proposals().iter().enumerate() {
         let [x0, y0, x1, y1] = p.box_px;
         right.rect(x0, y0, x1, y1, [255, 255, 255], 1);
-        right.text(x0 as i64 + 2, y0 as i64 + 2, &format!("{i}"), [255, 255, 255], 2);
+        right.text(
+            x0 as i64 + 2,
+            y0 as i64 + 2,
+            &format!("{i}"),
+            [255, 255, 255],
+            2,
+        );
     }
     let mut out = Canvas::new(w * 2, h + 48, [20, 20, 20]);
     out.paste(&left, 0, 24);

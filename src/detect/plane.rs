@@ -57,7 +57,11 @@ impl Plane {
 
     /// Angle between two planes' normals, degrees.
     pub fn angle_deg(&self, other: &Plane) -> f32 {
-        self.normal.dot(&other.normal).clamp(-1.0, 1.0).acos().to_degrees()
+        self.normal
+            .dot(&other.normal)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees()
     }
 }
 
@@ -103,7 +107,11 @@ pub fn refine(plane: &Plane, samples: &[Vector3<f32>], band_m: f32) -> Option<Pl
     if eigen.eigenvalues[second] <= 1e-12 {
         return None;
     }
-    let normal = eigen.eigenvectors.column(smallest).into_owned().cast::<f32>();
+    let normal = eigen
+        .eigenvectors
+        .column(smallest)
+        .into_owned()
+        .cast::<f32>();
     let fitted = Plane::from_point_normal(&mean.cast::<f32>(), &normal)?;
     Some(fitted)
 }
@@ -190,7 +198,11 @@ mod tests {
         let (plane, inliers) = ransac(&pts, None, 100, 0.008, &mut Rng::new(1)).unwrap();
         assert!(inliers >= 390, "{inliers} of 400 plane points");
         let refined = refine(&plane, &pts, 0.008).unwrap();
-        assert!(refined.angle_deg(&truth) < 0.5, "{}", refined.angle_deg(&truth));
+        assert!(
+            refined.angle_deg(&truth) < 0.5,
+            "{}",
+            refined.angle_deg(&truth)
+        );
         assert!((refined.offset_m - truth.offset_m).abs() < 0.002);
     }
 

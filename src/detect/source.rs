@@ -20,7 +20,11 @@ impl<S: DepthSource> DetectingSource<S> {
     ///
     /// # Errors
     /// [`DetectError::InvalidParams`] when `params` are out of range.
-    pub fn new(inner: S, params: TabletopParams, selection: Selection) -> Result<Self, DetectError> {
+    pub fn new(
+        inner: S,
+        params: TabletopParams,
+        selection: Selection,
+    ) -> Result<Self, DetectError> {
         let (w, h) = inner.size();
         Ok(DetectingSource {
             inner,
@@ -118,10 +122,18 @@ mod tests {
         while src.fill(&mut frame).unwrap() == SourceStatus::Frame {
             frames += 1;
             let outcome = src.last_outcome().unwrap();
-            assert!(matches!(outcome, Outcome::Detected { proposals, .. } if proposals >= 1), "{outcome}");
+            assert!(
+                matches!(outcome, Outcome::Detected { proposals, .. } if proposals >= 1),
+                "{outcome}"
+            );
             assert_eq!(frame.detections.len(), src.detector().proposals().len());
             // The scene's only target is a mug: every detection now says what the user named.
-            assert!(frame.detections.iter().all(|d| d.category == Category::Bottle));
+            assert!(
+                frame
+                    .detections
+                    .iter()
+                    .all(|d| d.category == Category::Bottle)
+            );
             assert_eq!(frame.detection_mask(), src.detector().proposal_mask());
         }
         assert_eq!(frames, 3);

@@ -128,7 +128,9 @@ pub enum DetectError {
         reason: &'static str,
     },
     /// The image has more pixels than the detector was built for.
-    #[error("tabletop detector: an image of {got_px} pixels exceeds the {capacity_px} it was built for")]
+    #[error(
+        "tabletop detector: an image of {got_px} pixels exceeds the {capacity_px} it was built for"
+    )]
     FrameTooLarge { capacity_px: usize, got_px: usize },
     /// The depth buffer's length is not the intrinsics' image size.
     #[error("tabletop detector: {got_px} depth pixels for a {expected_px}-pixel camera")]
@@ -312,11 +314,16 @@ impl TabletopDetector {
     ///
     /// # Errors
     /// [`DetectError::InvalidParams`] when `params` fail [`TabletopParams::validate`].
-    pub fn new(params: TabletopParams, max_width: u32, max_height: u32) -> Result<Self, DetectError> {
+    pub fn new(
+        params: TabletopParams,
+        max_width: u32,
+        max_height: u32,
+    ) -> Result<Self, DetectError> {
         params.validate()?;
         let n = max_width as usize * max_height as usize;
         let stride = params.stride_px as usize;
-        let max_samples = (max_width as usize).div_ceil(stride) * (max_height as usize).div_ceil(stride);
+        let max_samples =
+            (max_width as usize).div_ceil(stride) * (max_height as usize).div_ceil(stride);
         Ok(TabletopDetector {
             params,
             capacity_px: n,
@@ -953,7 +960,8 @@ mod tests {
         let depth = f.depth_mm_mut();
         for v in 0..H as usize {
             for u in 0..W as usize {
-                let on_box = (40..80).contains(&v) && ((20..50).contains(&u) || (100..140).contains(&u));
+                let on_box =
+                    (40..80).contains(&v) && ((20..50).contains(&u) || (100..140).contains(&u));
                 let speck = (60..63).contains(&v) && (70..73).contains(&u);
                 depth[v * W as usize + u] = if on_box || speck { 900 } else { 1000 };
             }
@@ -977,7 +985,9 @@ mod tests {
             track_hint: None,
         })
         .unwrap();
-        let outcome = d.detect(&mut f, Selection::Category(Category::Can)).unwrap();
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Can))
+            .unwrap();
         assert_eq!(
             outcome,
             Outcome::Detected {
@@ -986,7 +996,11 @@ mod tests {
             }
         );
         let plane = d.plane().unwrap();
-        assert!(plane.normal.dot(&-Vector3::z()) > 0.9999, "{:?}", plane.normal);
+        assert!(
+            plane.normal.dot(&-Vector3::z()) > 0.9999,
+            "{:?}",
+            plane.normal
+        );
         assert!((plane.offset_m - 1.0).abs() < 1e-3);
         assert_eq!(f.detections.len(), 2, "the old detection is replaced");
         let [a, b] = [f.detections[0], f.detections[1]];
@@ -1001,14 +1015,19 @@ mod tests {
         assert!(p.along_table_m < d.proposals()[1].along_table_m);
         let in_mask = |id| f.detection_mask().iter().filter(|&&m| m == id).count();
         assert_eq!((in_mask(1), in_mask(2)), (1200, 1600));
-        assert_eq!(in_mask(NO_DETECTION), (W * H) as usize - 2800, "the speck is cleaned away");
+        assert_eq!(
+            in_mask(NO_DETECTION),
+            (W * H) as usize - 2800,
+            "the speck is cleaned away"
+        );
     }
 
     #[test]
     fn cluster_selection_keeps_one_and_hints_persist() {
         let mut d = detector();
         let mut f = table_frame();
-        d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        d.detect(&mut f, Selection::Category(Category::Mug))
+            .unwrap();
         let hints: Vec<_> = f.detections.iter().map(|x| x.track_hint).collect();
         let outcome = d
             .detect(
@@ -1019,13 +1038,33 @@ mod tests {
                 },
             )
             .unwrap();
-        assert!(matches!(outcome, Outcome::Detected { proposals: 2, plane_tracked: true }));
+        assert!(matches!(
+            outcome,
+            Outcome::Detected {
+                proposals: 2,
+                plane_tracked: true
+            }
+        ));
         assert_eq!(f.detections.len(), 1);
         assert_eq!(f.detections[0].mask_id, 2);
         assert_eq!(f.detections[0].category, Category::Laptop);
-        assert_eq!(f.detections[0].track_hint, hints[1], "same object, same hint");
-        assert!(f.detection_mask().iter().all(|&m| m == 2 || m == NO_DETECTION));
-        d.detect(&mut f, Selection::Cluster { index: 5, category: Category::Mug }).unwrap();
+        assert_eq!(
+            f.detections[0].track_hint, hints[1],
+            "same object, same hint"
+        );
+        assert!(
+            f.detection_mask()
+                .iter()
+                .all(|&m| m == 2 || m == NO_DETECTION)
+        );
+        d.detect(
+            &mut f,
+            Selection::Cluster {
+                index: 5,
+                category: Category::Mug,
+            },
+        )
+        .unwrap();
         assert!(f.detections.is_empty());
         assert!(f.detection_mask().iter().all(|&m| m == NO_DETECTION));
     }
@@ -1034,9 +1073,12 @@ mod tests {
     fn no_depth_gives_no_detections_and_says_why() {
         let mut d = detector();
         let mut f = table_frame();
-        d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        d.detect(&mut f, Selection::Category(Category::Mug))
+            .unwrap();
         f.depth_mm_mut().fill(0);
-        let outcome = d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Mug))
+            .unwrap();
         assert_eq!(outcome, Outcome::NoDepth { valid_samples: 0 });
         assert!(outcome.to_string().contains("depth samples"), "{outcome}");
         assert!(f.detections.is_empty());
@@ -1046,8 +1088,16 @@ mod tests {
         // An empty image does not panic either.
         let mut tiny = TabletopDetector::new(TabletopParams::default(), 0, 0).unwrap();
         let mut empty = DepthFrame::new(0, 0);
-        empty.set_intrinsics(Intrinsics { width: 0, height: 0, ..camera() }).unwrap();
-        let outcome = tiny.detect(&mut empty, Selection::Category(Category::Mug)).unwrap();
+        empty
+            .set_intrinsics(Intrinsics {
+                width: 0,
+                height: 0,
+                ..camera()
+            })
+            .unwrap();
+        let outcome = tiny
+            .detect(&mut empty, Selection::Category(Category::Mug))
+            .unwrap();
         assert_eq!(outcome, Outcome::NoDepth { valid_samples: 0 });
     }
 
@@ -1059,12 +1109,20 @@ mod tests {
         for z in f.depth_mm_mut() {
             *z = 500 + rng.below(2500) as u16;
         }
-        let outcome = d.detect(&mut f, Selection::Category(Category::Mug)).unwrap();
-        let Outcome::NoPlane { best_inlier_fraction } = outcome else {
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Mug))
+            .unwrap();
+        let Outcome::NoPlane {
+            best_inlier_fraction,
+        } = outcome
+        else {
             panic!("{outcome}");
         };
         assert!(best_inlier_fraction < 0.15, "{best_inlier_fraction}");
-        assert!(outcome.to_string().contains("no support plane"), "{outcome}");
+        assert!(
+            outcome.to_string().contains("no support plane"),
+            "{outcome}"
+        );
         assert!(f.detections.is_empty());
         assert!(d.plane().is_none());
     }
@@ -1082,8 +1140,19 @@ mod tests {
         );
         assert!(f.detections.is_empty());
         assert!(matches!(
-            d.propose(&[0; 10], &Intrinsics { width: 4, height: 2, ..camera() }, 0),
-            Err(DetectError::SizeMismatch { expected_px: 8, got_px: 10 })
+            d.propose(
+                &[0; 10],
+                &Intrinsics {
+                    width: 4,
+                    height: 2,
+                    ..camera()
+                },
+                0
+            ),
+            Err(DetectError::SizeMismatch {
+                expected_px: 8,
+                got_px: 10
+            })
         ));
         let cases: [(&str, fn(&mut TabletopParams)); 5] = [
             ("plane_inlier_m", |p| p.plane_inlier_m = 0.0),
