@@ -77,7 +77,7 @@ fn unoccluded_targets_are_proposed_with_iou_at_least_0_7() {
             let truth = true_plane(&data);
             worst_normal_deg = worst_normal_deg.max(plane.angle_deg(&truth));
             worst_offset_m = worst_offset_m.max((plane.offset_m - truth.offset_m).abs());
-            if data.annotation.frame % 5 != 0 {
+            if !data.annotation.frame.is_multiple_of(5) {
                 continue;
             }
             for o in &data.annotation.objects {

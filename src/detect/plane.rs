@@ -21,7 +21,7 @@ impl Plane {
     /// the camera. `None` when the normal is degenerate or the plane passes through the camera.
     pub fn from_point_normal(point: &Vector3<f32>, normal: &Vector3<f32>) -> Option<Plane> {
         let len = normal.norm();
-        if !(len > 1e-12) {
+        if len.is_nan() || len <= 1e-12 {
             return None;
         }
         let mut n = normal / len;

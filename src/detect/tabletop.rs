@@ -1154,7 +1154,8 @@ mod tests {
                 got_px: 10
             })
         ));
-        let cases: [(&str, fn(&mut TabletopParams)); 5] = [
+        type Spoil = fn(&mut TabletopParams);
+        let cases: [(&str, Spoil); 5] = [
             ("plane_inlier_m", |p| p.plane_inlier_m = 0.0),
             ("min_height_m", |p| p.min_height_m = 0.005),
             ("max_height_m", |p| p.max_height_m = 0.01),
