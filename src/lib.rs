@@ -12,6 +12,8 @@
 //!   sequences and the benchmark suites.
 //! - [`dataset`]: our sequences on disk in the NOCS-REAL275 layout, and a reader for the real one.
 //! - [`eval`]: the paper's yardstick (5°5cm, IoU25, rotation and translation error, Chamfer).
+//! - [`detect`]: detection without an external detector: the tabletop detector (support plane,
+//!   clusters on it, proposed boxes and masks) and a source adapter that adds its detections.
 //! - [`viz`]: pictures of frames, masks and boxes.
 //! - [`frame`], [`source`], [`pipeline`], [`sink`]: the real-time plumbing. A [`source`] fills
 //!   preallocated [`frame::DepthFrame`]s on a capture thread, the [`pipeline::FrameExchange`]

@@ -178,6 +178,7 @@ enum Command {
     },
     /// Propose objects with the tabletop detector (no external detector): plane, masks, boxes.
     Detect {
+        /// Dataset root (the folder with dataset.json).
         #[arg(long)]
         dataset: PathBuf,
         /// Scene folder name, e.g. scene_1.

@@ -117,3 +117,36 @@ pub fn run(dataset: &Path, opts: &DetectOptions, out: &Path) -> crate::Result<St
     canvas.save_png(out)?;
     Ok(describe(&outcome, &detector))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::source::test_data;
+
+    #[test]
+    fn writes_the_picture_and_lists_the_proposals() {
+        let root = test_data::dataset("detect-cli", 1);
+        let out = root.join("pictures").join("detect.png");
+        let opts = DetectOptions {
+            scene: "scene_1".into(),
+            frame: 0,
+            params: TabletopParams::default(),
+        };
+        let text = run(&root, &opts, &out).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].starts_with("plane: normal"), "{text}");
+        assert!(lines.len() >= 2, "the mug is proposed: {text}");
+        assert!(lines[1].starts_with(" 0: box ["), "{text}");
+        let png = image::open(&out).unwrap();
+        assert_eq!(
+            (png.width(), png.height()),
+            (2 * test_data::WIDTH, test_data::HEIGHT + 48)
+        );
+        let missing = DetectOptions {
+            scene: "scene_9".into(),
+            ..opts
+        };
+        assert!(run(&root, &missing, &out).is_err());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
