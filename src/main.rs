@@ -111,6 +111,15 @@ enum Command {
         /// With --source: at most this many objects of each category at once.
         #[arg(long, default_value_t = 1)]
         objects: usize,
+        /// With --source: where the detections come from: `source` (the recording's own, e.g.
+        /// BOP masks) or `tabletop` (support plane + clusters standing on it, all labelled with
+        /// the one category of --categories).
+        #[arg(long, default_value = "source")]
+        detector: String,
+        /// With --detector tabletop: track only this cluster (0-based, left to right along
+        /// the table in the first frame).
+        #[arg(long)]
+        cluster: Option<usize>,
         /// With --source: write overlay pictures and the reconstructed shapes (PLY) here.
         #[arg(long)]
         viz: Option<PathBuf>,
@@ -255,6 +264,20 @@ enum Command {
     },
     /// List the depth cameras this build can open (V4L2, OpenNI2) with their depth modes.
     Devices,
+    /// Propose objects with the tabletop detector (no external detector): plane, masks, boxes.
+    Detect {
+        /// Dataset root (the folder with dataset.json).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Scene folder name, e.g. scene_1.
+        #[arg(long)]
+        scene: String,
+        #[arg(long, default_value_t = 0)]
+        frame: u32,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Check configuration files.
     Config {
         #[command(subcommand)]
@@ -495,6 +518,8 @@ fn run(cli: Cli) -> icaps::Result<()> {
             dataset,
             input,
             objects,
+            detector,
+            cluster,
             viz,
             viz_every,
             out,
@@ -527,7 +552,36 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.max_frames = max_frames;
             let Some(dataset) = dataset else {
                 // A source through the pipeline.
-                let (mut source, name) = input.open(opts.load_config()?.device)?;
+                let (source, name) = input.open(opts.load_config()?.device)?;
+                let mut source: Box<dyn icaps::source::DepthSource> = match detector.as_str() {
+                    "source" => source,
+                    "tabletop" => {
+                        let category = match opts.categories.as_deref() {
+                            Some([only]) => *only,
+                            _ => {
+                                return Err(icaps::Error::Usage(
+                                    "--detector tabletop labels every object it finds with one \
+                                     category: give exactly one in --categories"
+                                        .into(),
+                                ));
+                            }
+                        };
+                        let selection = match cluster {
+                            Some(index) => icaps::detect::Selection::Cluster { index, category },
+                            None => icaps::detect::Selection::Category(category),
+                        };
+                        let params = icaps::detect::TabletopParams::default();
+                        Box::new(
+                            icaps::detect::DetectingSource::new(source, params, selection)
+                                .map_err(|e| icaps::Error::Usage(e.to_string()))?,
+                        )
+                    }
+                    other => {
+                        return Err(icaps::Error::Usage(format!(
+                            "--detector {other}: expected `source` or `tabletop`"
+                        )));
+                    }
+                };
                 opts.frame_budget = input.realtime;
                 let out_dir = out.parent().unwrap_or(Path::new(".")).to_path_buf();
                 let run = app::stream::SourceRunOptions {
@@ -772,6 +826,21 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     })?,
             };
             print!("{}", app::models::check(&dir, category)?);
+            Ok(())
+        }
+        Command::Detect {
+            dataset,
+            scene,
+            frame,
+            out,
+        } => {
+            let opts = app::detect::DetectOptions {
+                scene,
+                frame,
+                params: icaps::detect::TabletopParams::default(),
+            };
+            print!("{}", app::detect::run(&dataset, &opts, &out)?);
+            println!("wrote {}", out.display());
             Ok(())
         }
         Command::View {

@@ -125,6 +125,30 @@ pub trait DepthSource: Send {
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError>;
 }
 
+/// A boxed source is a source (so adapters such as [`crate::detect::DetectingSource`] wrap
+/// whatever a [`SourceSpec`] opened).
+impl<S: DepthSource + ?Sized> DepthSource for Box<S> {
+    fn intrinsics(&self) -> Intrinsics {
+        (**self).intrinsics()
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (**self).size()
+    }
+
+    fn frames_hint(&self) -> Option<u64> {
+        (**self).frames_hint()
+    }
+
+    fn nominal_rate_hz(&self) -> Option<f32> {
+        (**self).nominal_rate_hz()
+    }
+
+    fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+        (**self).fill(frame)
+    }
+}
+
 /// How fast a recorded or simulated stream plays.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Pacing {
