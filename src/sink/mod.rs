@@ -1,15 +1,29 @@
 //! Pose sinks: where the tracker's per-frame output goes. [`PoseSink`] takes one
 //! [`PoseReport`] per processed frame on the tracker thread; the implementations write our
 //! prediction JSON lines ([`jsonl::JsonlSink`], what `icaps eval` scores), one TUM trajectory
-//! per object ([`tum::TumSink`]), or keep the reports in memory ([`memory::MemorySink`]).
+//! per object ([`tum::TumSink`]), keep the reports in memory ([`memory::MemorySink`]), send
+//! them to the robot as JSON datagrams ([`udp::UdpSink`]) or as ROS 2 `PoseStamped` topics over
+//! Zenoh (`zenoh::ZenohSink`, feature `zenoh`; the wire layout in [`ros2`]). [`spec::SinkSpec`]
+//! parses `--sink` values and [`fanout::FanOut`] feeds several sinks.
 
+pub mod fanout;
 pub mod jsonl;
 pub mod memory;
+pub mod ros2;
+pub mod spec;
 pub mod tum;
+pub mod udp;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
 
+#[cfg(feature = "zenoh")]
+pub use self::zenoh::ZenohSink;
+pub use fanout::FanOut;
 pub use jsonl::JsonlSink;
 pub use memory::MemorySink;
+pub use spec::{SinkContext, SinkSpec};
 pub use tum::TumSink;
+pub use udp::UdpSink;
 
 use crate::Category;
 use crate::frame::{DepthFrame, NAME_CAPACITY};
@@ -135,6 +149,28 @@ pub enum SinkError {
         frame: u64,
         what: &'static str,
     },
+    /// A network address could not be resolved, or a socket not bound or connected (at
+    /// opening; sends that fail while running are counted, not errors).
+    #[error("{endpoint}: {source}")]
+    Network {
+        endpoint: String,
+        source: std::io::Error,
+    },
+    /// A report's datagram would be longer than the sink's bound.
+    #[error("{endpoint}: frame {frame}: the datagram would exceed the {max_bytes}-byte bound")]
+    Oversize {
+        endpoint: String,
+        frame: u64,
+        max_bytes: usize,
+    },
+    /// The middleware (Zenoh) could not open a session or declare a publisher, or its thread
+    /// failed.
+    #[error("{endpoint}: {message}")]
+    Middleware { endpoint: String, message: String },
+    /// A sink specification (`--sink SPEC`) or a sink option is invalid or names a sink this
+    /// build does not have.
+    #[error("sink {spec:?}: {why}")]
+    Spec { spec: String, why: String },
 }
 
 /// A consumer of the tracker's output, called on the tracker thread.

@@ -1,0 +1,579 @@
+//! ROS 2 over Zenoh (feature `zenoh`): each track's pose published as a
+//! `geometry_msgs/msg/PoseStamped` on `/icaps/<category>_<track>/pose`, in the layout of the
+//! ROS 2 Zenoh middleware (`rmw_zenoh_cpp`, see [`super::ros2`]), so that a ROS 2 system
+//! running `RMW_IMPLEMENTATION=rmw_zenoh_cpp` and its router (`ros2 run rmw_zenoh_cpp
+//! rmw_zenohd`) lists the topics (`ros2 topic list`) and echoes them, with no ROS install here.
+//!
+//! **Threads.** A Zenoh session runs its own async runtime (tokio worker threads that zenoh
+//! spawns and owns) and allocates on every put. The tracker thread does neither: its
+//! [`PoseSink::publish`] copies each object's pose into a fixed-size batch and `try_send`s it
+//! into a bounded crossbeam channel (allocation-free, never blocks; a full channel drops the
+//! batch and counts it). A publisher thread (`icaps-zenoh`) owns the session: it declares a
+//! Zenoh publisher and a liveliness token per track on first sight, encodes the CDR into a
+//! reused buffer and puts it with `rmw_zenoh`'s attachment. Puts use Zenoh's default
+//! congestion control for puts (drop, never block).
+//!
+//! **Session.** Peer mode, like an `rmw_zenoh` node: connect to the router (by default
+//! `tcp/localhost:7447`; if it is not up, the session starts anyway and Zenoh keeps retrying),
+//! listen on `tcp/localhost:0` for peer-to-peer links, multicast scouting off (`rmw_zenoh`'s
+//! defaults, `docs/design.md`).
+//!
+//! **Stamps.** `header.stamp` is the frame's capture time on the wall clock: by default the
+//! first report is anchored at the UNIX time it is published and later ones keep the stream's
+//! spacing ([`Stamp::Anchored`]); a replay can keep its recorded times instead
+//! ([`Stamp::Stream`]).
+
+use super::ros2::{self, Attachment, PoseStamped, Ros2Names, RosTime};
+use super::{MAX_TRACKED, PoseReport, PoseSink, SinkError};
+use crate::Category;
+use crossbeam::channel::{Receiver, Sender, TrySendError};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{SystemTime, UNIX_EPOCH};
+use zenoh::Wait;
+
+/// How `header.stamp` is made from a report's `timestamp_s` (seconds from the stream start).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Stamp {
+    /// UNIX time of the first publication plus the time since the first report: what ROS
+    /// nodes expect of a live camera.
+    #[default]
+    Anchored,
+    /// `timestamp_s` as is (a replay's recorded times).
+    Stream,
+}
+
+/// Where the Zenoh sink connects and what it calls things.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ZenohOptions {
+    /// Zenoh locators to connect to (the router), e.g. `tcp/localhost:7447`.
+    pub connect: Vec<String>,
+    /// Zenoh locators to listen on, e.g. `tcp/localhost:0` (a free port).
+    pub listen: Vec<String>,
+    /// ROS 2 domain, namespace, node name and frame id.
+    pub names: Ros2Names,
+    /// Stamp policy.
+    pub stamp: Stamp,
+    /// Batches (frames) the channel to the publisher thread holds before it drops.
+    pub queue_frames: usize,
+    /// Most tracks with a declared topic; the track seen least recently is undeclared to
+    /// make room (its topic disappears from the graph).
+    pub max_topics: usize,
+}
+
+impl Default for ZenohOptions {
+    /// `rmw_zenoh`'s session defaults, default names, anchored stamps, 8 queued frames, 64
+    /// topics.
+    fn default() -> Self {
+        ZenohOptions {
+            connect: vec![super::spec::DEFAULT_ZENOH_ENDPOINT.to_string()],
+            listen: vec!["tcp/localhost:0".to_string()],
+            names: Ros2Names::default(),
+            stamp: Stamp::Anchored,
+            queue_frames: 8,
+            max_topics: 64,
+        }
+    }
+}
+
+/// Longest frame id, bytes.
+pub const FRAME_ID_CAPACITY: usize = 64;
+
+/// One object's pose as it crosses to the publisher thread.
+#[derive(Debug, Clone, Copy)]
+struct ObjectPose {
+    track_id: u32,
+    category: Category,
+    translation_m: [f32; 3],
+    rotation_xyzw: [f32; 4],
+}
+
+/// One frame's poses.
+#[derive(Debug, Clone)]
+struct Batch {
+    timestamp_s: f64,
+    frame_index: u64,
+    objects: heapless::Vec<ObjectPose, MAX_TRACKED>,
+}
+
+/// Counters shared with the publisher thread.
+#[derive(Debug, Default)]
+struct Counters {
+    samples: AtomicU64,
+    dropped_frames: AtomicU64,
+    errors: AtomicU64,
+}
+
+/// What the Zenoh sink has done so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ZenohStats {
+    /// Samples (one per object per frame) put.
+    pub samples: u64,
+    /// Frames dropped because the publisher thread was behind.
+    pub dropped_frames: u64,
+    /// Puts or declarations that failed (counted, the run goes on).
+    pub errors: u64,
+}
+
+/// Publishes poses as ROS 2 `PoseStamped` topics over Zenoh.
+pub struct ZenohSink {
+    endpoint: String,
+    zid: String,
+    tx: Option<Sender<Batch>>,
+    thread: Option<JoinHandle<Result<(), String>>>,
+    counters: Arc<Counters>,
+}
+
+fn middleware(endpoint: &str, what: &str, e: impl std::fmt::Display) -> SinkError {
+    SinkError::Middleware {
+        endpoint: endpoint.to_string(),
+        message: format!("{what}: {e}"),
+    }
+}
+
+/// A JSON array of strings, for the Zenoh config.
+fn json_list(items: &[String]) -> String {
+    serde_json::Value::from(items.to_vec()).to_string()
+}
+
+impl ZenohSink {
+    /// Open a Zenoh session with `options`, announce the node, start the publisher thread.
+    ///
+    /// # Errors
+    /// [`SinkError::Spec`] for ROS 2 names that break the rules or a zero queue or topic
+    /// count; [`SinkError::Middleware`] when Zenoh rejects the configuration (e.g. a malformed
+    /// locator), cannot listen, or the thread cannot start.
+    pub fn open(options: ZenohOptions) -> Result<Self, SinkError> {
+        let endpoint = options.connect.join(",");
+        let spec = || format!("zenoh:{endpoint}");
+        options.names.validate().map_err(|e| SinkError::Spec {
+            spec: spec(),
+            why: e.to_string(),
+        })?;
+        if options.queue_frames == 0 || options.max_topics == 0 {
+            return Err(SinkError::Spec {
+                spec: spec(),
+                why: "queue_frames and max_topics must be at least 1".to_string(),
+            });
+        }
+        if options.names.frame_id.len() > FRAME_ID_CAPACITY {
+            return Err(SinkError::Spec {
+                spec: spec(),
+                why: format!("the frame id is over {FRAME_ID_CAPACITY} bytes"),
+            });
+        }
+        let mut config = zenoh::Config::default();
+        let settings = [
+            ("mode", "\"peer\"".to_string()),
+            ("connect/endpoints", json_list(&options.connect)),
+            ("listen/endpoints", json_list(&options.listen)),
+            ("scouting/multicast/enabled", "false".to_string()),
+        ];
+        for (key, value) in &settings {
+            config
+                .insert_json5(key, value)
+                .map_err(|e| middleware(&endpoint, &format!("config {key} = {value}"), e))?;
+        }
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| middleware(&endpoint, "opening the Zenoh session", e))?;
+        let zid = session.zid().to_string();
+        let node_token = session
+            .liveliness()
+            .declare_token(options.names.node_token(&zid, 0))
+            .wait()
+            .map_err(|e| middleware(&endpoint, "declaring the node's liveliness token", e))?;
+        let (tx, rx) = crossbeam::channel::bounded(options.queue_frames);
+        let counters = Arc::new(Counters::default());
+        let worker = Worker {
+            session,
+            zid: zid.clone(),
+            options,
+            counters: counters.clone(),
+            tracks: Vec::new(),
+            next_entity_id: 1,
+            anchor_s: None,
+            buf: Vec::with_capacity(ros2::POSE_STAMPED_MIN_LEN + 64),
+        };
+        let thread = std::thread::Builder::new()
+            .name("icaps-zenoh".to_string())
+            .spawn(move || worker.run(rx, node_token))
+            .map_err(|e| middleware(&endpoint, "starting the publisher thread", e))?;
+        Ok(ZenohSink {
+            endpoint,
+            zid,
+            tx: Some(tx),
+            thread: Some(thread),
+            counters,
+        })
+    }
+
+    /// The Zenoh session id (hex), as it appears in the liveliness tokens.
+    pub fn zid(&self) -> &str {
+        &self.zid
+    }
+
+    /// Samples put, frames dropped and errors so far.
+    pub fn stats(&self) -> ZenohStats {
+        ZenohStats {
+            samples: self.counters.samples.load(Ordering::Relaxed),
+            dropped_frames: self.counters.dropped_frames.load(Ordering::Relaxed),
+            errors: self.counters.errors.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Stop the publisher thread (it undeclares the topics and closes the session) and
+    /// return its result.
+    fn stop(&mut self) -> Result<(), SinkError> {
+        self.tx = None;
+        match self.thread.take().map(JoinHandle::join) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(message))) => Err(SinkError::Middleware {
+                endpoint: self.endpoint.clone(),
+                message,
+            }),
+            Some(Err(_)) => Err(SinkError::Middleware {
+                endpoint: self.endpoint.clone(),
+                message: "the publisher thread panicked".to_string(),
+            }),
+        }
+    }
+}
+
+impl PoseSink for ZenohSink {
+    /// Allocation-free and never blocks; called once per frame on the tracker thread.
+    fn publish(&mut self, out: &PoseReport) -> Result<(), SinkError> {
+        let mut batch = Batch {
+            timestamp_s: out.timestamp_s,
+            frame_index: out.frame_index,
+            objects: heapless::Vec::new(),
+        };
+        for o in &out.objects {
+            let t = o.camera_from_object.translation_m;
+            let q = o.camera_from_object.rotation.quaternion();
+            // Same capacity as the report's: cannot overflow.
+            let _ = batch.objects.push(ObjectPose {
+                track_id: o.track_id,
+                category: o.category,
+                translation_m: [t.x, t.y, t.z],
+                rotation_xyzw: [q.i, q.j, q.k, q.w],
+            });
+        }
+        let Some(tx) = &self.tx else {
+            return Err(SinkError::Middleware {
+                endpoint: self.endpoint.clone(),
+                message: "published after finish".to_string(),
+            });
+        };
+        match tx.try_send(batch) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(_)) => {
+                self.counters.dropped_frames.fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            }
+            // The thread ended early: its error is the one to report.
+            Err(TrySendError::Disconnected(_)) => {
+                self.stop()?;
+                Err(SinkError::Middleware {
+                    endpoint: self.endpoint.clone(),
+                    message: "the publisher thread stopped".to_string(),
+                })
+            }
+        }
+    }
+
+    /// Waits for the queued frames to go out, undeclares the topics, closes the session.
+    fn finish(&mut self) -> Result<(), SinkError> {
+        self.stop()
+    }
+}
+
+impl Drop for ZenohSink {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}
+
+/// One track's topic on the publisher thread.
+struct Track {
+    category: Category,
+    track_id: u32,
+    frame_id: heapless::String<FRAME_ID_CAPACITY>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _token: zenoh::liveliness::LivelinessToken,
+    gid: [u8; ros2::GID_LEN],
+    sequence_number: i64,
+    last_frame: u64,
+}
+
+/// The publisher thread's state.
+struct Worker {
+    session: zenoh::Session,
+    zid: String,
+    options: ZenohOptions,
+    counters: Arc<Counters>,
+    tracks: Vec<Track>,
+    next_entity_id: u32,
+    anchor_s: Option<f64>,
+    buf: Vec<u8>,
+}
+
+impl Worker {
+    fn run(
+        mut self,
+        rx: Receiver<Batch>,
+        node_token: zenoh::liveliness::LivelinessToken,
+    ) -> Result<(), String> {
+        for batch in rx.iter() {
+            let stamp_s = match self.options.stamp {
+                Stamp::Stream => batch.timestamp_s,
+                Stamp::Anchored => {
+                    let anchor = *self
+                        .anchor_s
+                        .get_or_insert_with(|| unix_now_s() - batch.timestamp_s);
+                    anchor + batch.timestamp_s
+                }
+            };
+            let stamp = RosTime::from_seconds(stamp_s).unwrap_or_default();
+            for o in &batch.objects {
+                if self.put(o, stamp, batch.frame_index).is_err() {
+                    self.counters.errors.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        // Undeclare publishers and tokens before closing, so the graph sees them leave.
+        self.tracks.clear();
+        drop(node_token);
+        self.session
+            .close()
+            .wait()
+            .map_err(|e| format!("closing the Zenoh session: {e}"))
+    }
+
+    /// Publish one object's pose, declaring its topic on first sight.
+    fn put(&mut self, o: &ObjectPose, stamp: RosTime, frame: u64) -> zenoh::Result<()> {
+        let i = match self
+            .tracks
+            .iter()
+            .position(|t| t.track_id == o.track_id && t.category == o.category)
+        {
+            Some(i) => i,
+            None => self.declare(o.category, o.track_id)?,
+        };
+        let track = &mut self.tracks[i];
+        track.last_frame = frame;
+        track.sequence_number += 1;
+        let msg = PoseStamped {
+            stamp,
+            frame_id: &track.frame_id,
+            position: o.translation_m.map(f64::from),
+            orientation_xyzw: o.rotation_xyzw.map(f64::from),
+        };
+        ros2::encode_pose_stamped(&msg, &mut self.buf);
+        let attachment = Attachment {
+            sequence_number: track.sequence_number,
+            source_timestamp_ns: (unix_now_s() * 1e9) as i64,
+            gid: track.gid,
+        };
+        track
+            .publisher
+            .put(&self.buf[..])
+            .attachment(attachment.encode())
+            .wait()?;
+        self.counters.samples.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Declare the publisher and liveliness token of a new track (evicting the least
+    /// recently seen one at `max_topics`); its index in `tracks`.
+    fn declare(&mut self, category: Category, track_id: u32) -> zenoh::Result<usize> {
+        if self.tracks.len() >= self.options.max_topics
+            && let Some(oldest) = (0..self.tracks.len()).min_by_key(|&i| self.tracks[i].last_frame)
+        {
+            self.tracks.swap_remove(oldest);
+        }
+        let names = &self.options.names;
+        let topic = names.topic(category, track_id);
+        let entity_id = self.next_entity_id;
+        self.next_entity_id += 1;
+        let token_key = names.publisher_token(&self.zid, 0, entity_id, &topic);
+        let publisher = self
+            .session
+            .declare_publisher(names.topic_key_expr(&topic))
+            .wait()?;
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(token_key.clone())
+            .wait()?;
+        let mut frame_id = heapless::String::new();
+        frame_id.push_str(&names.frame_id).map_err(|_| {
+            format!(
+                "frame id {:?} is over {FRAME_ID_CAPACITY} bytes",
+                names.frame_id
+            )
+        })?;
+        self.tracks.push(Track {
+            category,
+            track_id,
+            frame_id,
+            publisher,
+            _token: token,
+            gid: ros2::publisher_gid(&token_key),
+            sequence_number: 0,
+            last_frame: 0,
+        });
+        Ok(self.tracks.len() - 1)
+    }
+}
+
+/// Seconds since the UNIX epoch (0 if the clock is before it).
+fn unix_now_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sink::tests::report;
+    use std::time::{Duration, Instant};
+
+    fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    }
+
+    /// A peer session connected to `locator`, multicast scouting off, not listening.
+    fn subscriber_session(locator: &str) -> zenoh::Session {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").unwrap();
+        c.insert_json5("connect/endpoints", &json_list(&[locator.to_string()]))
+            .unwrap();
+        c.insert_json5("listen/endpoints", "[]").unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        zenoh::open(c).wait().unwrap()
+    }
+
+    #[test]
+    fn loopback_subscriber_decodes_pose_stamped() {
+        let locator = format!("tcp/127.0.0.1:{}", free_port());
+        let names = Ros2Names {
+            frame_id: "camera_color_optical_frame".to_string(),
+            ..Ros2Names::default()
+        };
+        let mut sink = ZenohSink::open(ZenohOptions {
+            connect: Vec::new(),
+            listen: vec![locator.clone()],
+            names: names.clone(),
+            stamp: Stamp::Stream,
+            ..ZenohOptions::default()
+        })
+        .unwrap();
+        let sub_session = subscriber_session(&locator);
+        let sub = sub_session.declare_subscriber("0/icaps/**").wait().unwrap();
+        // Until the subscription has reached the sink's session, puts go nowhere: publish
+        // until the first sample arrives.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut frame = 0;
+        let first = loop {
+            sink.publish(&report(frame, &[2])).unwrap();
+            frame += 1;
+            if let Some(s) = sub.recv_timeout(Duration::from_millis(100)).unwrap() {
+                break s;
+            }
+            assert!(Instant::now() < deadline, "no sample within 10 s");
+        };
+        let topic = "/icaps/can_2/pose";
+        assert_eq!(first.key_expr().as_str(), names.topic_key_expr(topic));
+        let first_seq = Attachment::decode(&first.attachment().unwrap().to_bytes())
+            .unwrap()
+            .sequence_number;
+        // A known report, then its samples: track 2 then track 5, each on its own topic.
+        while sub.try_recv().unwrap().is_some() {}
+        let known = report(1000, &[2, 5]);
+        sink.publish(&known).unwrap();
+        let mut got = Vec::new();
+        while got.len() < 2 {
+            let s = sub.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
+            let payload = s.payload().to_bytes().into_owned();
+            let msg = ros2::decode_pose_stamped(&payload).unwrap();
+            if (msg.stamp.as_seconds() - known.timestamp_s).abs() > 1e-6 {
+                continue; // a late sample of the warm-up frames
+            }
+            let att = Attachment::decode(&s.attachment().unwrap().to_bytes()).unwrap();
+            got.push((s.key_expr().as_str().to_string(), payload.clone(), att));
+        }
+        for ((key, payload, att), o) in got.iter().zip(&known.objects) {
+            let topic = names.topic(o.category, o.track_id);
+            assert_eq!(key, &names.topic_key_expr(&topic));
+            let msg = ros2::decode_pose_stamped(payload).unwrap();
+            assert_eq!(msg.frame_id, "camera_color_optical_frame");
+            let t = o.camera_from_object.translation_m;
+            let q = o.camera_from_object.rotation.quaternion();
+            assert_eq!(msg.position, [t.x, t.y, t.z].map(f64::from));
+            assert_eq!(msg.orientation_xyzw, [q.i, q.j, q.k, q.w].map(f64::from));
+            let token =
+                names.publisher_token(sink.zid(), 0, if o.track_id == 2 { 1 } else { 2 }, &topic);
+            assert_eq!(att.gid, ros2::publisher_gid(&token));
+        }
+        // Track 2's sequence continues from the warm-up; track 5 starts at 1.
+        assert!(got[0].2.sequence_number > first_seq);
+        assert_eq!(got[1].2.sequence_number, 1);
+        // The graph: the node and both publishers are alive.
+        let replies = sub_session
+            .liveliness()
+            .get("@ros2_lv/0/**")
+            .timeout(Duration::from_secs(5))
+            .wait()
+            .unwrap();
+        let mut tokens = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                tokens.push(sample.key_expr().as_str().to_string());
+            }
+        }
+        tokens.sort();
+        let mut want = vec![
+            names.node_token(sink.zid(), 0),
+            names.publisher_token(sink.zid(), 0, 1, "/icaps/can_2/pose"),
+            names.publisher_token(sink.zid(), 0, 2, "/icaps/can_5/pose"),
+        ];
+        want.sort();
+        assert_eq!(tokens, want);
+        sink.finish().unwrap();
+        let stats = sink.stats();
+        assert_eq!(stats.errors, 0);
+        assert_eq!(stats.samples, frame + 2);
+        sub_session.close().wait().unwrap();
+    }
+
+    #[test]
+    fn bad_options_fail_at_open() {
+        let names = Ros2Names {
+            namespace: "robot".to_string(),
+            ..Ros2Names::default()
+        };
+        let err = ZenohSink::open(ZenohOptions {
+            names,
+            ..ZenohOptions::default()
+        })
+        .err()
+        .unwrap();
+        assert!(matches!(err, SinkError::Spec { .. }), "{err}");
+        let err = ZenohSink::open(ZenohOptions {
+            connect: vec!["nonsense".to_string()],
+            listen: Vec::new(),
+            ..ZenohOptions::default()
+        })
+        .err()
+        .unwrap();
+        assert!(err.to_string().starts_with("nonsense: "), "{err}");
+    }
+}
