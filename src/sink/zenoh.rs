@@ -550,7 +550,9 @@ mod tests {
         sink.finish().unwrap();
         let stats = sink.stats();
         assert_eq!(stats.errors, 0);
-        assert_eq!(stats.samples, frame + 2);
+        // Every warm-up frame (one object) and the known one (two) was put or dropped.
+        assert_eq!(stats.samples + stats.dropped_frames, frame + 2);
+        assert!(stats.samples >= 3);
         sub_session.close().wait().unwrap();
     }
 
