@@ -17,6 +17,9 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per run: the size of the largest variant (`track` with its source options) costs
+// nothing, and boxing it would only obscure the clap definitions.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Run the built-in demo: no dataset, no device needed.
@@ -123,6 +126,11 @@ enum Command {
         /// With --source: write overlay pictures and the reconstructed shapes (PLY) here.
         #[arg(long)]
         viz: Option<PathBuf>,
+        /// With --source: also publish the poses here (repeatable): udp:HOST:PORT (one JSON
+        /// datagram per frame), zenoh[:ENDPOINT] (ROS 2 PoseStamped topics, feature zenoh),
+        /// jsonl:FILE, tum:DIR.
+        #[arg(long = "sink")]
+        sinks: Vec<icaps::sink::SinkSpec>,
         /// One overlay picture every this many frames.
         #[arg(long, default_value_t = 1)]
         viz_every: u64,
@@ -520,6 +528,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             objects,
             detector,
             cluster,
+            sinks,
             viz,
             viz_every,
             out,
@@ -593,6 +602,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                         out: out_dir.clone(),
                         viz,
                         viz_every,
+                        sinks,
                     },
                 };
                 let r = app::stream::run_source(source.as_mut(), &name, &run)?;
@@ -654,6 +664,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     out: out.clone(),
                     viz,
                     viz_every,
+                    sinks: Vec::new(),
                 },
             };
             let r = app::stream::run(&dataset, &opts)?;

@@ -26,7 +26,10 @@ fn every_shipped_model_reproduces_its_golden_outputs_in_tract() {
         let results = check_category(&dir, category).unwrap();
         let names: Vec<&str> = results.iter().map(|r| r.name.as_str()).collect();
         for want in ["encoder", "latentnet", "sdf_decoder"] {
-            assert!(names.contains(&want), "{category}: no golden {want}: {names:?}");
+            assert!(
+                names.contains(&want),
+                "{category}: no golden {want}: {names:?}"
+            );
         }
         for r in &results {
             assert!(r.passed, "{category}: {r:?}");
@@ -71,7 +74,12 @@ fn a_wrong_recorded_output_fails_the_check() {
     let latent = results.iter().find(|r| r.name == "latentnet").unwrap();
     assert!(!latent.passed, "{latent:?}");
     assert!((latent.max_abs_diff - 0.01).abs() < 2e-3, "{latent:?}");
-    assert!(results.iter().filter(|r| r.name != "latentnet").all(|r| r.passed));
+    assert!(
+        results
+            .iter()
+            .filter(|r| r.name != "latentnet")
+            .all(|r| r.passed)
+    );
     std::fs::remove_dir_all(&tmp).ok();
 }
 

@@ -10,8 +10,8 @@ use icaps::app::{export, stream, synth, track};
 use icaps::dataset::Dataset;
 use icaps::eval::prediction::read_predictions;
 use icaps::geometry::rotation::symmetric_rotation_error_deg;
-use icaps::source::bop::{BopCategoryMap, BopDetections, BopSource, read_ground_truth};
 use icaps::source::Pacing;
+use icaps::source::bop::{BopCategoryMap, BopDetections, BopSource, read_ground_truth};
 use std::path::PathBuf;
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -39,7 +39,11 @@ fn a_bop_recording_is_tracked_from_its_masks() {
         .info()
         .scenes
         .iter()
-        .find(|s| s.objects.iter().any(|o| o.target && o.category == Category::Can))
+        .find(|s| {
+            s.objects
+                .iter()
+                .any(|o| o.target && o.category == Category::Can)
+        })
         .unwrap()
         .name
         .clone();
@@ -79,14 +83,22 @@ fn a_bop_recording_is_tracked_from_its_masks() {
                 out: out.clone(),
                 viz: Some(out.join("viz")),
                 viz_every: 10,
+                sinks: Vec::new(),
             },
         },
     )
     .expect("track the recording");
-    assert_eq!(report.pipeline.frames_processed, 20, "every frame, in order");
+    assert_eq!(
+        report.pipeline.frames_processed, 20,
+        "every frame, in order"
+    );
     assert_eq!(report.pipeline.frames_dropped, 0);
     assert_eq!(report.pictures, 2);
-    assert_eq!(report.shapes.len(), 1, "the can's reconstructed shape as PLY");
+    assert_eq!(
+        report.shapes.len(),
+        1,
+        "the can's reconstructed shape as PLY"
+    );
 
     // Score against the recording's ground truth: the can's pose in each image.
     let gt = read_ground_truth(&scene_dir).unwrap();

@@ -51,7 +51,9 @@ pub struct BenchRow {
 /// given.
 pub fn run(dataset: &Path, opts: &BenchOptions) -> crate::Result<(Vec<BenchRow>, String)> {
     if opts.particles.is_empty() {
-        return Err(crate::Error::Usage("give at least one --particles count".into()));
+        return Err(crate::Error::Usage(
+            "give at least one --particles count".into(),
+        ));
     }
     let ds = crate::dataset::Dataset::open(dataset)?;
     let scenes: Vec<String> = ds
@@ -82,6 +84,7 @@ pub fn run(dataset: &Path, opts: &BenchOptions) -> crate::Result<(Vec<BenchRow>,
                         out: out.clone(),
                         viz: None,
                         viz_every: 1,
+                        sinks: Vec::new(),
                     },
                 },
             )?;
@@ -99,7 +102,8 @@ pub fn run(dataset: &Path, opts: &BenchOptions) -> crate::Result<(Vec<BenchRow>,
             path: merged.clone(),
             source,
         })?;
-        let accuracy = crate::app::eval::evaluate_scenes(dataset, &merged, None, Some(&scenes))?.overall;
+        let accuracy =
+            crate::app::eval::evaluate_scenes(dataset, &merged, None, Some(&scenes))?.overall;
         let ms = |q| all.quantile(Stage::Total, q).as_secs_f64() * 1e3;
         let row = BenchRow {
             particles,

@@ -35,7 +35,10 @@ pub fn check(dir: &Path, category: Category) -> crate::Result<String> {
 }
 
 fn format_report(dir: &Path, category: Category, results: &[GoldenResult]) -> String {
-    let mut s = format!("{} ({category}): tract loads every network\n", dir.display());
+    let mut s = format!(
+        "{} ({category}): tract loads every network\n",
+        dir.display()
+    );
     for r in results {
         let bound = match r.tolerance {
             Some(t) => format!("max |diff| {:.2e} ≤ {t:.1e}", r.max_abs_diff),

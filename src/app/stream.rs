@@ -10,9 +10,10 @@ use crate::Category;
 use crate::app::track::{TrackOptions, load_kit, make_tracker};
 use crate::config::Config;
 use crate::pipeline::{self, DropPolicy, PipelineConfig, PipelineSummary};
-use crate::sink::PoseSink;
 use crate::sink::jsonl::JsonlSink;
+use crate::sink::ros2::Ros2Names;
 use crate::sink::tum::TumSink;
+use crate::sink::{PoseSink, SinkContext, SinkSpec};
 use crate::source::replay::ReplaySource;
 use crate::source::{DepthSource, Pacing};
 use crate::tracker::processor::{MAX_TRACKS, StartOn, StreamTracker, Track};
@@ -31,6 +32,8 @@ pub struct OutputOptions {
     pub viz: Option<PathBuf>,
     /// One picture every this many frames.
     pub viz_every: u64,
+    /// More sinks beside the prediction file and the trajectories (UDP, ROS 2 over Zenoh, …).
+    pub sinks: Vec<SinkSpec>,
 }
 
 /// What a streaming run did.
@@ -183,7 +186,14 @@ fn stream(
     let mut jsonl = JsonlSink::create(out.join("predictions.jsonl"), name)?;
     let stem = name.replace(['/', '\\'], "_");
     let mut tum = TumSink::new(out, &stem)?;
-    let mut sinks: [&mut dyn PoseSink; 2] = [&mut jsonl, &mut tum];
+    let mut extra = SinkSpec::open_all(
+        &output.sinks,
+        &SinkContext {
+            sequence: name.to_string(),
+            ros2: Ros2Names::default(),
+        },
+    )?;
+    let mut sinks: [&mut dyn PoseSink; 3] = [&mut jsonl, &mut tum, &mut extra];
     // The config's queue; the drop policy follows the mode (a realtime run behaves as a live
     // sensor, an offline one processes every frame).
     let config = PipelineConfig {

@@ -448,6 +448,14 @@ mod tests {
         assert_eq!(a.max(Stage::Total), Duration::from_millis(100));
         let p50 = a.quantile(Stage::Total, 0.5).as_secs_f64() * 1e3;
         assert!((45.0..56.0).contains(&p50), "{p50}");
-        assert_eq!(a.report().stages.iter().find(|s| s.stage == Stage::Refine).unwrap().skipped, 1);
+        assert_eq!(
+            a.report()
+                .stages
+                .iter()
+                .find(|s| s.stage == Stage::Refine)
+                .unwrap()
+                .skipped,
+            1
+        );
     }
 }

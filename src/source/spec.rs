@@ -29,8 +29,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 /// The forms [`SourceSpec`] accepts, for messages.
-pub const ACCEPTED_FORMS: &str =
-    "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, \
+pub const ACCEPTED_FORMS: &str = "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, \
      v4l:/dev/videoN|NAME, openni:[URI|FILE.oni]";
 
 /// A depth source named on the command line.

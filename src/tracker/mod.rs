@@ -12,8 +12,8 @@ pub mod processor;
 pub mod refine;
 
 use crate::Category;
-use crate::config::Config;
 use crate::codebook::Codebook;
+use crate::config::Config;
 use crate::filter::crop::DepthView;
 use crate::filter::{Estimate, FilterParams, Rbpf};
 use crate::geometry::{Intrinsics, ObjectPose};
@@ -596,7 +596,10 @@ mod tests {
     fn every_config_key_reaches_the_tracker() {
         let shipped = TrackerParams::shipped(Category::Mug).unwrap();
         assert_eq!(shipped.filter.particles, 100);
-        assert_eq!(shipped.frame_budget_ms, 0.0, "offline defaults carry no budget");
+        assert_eq!(
+            shipped.frame_budget_ms, 0.0,
+            "offline defaults carry no budget"
+        );
         assert!((shipped.init.size_prior_m - 0.167).abs() < 1e-6);
         assert!((shipped.filter.size_max_m - 0.240).abs() < 1e-6);
         let text = crate::config::SHIPPED_TRACKER

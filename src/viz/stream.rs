@@ -52,7 +52,7 @@ impl StreamViz {
 
     /// Whether frame `index` gets a picture.
     pub fn wants(&self, index: u64) -> bool {
-        index % self.every == 0
+        index.is_multiple_of(self.every)
     }
 
     /// Replace track `track_id`'s reconstructed shape (canonical frame, diagonal 1).
@@ -149,7 +149,10 @@ impl StreamViz {
 
 /// Paint the border pixels of `id`'s region in `buffer` (4-neighbourhood) onto `canvas`.
 fn outline(canvas: &mut Canvas, buffer: &DepthBuffer, id: u16, colour: Rgb) {
-    let (w, h) = (canvas.width.min(buffer.width), canvas.height.min(buffer.height));
+    let (w, h) = (
+        canvas.width.min(buffer.width),
+        canvas.height.min(buffer.height),
+    );
     for y in 0..h {
         for x in 0..w {
             if buffer.instance_at(x, y) != id {
@@ -191,11 +194,8 @@ mod tests {
         frame.set_intrinsics(k).unwrap();
         frame.depth_mm_mut().fill(900);
         let mut r = report(0, &[0]);
-        r.objects[0].camera_from_object = ObjectPose::new(
-            UnitQuaternion::identity(),
-            Vector3::new(0.0, 0.0, 0.8),
-            0.2,
-        );
+        r.objects[0].camera_from_object =
+            ObjectPose::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 0.8), 0.2);
         r.objects[0].extents_m = [0.2, 0.2, 0.2];
         let dir = std::env::temp_dir().join(format!("icaps_viz_{}", std::process::id()));
         let mut viz = StreamViz::new(&dir, 2, 160, 120).unwrap();
@@ -206,10 +206,7 @@ mod tests {
         assert!(boxed > 50, "the box is drawn: {boxed} pixels");
         // A 0.1 m cube inside a 0.2 m box: its outline at 0.8 m spans ~25 px a side, ~100 more
         // pixels of the colour.
-        viz.set_shape(
-            0,
-            crate::world::mesh::test_shapes::cuboid(0.25, 0.25, 0.25),
-        );
+        viz.set_shape(0, crate::world::mesh::test_shapes::cuboid(0.25, 0.25, 0.25));
         let outlined = count(&viz.draw(&frame, &r));
         assert!(outlined > boxed + 40, "{outlined} vs {boxed}");
         // Only every second frame is written.
