@@ -543,13 +543,11 @@ fn run(cli: Cli) -> icaps::Result<()> {
             max_frames,
             refine_every,
         } => {
-            let mut opts = app::track::TrackOptions::new();
+            let mut opts = app::track::TrackOptions::with_config(config)?;
             opts.refine_every = refine_every;
-            opts.config = config;
-            opts.grid_level = match grid_level {
-                Some(level) => level,
-                None => opts.load_config()?.codebook.grid_level,
-            };
+            if let Some(level) = grid_level {
+                opts.grid_level = level;
+            }
             if let Some(m) = models {
                 opts.models = m;
             }
@@ -650,12 +648,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
             viz,
             viz_every,
         } => {
-            let mut track = app::track::TrackOptions::new();
+            let mut track = app::track::TrackOptions::with_config(config)?;
             track.particles = particles;
             track.threads = threads;
-            track.config = config;
             track.frame_budget = realtime;
-            track.grid_level = track.load_config()?.codebook.grid_level;
             let opts = app::stream::StreamOptions {
                 scene,
                 realtime,
@@ -680,12 +676,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
             threads,
             out,
         } => {
-            let mut track = app::track::TrackOptions::new();
-            track.config = config;
+            let mut track = app::track::TrackOptions::with_config(config)?;
             track.refine_every = refine_every;
             track.threads = threads;
             track.show_progress = false;
-            track.grid_level = track.load_config()?.codebook.grid_level;
             let opts = app::bench::BenchOptions {
                 particles,
                 scenes,

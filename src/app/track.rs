@@ -70,6 +70,20 @@ impl TrackOptions {
         }
     }
 
+    /// The defaults with the tracker configuration `config` (`None`: the shipped one), and
+    /// the codebook grid level that configuration names.
+    ///
+    /// # Errors
+    /// The file cannot be read or is invalid (the error names the file and the key).
+    pub fn with_config(config: Option<PathBuf>) -> Result<TrackOptions, ConfigError> {
+        let mut opts = TrackOptions {
+            config,
+            ..TrackOptions::new()
+        };
+        opts.grid_level = opts.load_config()?.codebook.grid_level;
+        Ok(opts)
+    }
+
     /// The tracker configuration these options name: [`TrackOptions::config`], else the
     /// shipped defaults.
     ///
