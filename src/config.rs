@@ -124,6 +124,7 @@ struct CodebookToml {
 struct ShapeToml {
     refine_every_frames: u32,
     rounds: u32,
+    latentnet: bool,
     points: usize,
     mask_erosion_px: u32,
     extents_resolution: usize,
@@ -274,6 +275,9 @@ pub struct ShapeConfig {
     pub refine_every_frames: u32,
     /// Rounds of (LatentNet → pose refinement) per keyframe.
     pub rounds: u32,
+    /// Whether LatentNet predicts the shape latent; off, the decoder's prior mean (latent 0)
+    /// is used (the paper's "w/o LatentNet" ablation, Table III).
+    pub latentnet: bool,
     /// Object points the refinement uses.
     pub points: usize,
     /// Erosions of the detection mask before back-projection, pixels.
@@ -679,6 +683,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             10_000,
         )?,
         rounds: c.range("shape.rounds", s.rounds, 1, 20)?,
+        latentnet: s.latentnet,
         points: c.range("shape.points", s.points, 8, 100_000)?,
         mask_erosion_px: c.range("shape.mask_erosion_px", s.mask_erosion_px, 0, 50)?,
         extents_resolution: c.range("shape.extents_resolution", s.extents_resolution, 4, 128)?,

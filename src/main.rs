@@ -167,6 +167,14 @@ enum Command {
         /// Refine shape and pose every this many frames (0: never; default 10).
         #[arg(long)]
         refine_every: Option<u32>,
+        /// Refine against the SDF decoder's prior-mean shape instead of LatentNet's (the
+        /// paper's "w/o LatentNet" ablation).
+        #[arg(long)]
+        no_latentnet: bool,
+        /// With --dataset: write each sequence's final shape (PLY) into `<out stem>_shapes/`
+        /// and name it in the predictions, so `icaps eval` reports the Chamfer distance.
+        #[arg(long)]
+        shapes: bool,
     },
     /// One scene through the real-time pipeline (capture thread → tracker thread → sinks):
     /// writes predictions and TUM trajectories, prints per-stage telemetry and dropped frames.
@@ -542,9 +550,13 @@ fn run(cli: Cli) -> icaps::Result<()> {
             categories,
             max_frames,
             refine_every,
+            no_latentnet,
+            shapes,
         } => {
             let mut opts = app::track::TrackOptions::with_config(config)?;
             opts.refine_every = refine_every;
+            opts.no_latentnet = no_latentnet;
+            opts.shapes = shapes;
             if let Some(level) = grid_level {
                 opts.grid_level = level;
             }

@@ -43,6 +43,7 @@ fn every_category_is_tracked_from_its_first_detection() {
     let mut opts = track::TrackOptions::new();
     opts.cache = dir.join("cache");
     opts.show_progress = false;
+    opts.shapes = true;
     let pred = dir.join("pred.jsonl");
     let summary = track::run(&data, &pred, &opts).expect("track");
     assert_eq!(summary.sequences, 6);
@@ -65,6 +66,14 @@ fn every_category_is_tracked_from_its_first_detection() {
             "{name}: 5°5cm {:.1} %, 10°5cm {:.1} %, IoU25 {:.1} %, R {r_deg:.1}°, T {t_cm:.2} cm",
             s.pct_5deg_5cm, s.pct_10deg_5cm, s.pct_iou25_legacy
         );
+        // Table II: every sequence is refined at least once, so it has a final shape. Measured
+        // 0.008 (mug) to 1.44 (laptop) ×10⁻³ m²; a shape left in canonical units (diagonal 1 m
+        // instead of ~0.2 m) or in the wrong frame scores ~10⁻¹ m² and fails the bound.
+        match s.chamfer_m2 {
+            Some(cd) if cd < 3e-3 => eprintln!("{name}: Chamfer {:.4} ×10⁻³ m²", cd * 1e3),
+            Some(cd) => failures.push(format!("{name}: Chamfer {:.3} ×10⁻³ m²", cd * 1e3)),
+            None => failures.push(format!("{name}: no shape exported")),
+        }
         let (iou_bound, t_bound, r_bound) = bounds(c.category);
         if s.pct_iou25_legacy < iou_bound {
             failures.push(format!("{name}: IoU25 {:.1} %", s.pct_iou25_legacy));

@@ -44,6 +44,12 @@ pub struct TrackOptions {
     pub refine_every: Option<u32>,
     /// The tracker configuration file (`None`: the shipped `firmware_config/tracker.toml`).
     pub config: Option<PathBuf>,
+    /// Use the SDF decoder's prior-mean latent instead of LatentNet's (the paper's
+    /// "w/o LatentNet" ablation; overrides the config's `shape.latentnet`).
+    pub no_latentnet: bool,
+    /// Write each sequence's final reconstructed shape (PLY, object frame, metres) beside the
+    /// predictions and name it in the sequence's last prediction, for the Chamfer distance.
+    pub shapes: bool,
     /// Apply the config's frame budget (live streams). Off, every keyframe is refined whatever
     /// it costs, so that offline results do not depend on the machine's speed.
     pub frame_budget: bool,
@@ -64,6 +70,8 @@ impl TrackOptions {
             categories: None,
             max_frames: None,
             refine_every: None,
+            no_latentnet: false,
+            shapes: false,
             config: None,
             frame_budget: false,
             show_progress: true,
@@ -105,6 +113,9 @@ impl TrackOptions {
         }
         if let Some(every) = self.refine_every {
             params.shape.refine_every_frames = every;
+        }
+        if self.no_latentnet {
+            params.shape.use_latentnet = false;
         }
         if !self.frame_budget {
             params.frame_budget_ms = 0.0;
@@ -288,6 +299,55 @@ fn percentile(v: &mut [f32], q: f32) -> f32 {
     v[((v.len() - 1) as f32 * q).round() as usize]
 }
 
+/// Grid resolution of the exported shapes (the canonical box spans it; ~1.6 % of the
+/// diagonal a cell).
+pub const SHAPE_EXPORT_RESOLUTION: usize = 40;
+
+/// The folder beside the prediction file `out` that holds its shapes: `<stem>_shapes`.
+pub fn shapes_dir(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or_else(|| "predictions".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}_shapes"))
+}
+
+/// Write `tracker`'s current shape (canonical surface scaled by the estimated size: object
+/// frame, metres) as `<shapes_dir>/<scene>_<instance>.ply`, and name it, with the latent, in
+/// the sequence's last prediction (the last of `preds`, if it is this sequence's). Nothing
+/// when the tracker has no shape yet.
+fn export_shape(
+    tracker: &mut Tracker,
+    out: &Path,
+    scene: &str,
+    instance: u8,
+    preds: &mut [Prediction],
+) -> crate::Result<()> {
+    let Some(last) = preds
+        .last_mut()
+        .filter(|p| p.sequence == scene && p.track_id == instance as u32)
+    else {
+        return Ok(());
+    };
+    let latent = tracker.latent().map(<[f32]>::to_vec);
+    let Some(mut mesh) = tracker.surface(SHAPE_EXPORT_RESOLUTION) else {
+        return Ok(());
+    };
+    for v in &mut mesh.vertices {
+        *v *= last.size_m;
+    }
+    let dir = shapes_dir(out);
+    std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let name = format!("{scene}_{instance}.ply");
+    mesh.write_ply(dir.join(&name))?;
+    let folder = dir.file_name().map(|f| f.to_string_lossy().into_owned());
+    last.shape_ply = folder.map(|f| format!("{f}/{name}"));
+    last.latent = latent;
+    Ok(())
+}
+
 /// Track every target sequence of `dataset` and write the predictions to `out`.
 ///
 /// # Errors
@@ -412,6 +472,9 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
                 p.time_ms = Some(ms);
                 preds.push(p);
             }
+        }
+        if opts.shapes {
+            export_shape(&mut tracker, out, scene, *instance, &mut preds)?;
         }
         let (a, r) = tracker.refinement_counts();
         summary.refinements_accepted += a;

@@ -104,6 +104,7 @@ impl TrackerParams {
             shape: ShapeParams {
                 refine_every_frames: s.refine_every_frames,
                 rounds: s.rounds as usize,
+                use_latentnet: s.latentnet,
                 points: s.points,
                 mask_erosion_px: s.mask_erosion_px,
                 extents_resolution: s.extents_resolution,

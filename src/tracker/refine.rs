@@ -20,6 +20,9 @@ pub struct ShapeParams {
     pub refine_every_frames: u32,
     /// Rounds of (LatentNet → pose refinement) per keyframe.
     pub rounds: usize,
+    /// Whether LatentNet predicts the latent each round; off, the latent stays the decoder's
+    /// prior mean (all zeros), the paper's "w/o LatentNet" ablation.
+    pub use_latentnet: bool,
     /// Camera points the refinement uses (farthest-point sampled from the eroded mask).
     pub points: usize,
     /// 3×3-cross erosions of the detection mask before back-projection (reference: 2).
@@ -234,7 +237,11 @@ impl ShapeStage {
             {
                 break;
             }
-            self.latentnet.predict(&self.net_input, &mut self.latent)?;
+            if self.params.use_latentnet {
+                self.latentnet.predict(&self.net_input, &mut self.latent)?;
+            } else {
+                self.latent.fill(0.0);
+            }
             if self.evaluator.set_latent(&self.latent).is_err() {
                 break;
             }
