@@ -13,7 +13,6 @@ use crate::app::progress;
 use crate::dataset::annotation::{DatasetInfo, FORMAT_VERSION, MASK_BACKGROUND, SceneInfo};
 use crate::dataset::{DatasetWriter, Detection, FrameAnnotation, FrameData};
 use crate::frame::DepthFrame;
-use crate::geometry::ObjectPose;
 use crate::source::recorded::FALLBACK_RATE_HZ;
 use crate::source::{DepthSource, SourceStatus};
 use std::path::Path;
@@ -78,13 +77,7 @@ pub fn run(
         depth_mm: Vec::with_capacity(n),
         instance_mask: vec![MASK_BACKGROUND; n],
         detection_mask: Vec::with_capacity(n),
-        annotation: FrameAnnotation {
-            frame: 0,
-            timestamp_s: 0.0,
-            camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
-            objects: Vec::new(),
-            detections: Vec::new(),
-        },
+        annotation: FrameAnnotation::empty(),
     };
     let (mut frames, mut bad_frames) = (0u32, 0u32);
     while opts.frames.is_none_or(|max| u64::from(frames) < max) {

@@ -305,9 +305,10 @@ pub const SHAPE_EXPORT_RESOLUTION: usize = 40;
 
 /// The folder beside the prediction file `out` that holds its shapes: `<stem>_shapes`.
 pub fn shapes_dir(out: &Path) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map_or_else(|| "predictions".into(), |s| s.to_string_lossy().into_owned());
+    let stem = out.file_stem().map_or_else(
+        || "predictions".into(),
+        |s| s.to_string_lossy().into_owned(),
+    );
     out.with_file_name(format!("{stem}_shapes"))
 }
 

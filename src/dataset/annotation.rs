@@ -63,6 +63,20 @@ pub struct FrameAnnotation {
     pub detections: Vec<Detection>,
 }
 
+impl FrameAnnotation {
+    /// Frame 0 at time 0 with nothing annotated and the camera at the world origin, for
+    /// readers and generators to fill.
+    pub fn empty() -> FrameAnnotation {
+        FrameAnnotation {
+            frame: 0,
+            timestamp_s: 0.0,
+            camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
+            objects: Vec::new(),
+            detections: Vec::new(),
+        }
+    }
+}
+
 /// One frame in memory: the images and the annotation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameData {
@@ -86,13 +100,7 @@ impl FrameData {
             depth_mm: Vec::new(),
             instance_mask: Vec::new(),
             detection_mask: Vec::new(),
-            annotation: FrameAnnotation {
-                frame: 0,
-                timestamp_s: 0.0,
-                camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
-                objects: Vec::new(),
-                detections: Vec::new(),
-            },
+            annotation: FrameAnnotation::empty(),
         }
     }
 }

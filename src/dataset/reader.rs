@@ -2,7 +2,7 @@
 
 use super::annotation::{DatasetInfo, FORMAT_VERSION, FrameAnnotation, FrameData, SceneInfo};
 use super::{DatasetError, frame_file, is_valid_name, meta, png, read_json, read_text};
-use crate::geometry::{Intrinsics, ObjectPose};
+use crate::geometry::Intrinsics;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
@@ -285,13 +285,7 @@ impl Dataset {
             depth_mm: vec![0; n],
             instance_mask: vec![0; n],
             detection_mask: vec![0; n],
-            annotation: FrameAnnotation {
-                frame: 0,
-                timestamp_s: 0.0,
-                camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
-                objects: Vec::new(),
-                detections: Vec::new(),
-            },
+            annotation: FrameAnnotation::empty(),
         }
     }
 

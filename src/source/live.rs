@@ -502,7 +502,7 @@ fn open_v4l(
     camera: CameraConfig,
     device: &DeviceConfig,
 ) -> Result<Box<dyn DepthSource>, SourceError> {
-    let source = super::v4l::V4lSource::open(target, camera, device.clone())?;
+    let source = super::v4l::open(target, camera, device.clone())?;
     Ok(Box::new(source))
 }
 
@@ -526,7 +526,7 @@ fn open_openni(
     camera: CameraConfig,
     device: &DeviceConfig,
 ) -> Result<Box<dyn DepthSource>, SourceError> {
-    let source = super::openni::OpenNiSource::open(target, camera, device.clone())?;
+    let source = super::openni::open(target, camera, device.clone())?;
     Ok(Box::new(source))
 }
 

@@ -14,12 +14,10 @@
 //! OpenNI2 pixel formats carry their unit (`DEPTH_1_MM`, `DEPTH_100_UM`), so the stream's unit
 //! overrides the camera file's `depth_unit_mm`. A recording plays at its recorded rate, once.
 
+use super::SourceError;
 use super::depth_format::{ModeRequest, RawLayout};
 use super::live::{Capture, CaptureError, LiveSource, RawBuffer, StreamFormat};
-use super::{DepthSource, SourceError, SourceStatus};
 use crate::config::{CameraConfig, DeviceConfig};
-use crate::frame::DepthFrame;
-use crate::geometry::Intrinsics;
 use openni2_sys as oni;
 use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::path::Path;
@@ -629,47 +627,23 @@ pub fn list_devices() -> Result<Vec<OpenNiDeviceInfo>, String> {
     Ok(infos)
 }
 
-/// An OpenNI2 device or `.oni` recording as a [`DepthSource`] (see the module doc).
-pub struct OpenNiSource {
-    live: LiveSource<OniCapture>,
-}
+/// An OpenNI2 device or `.oni` recording as a [`DepthSource`](super::DepthSource) (see the
+/// module doc).
+pub type OpenNiSource = LiveSource<OniCapture>;
 
-impl OpenNiSource {
-    /// Open `target` (empty: the first device; `FILE.oni`: a recording; else a device URI) at
-    /// the camera file's size and `device.fps`, and start streaming.
-    ///
-    /// # Errors
-    /// [`SourceError::Device`] naming the target: no device attached, a missing recording, no
-    /// depth mode at the size (the error lists the sensor's modes), or a stream of another size
-    /// than the camera file's.
-    pub fn open(
-        target: &str,
-        camera: CameraConfig,
-        device: DeviceConfig,
-    ) -> Result<OpenNiSource, SourceError> {
-        Ok(OpenNiSource {
-            live: LiveSource::new(OniCapture::new(target), camera, device)?,
-        })
-    }
-
-    /// The stream as negotiated.
-    pub fn format(&self) -> StreamFormat {
-        self.live.format()
-    }
-}
-
-impl DepthSource for OpenNiSource {
-    fn intrinsics(&self) -> Intrinsics {
-        self.live.intrinsics()
-    }
-
-    fn size(&self) -> (u32, u32) {
-        self.live.size()
-    }
-
-    fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
-        self.live.fill(frame)
-    }
+/// Open `target` (empty: the first device; `FILE.oni`: a recording; else a device URI) at
+/// the camera file's size and `device.fps`, and start streaming.
+///
+/// # Errors
+/// [`SourceError::Device`] naming the target: no device attached, a missing recording, no
+/// depth mode at the size (the error lists the sensor's modes), or a stream of another size
+/// than the camera file's.
+pub fn open(
+    target: &str,
+    camera: CameraConfig,
+    device: DeviceConfig,
+) -> Result<OpenNiSource, SourceError> {
+    LiveSource::new(OniCapture::new(target), camera, device)
 }
 
 #[cfg(test)]
@@ -689,7 +663,7 @@ mod tests {
         if !devices.is_empty() {
             return; // A machine with a sensor attached: nothing to check here.
         }
-        let err = OpenNiSource::open("", primesense(), DeviceConfig::default())
+        let err = open("", primesense(), DeviceConfig::default())
             .err()
             .unwrap();
         assert!(!err.is_transient());
@@ -704,7 +678,7 @@ mod tests {
     #[test]
     fn a_missing_recording_or_uri_is_named() {
         let file = "/no/such/dir/take1.oni";
-        let err = OpenNiSource::open(file, primesense(), DeviceConfig::default())
+        let err = open(file, primesense(), DeviceConfig::default())
             .err()
             .unwrap();
         let msg = err.to_string();
@@ -712,7 +686,7 @@ mod tests {
             msg.starts_with(file) && msg.contains("no such recording"),
             "{msg}"
         );
-        let err = OpenNiSource::open("1d27/0601@99/99", primesense(), DeviceConfig::default())
+        let err = open("1d27/0601@99/99", primesense(), DeviceConfig::default())
             .err()
             .unwrap();
         let msg = err.to_string();

@@ -8,7 +8,7 @@
 use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, copy_observation};
 use crate::dataset::{FrameAnnotation, FrameData};
 use crate::frame::DepthFrame;
-use crate::geometry::{Intrinsics, ObjectPose};
+use crate::geometry::Intrinsics;
 use crate::world::scene::{SceneGenerator, SceneSpec};
 use std::time::Instant;
 
@@ -52,13 +52,7 @@ impl SyntheticSource {
                 depth_mm: Vec::with_capacity(n),
                 instance_mask: Vec::with_capacity(n),
                 detection_mask: Vec::with_capacity(n),
-                annotation: FrameAnnotation {
-                    frame: 0,
-                    timestamp_s: 0.0,
-                    camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
-                    objects: Vec::new(),
-                    detections: Vec::new(),
-                },
+                annotation: FrameAnnotation::empty(),
             },
             rendered: 0,
             pacer,
@@ -132,7 +126,7 @@ mod tests {
         assert_eq!(src.frame_count(), 4);
         assert_eq!(src.size(), (test_data::WIDTH, test_data::HEIGHT));
         let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
-        let mut data = test_data_frame();
+        let mut data = FrameData::empty();
         let mut n = 0;
         while src.fill(&mut frame).unwrap() == SourceStatus::Frame {
             assert!(reference.next_frame(&mut data).unwrap());
@@ -164,22 +158,5 @@ mod tests {
             "{err}"
         );
         assert!(!err.is_transient());
-    }
-
-    fn test_data_frame() -> FrameData {
-        FrameData {
-            width: 0,
-            height: 0,
-            depth_mm: Vec::new(),
-            instance_mask: Vec::new(),
-            detection_mask: Vec::new(),
-            annotation: FrameAnnotation {
-                frame: 0,
-                timestamp_s: 0.0,
-                camera_from_world: ObjectPose::at(nalgebra::Vector3::zeros()),
-                objects: Vec::new(),
-                detections: Vec::new(),
-            },
-        }
     }
 }

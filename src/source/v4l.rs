@@ -17,15 +17,13 @@
 //! buffer is dequeued by hand first (one frame is lost); and its stream's `Drop` panics when
 //! `STREAMOFF` fails with anything but `ENODEV`, so such a stream is leaked instead of dropped.
 
+use super::SourceError;
 use super::depth_format::{
     DepthPixelFormat, FourCc, FrameInterval, ModeRequest, NegotiatedMode, OfferedMode, RateOffer,
     RawLayout, negotiate,
 };
 use super::live::{Capture, CaptureError, LiveSource, RawBuffer, StreamFormat};
-use super::{DepthSource, SourceError, SourceStatus};
 use crate::config::{CameraConfig, DeviceConfig};
-use crate::frame::DepthFrame;
-use crate::geometry::Intrinsics;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -478,48 +476,23 @@ pub fn list_devices() -> Vec<V4lDeviceInfo> {
         .collect()
 }
 
-/// A V4L2 depth camera as a [`DepthSource`] (see the module doc).
-pub struct V4lSource {
-    live: LiveSource<V4lCapture>,
-}
+/// A V4L2 depth camera as a [`DepthSource`](super::DepthSource) (see the module doc).
+pub type V4lSource = LiveSource<V4lCapture>;
 
-impl V4lSource {
-    /// Open `target` (`/dev/video2`, or a name substring) at the camera file's size and
-    /// `device.fps`, with `device.buffers` mmap buffers, and start streaming.
-    ///
-    /// # Errors
-    /// [`SourceError::Device`] naming the device: it cannot be opened (a missing path is
-    /// named), it offers no 16-bit depth mode at the size (the error lists what it offers), or
-    /// it does not start.
-    pub fn open(
-        target: &str,
-        camera: CameraConfig,
-        device: DeviceConfig,
-    ) -> Result<V4lSource, SourceError> {
-        let capture = V4lCapture::new(target, device.buffers);
-        Ok(V4lSource {
-            live: LiveSource::new(capture, camera, device)?,
-        })
-    }
-
-    /// The stream as negotiated.
-    pub fn format(&self) -> StreamFormat {
-        self.live.format()
-    }
-}
-
-impl DepthSource for V4lSource {
-    fn intrinsics(&self) -> Intrinsics {
-        self.live.intrinsics()
-    }
-
-    fn size(&self) -> (u32, u32) {
-        self.live.size()
-    }
-
-    fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
-        self.live.fill(frame)
-    }
+/// Open `target` (`/dev/video2`, or a name substring) at the camera file's size and
+/// `device.fps`, with `device.buffers` mmap buffers, and start streaming.
+///
+/// # Errors
+/// [`SourceError::Device`] naming the device: it cannot be opened (a missing path is
+/// named), it offers no 16-bit depth mode at the size (the error lists what it offers), or
+/// it does not start.
+pub fn open(
+    target: &str,
+    camera: CameraConfig,
+    device: DeviceConfig,
+) -> Result<V4lSource, SourceError> {
+    let capture = V4lCapture::new(target, device.buffers);
+    LiveSource::new(capture, camera, device)
 }
 
 #[cfg(test)]
@@ -535,9 +508,7 @@ mod tests {
     #[test]
     fn a_missing_device_path_is_an_error_naming_it() {
         let path = "/dev/video-icaps-missing-42";
-        let err = V4lSource::open(path, nocs(), DeviceConfig::default())
-            .err()
-            .unwrap();
+        let err = open(path, nocs(), DeviceConfig::default()).err().unwrap();
         assert!(!err.is_transient());
         let msg = err.to_string();
         assert!(msg.starts_with(path), "{msg}");
@@ -551,7 +522,7 @@ mod tests {
 
     #[test]
     fn a_missing_device_name_says_so() {
-        let err = V4lSource::open("NoSuchCamera-icaps", nocs(), DeviceConfig::default())
+        let err = open("NoSuchCamera-icaps", nocs(), DeviceConfig::default())
             .err()
             .unwrap();
         let msg = err.to_string();
