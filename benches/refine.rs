@@ -1,7 +1,7 @@
 //! Shape-stage benchmarks: the SDF decoder on a refinement's worth of points, and one whole
-//! Levenberg–Marquardt pose refinement, on one core, with the default decoder architecture
-//! (latent 64, 5 × 128 ReLU, skip into layer 2; `training/icaps_train/deepsdf.py`) and random
-//! weights (the cost does not depend on the values).
+//! Levenberg–Marquardt pose refinement, on one core, with the shipped mug decoder (latent 64,
+//! 5 × 128 ReLU, skip into layer 2; `training/icaps_train/deepsdf.py`) at its prior-mean
+//! latent.
 //!
 //! - `sdf_500_values`: 500 points, SDF only. Guards the blocked forward kernel (66.4 kMAC a
 //!   point with the latent folded).
@@ -46,13 +46,17 @@ struct Setup {
 
 fn setup() -> Setup {
     let mut rng = Rng::new(41);
-    let mlp = match SdfMlp::with_random_weights(64, 128, 5, Some(2), 0.1, &mut rng) {
+    // The shipped mug decoder at its prior-mean latent (0): a real surface to refine against
+    // (a random-weight decoder has no zero level set worth the name, and the refinement bench
+    // then times an early return).
+    let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/mug/sdf_decoder.weights.json");
+    let mlp = match SdfMlp::load(&weights) {
         Ok(m) => m,
-        Err(e) => panic!("default architecture: {e}"),
+        Err(e) => panic!("{}: {e}", weights.display()),
     };
     let mut eval = SdfEvaluator::new(&mlp);
-    let z: Vec<f32> = (0..64).map(|_| rng.normal(0.0, 0.3)).collect();
-    if let Err(e) = eval.set_latent(&z) {
+    if let Err(e) = eval.set_latent(&vec![0.0; mlp.latent_dim()]) {
         panic!("latent: {e}");
     }
     let queries = (0..500)
@@ -65,6 +69,11 @@ fn setup() -> Setup {
         })
         .collect();
     let surface = extract_surface(&mut eval, 32);
+    assert!(
+        surface.vertices.len() >= 500,
+        "the decoder's surface has {} vertices, fewer than the 500 points the bench needs",
+        surface.vertices.len()
+    );
     let mut d2 = vec![0.0; surface.vertices.len()];
     let mut idx = Vec::new();
     farthest_point_sampling(&surface.vertices, 500, &mut d2, &mut idx);

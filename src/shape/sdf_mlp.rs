@@ -691,8 +691,51 @@ impl crate::shape::sdf::Sdf for SdfEvaluator {
 
 /// `out[r][p] = act(bias[r] + Σ_c w[r][c] · input[c][p])` for one block: `w` row-major
 /// `[rows][cols]`, `input` `[cols][BLOCK]`, `out` `[rows][BLOCK]`, `act` ReLU or identity.
-/// Register-tiled: `TILE_ROWS` rows × `TILE_POINTS` points of accumulators per pass over `cols`.
+///
+/// On x86-64 CPUs with AVX2 and FMA (checked at run time; the crate's baseline target is
+/// SSE2) the same code runs compiled for 8-wide fused multiply-adds, ~3× faster; elsewhere
+/// plain multiply-then-add (aarch64 fuses too: NEON's `fmla` is baseline there). The fused
+/// and unfused sums differ by rounding only (≤ a few ulp per layer).
 fn dense_block(
+    w: &[f32],
+    rows: usize,
+    cols: usize,
+    bias: Option<&[f32]>,
+    input: &[f32],
+    out: &mut [f32],
+    relu: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+        unsafe { dense_block_avx2_fma(w, rows, cols, bias, input, out, relu) };
+        return;
+    }
+    dense_block_with::<{ cfg!(target_arch = "aarch64") }>(w, rows, cols, bias, input, out, relu);
+}
+
+/// [`dense_block_with`] compiled for AVX2 + FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dense_block_avx2_fma(
+    w: &[f32],
+    rows: usize,
+    cols: usize,
+    bias: Option<&[f32]>,
+    input: &[f32],
+    out: &mut [f32],
+    relu: bool,
+) {
+    dense_block_with::<true>(w, rows, cols, bias, input, out, relu);
+}
+
+/// The body of [`dense_block`]; `FUSED` accumulates with `mul_add` (only where the target
+/// has a fused multiply-add instruction, else it is a slow library call).
+#[inline(always)]
+fn dense_block_with<const FUSED: bool>(
     w: &[f32],
     rows: usize,
     cols: usize,
@@ -703,16 +746,17 @@ fn dense_block(
 ) {
     let full = rows - rows % TILE_ROWS;
     for r0 in (0..full).step_by(TILE_ROWS) {
-        tile::<TILE_ROWS>(w, r0, cols, bias, input, out, relu);
+        tile::<TILE_ROWS, FUSED>(w, r0, cols, bias, input, out, relu);
     }
     for r0 in full..rows {
-        tile::<1>(w, r0, cols, bias, input, out, relu);
+        tile::<1, FUSED>(w, r0, cols, bias, input, out, relu);
     }
 }
 
-/// Rows `r0..r0 + R` of [`dense_block`].
+/// Rows `r0..r0 + R` of [`dense_block`]: register-tiled, `R` rows × `TILE_POINTS` points of
+/// accumulators per pass over `cols`.
 #[inline(always)]
-fn tile<const R: usize>(
+fn tile<const R: usize, const FUSED: bool>(
     w: &[f32],
     r0: usize,
     cols: usize,
@@ -733,7 +777,11 @@ fn tile<const R: usize>(
             for r in 0..R {
                 let wv = w_rows[r][c];
                 for k in 0..TILE_POINTS {
-                    acc[r][k] += wv * x[k];
+                    acc[r][k] = if FUSED {
+                        wv.mul_add(x[k], acc[r][k])
+                    } else {
+                        acc[r][k] + wv * x[k]
+                    };
                 }
             }
         }
