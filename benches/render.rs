@@ -5,13 +5,13 @@
 //!   covers about half the image (NOCS-REAL intrinsics). Guards the per-frame cost of the
 //!   synthetic world (scenes, test sequences): target ≤ 5 ms.
 //! - `crops_100_64x64`: 100 crops of 64×64, each the whole object at a different rotation with
-//!   its own crop intrinsics: clear + draw per crop. Guards the per-call overhead (transform,
-//!   triangle setup, no allocation, no full-frame work) that codebook and training renders pay
-//!   per crop: target ≤ 10 ms for the 100.
-//! - `crops_100_64x64_culled`: the same with back-face culling on (exact for closed meshes
-//!   seen from outside), the option that halves the triangle setups.
-//! - `crops_100_64x64_2k5_tris`: the same crops of a 2,500-triangle torus (the cost scales with
-//!   the triangle count).
+//!   its own crop intrinsics: clear + draw per crop, with back-face culling on, as the codebook
+//!   (`codebook::build`) and training-target (`datagen::ae`) renders of a closed canonical mesh
+//!   draw them. Guards the per-call overhead (transform, triangle setup, no allocation, no
+//!   full-frame work) those renders pay per crop: target ≤ 10 ms for the 100.
+//! - `crops_100_64x64_no_culling`: the same without culling (open meshes, scene renders).
+//! - `crops_100_64x64_2k5_tris`: the same culled crops of a 2,500-triangle torus (the cost
+//!   scales with the triangle count).
 //! - `sdf_query_10k_tris_x1000`: 1,000 signed-distance queries against the same torus, points
 //!   spread over its box and around it. Guards the BVH and closest-feature code: target a few
 //!   µs per query.
@@ -112,22 +112,11 @@ fn bench_render(c: &mut Criterion) {
         })
         .collect();
     let mut crop_buf = DepthBuffer::new(64, 64);
-    c.bench_function("crops_100_64x64", |b| {
-        b.iter_custom(|iters| {
-            cpu_timed(iters, || {
-                for (pose, kc) in &crops {
-                    crop_buf.clear();
-                    rasterizer.draw(&mut crop_buf, kc, black_box(&mesh), pose, 1);
-                    black_box(&crop_buf);
-                }
-            })
-        })
-    });
-
-    // The same with back-face culling, which a closed mesh seen from outside allows.
+    // Back-face culling, which the closed torus seen from outside allows, as the codebook and
+    // training renders use it.
     let mut culling = Rasterizer::new();
     culling.set_back_face_culling(true);
-    c.bench_function("crops_100_64x64_culled", |b| {
+    c.bench_function("crops_100_64x64", |b| {
         b.iter_custom(|iters| {
             cpu_timed(iters, || {
                 for (pose, kc) in &crops {
@@ -139,14 +128,26 @@ fn bench_render(c: &mut Criterion) {
         })
     });
 
-    // Cost scales with the triangle count: the same crops of a 2,500-triangle torus.
+    c.bench_function("crops_100_64x64_no_culling", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                for (pose, kc) in &crops {
+                    crop_buf.clear();
+                    rasterizer.draw(&mut crop_buf, kc, black_box(&mesh), pose, 1);
+                    black_box(&crop_buf);
+                }
+            })
+        })
+    });
+
+    // Cost scales with the triangle count: the same culled crops of a 2,500-triangle torus.
     let coarse = torus(0.35, 0.12, 50, 25);
     c.bench_function("crops_100_64x64_2k5_tris", |b| {
         b.iter_custom(|iters| {
             cpu_timed(iters, || {
                 for (pose, kc) in &crops {
                     crop_buf.clear();
-                    rasterizer.draw(&mut crop_buf, kc, black_box(&coarse), pose, 1);
+                    culling.draw(&mut crop_buf, kc, black_box(&coarse), pose, 1);
                     black_box(&crop_buf);
                 }
             })
@@ -189,6 +190,8 @@ fn report_tails() {
     let k = Intrinsics::NOCS_REAL;
     let mut rng = Rng::new(23);
     let mut rasterizer = Rasterizer::new();
+    let mut culling = Rasterizer::new();
+    culling.set_back_face_culling(true);
     let mut frame = DepthBuffer::new(k.width, k.height);
     let mut crop_buf = DepthBuffer::new(64, 64);
     let tail = |name: &str, mut times: Vec<Duration>| {
@@ -230,11 +233,11 @@ fn report_tails() {
             );
             cpu_timed(1, || {
                 crop_buf.clear();
-                rasterizer.draw(&mut crop_buf, &kc, &mesh, &pose, 1);
+                culling.draw(&mut crop_buf, &kc, &mesh, &pose, 1);
             })
         })
         .collect();
-    tail("one 64x64 crop, 10k tris", crops);
+    tail("one 64x64 crop, 10k tris, culled", crops);
 }
 
 criterion_group!(benches, bench_render);

@@ -324,6 +324,10 @@ pub fn build(
         height: px as u32,
     };
     let mut raster = Rasterizer::new();
+    // A closed canonical mesh is seen from outside (at z0, far beyond the near plane): culling
+    // back faces skips half the triangles and changes no pixel beyond rounding at the
+    // silhouette (`world::render` tests `back_face_culling_changes_nothing_for_closed_meshes`).
+    raster.set_back_face_culling(canonical.check_closed().is_ok());
     let mut buf = DepthBuffer::new(px as u32, px as u32);
     let chunk = encoder.chunk();
     let mut crops = vec![0.0f32; chunk * px * px];

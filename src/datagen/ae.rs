@@ -31,6 +31,10 @@ pub struct PairMaker<'a> {
     table: Mesh,
     k: Intrinsics,
     raster: Rasterizer,
+    /// Renders the canonical crops: with back-face culling when `canonical` is closed (seen
+    /// from outside at `z0`, culling skips half the triangles and changes no pixel beyond
+    /// rounding at the silhouette).
+    canonical_raster: Rasterizer,
     window: DepthBuffer,
     crop: DepthBuffer,
     window_mm: Vec<u16>,
@@ -66,12 +70,15 @@ impl<'a> PairMaker<'a> {
     /// A pair maker for `spec` whose targets are renders of `canonical`.
     pub fn new(spec: &'a DatagenSpec, canonical: &'a Mesh) -> Self {
         let px = spec.crop_px as u32;
+        let mut canonical_raster = Rasterizer::new();
+        canonical_raster.set_back_face_culling(canonical.check_closed().is_ok());
         PairMaker {
             spec,
             canonical,
             table: box_mesh(Vector3::new(3.0, 0.02, 3.0)),
             k: Intrinsics::NOCS_REAL,
             raster: Rasterizer::new(),
+            canonical_raster,
             window: DepthBuffer::new(1, 1),
             crop: DepthBuffer::new(px, px),
             window_mm: Vec::new(),
@@ -102,7 +109,7 @@ impl<'a> PairMaker<'a> {
         let k = self.canonical_intrinsics();
         self.crop.clear();
         let pose = ObjectPose::new(*allo, Vector3::new(0.0, 0.0, self.spec.z0), 1.0);
-        self.raster
+        self.canonical_raster
             .draw(&mut self.crop, &k, self.canonical, &pose, 1);
         out.copy_from_slice(&self.crop.depth_m);
         normalise_rendered(out, self.spec.z0, 1.0);
