@@ -119,6 +119,9 @@ pub struct Rasterizer {
     inv_z: Vec<f32>,
     /// Skip triangles that face away from the camera (see [`Rasterizer::set_back_face_culling`]).
     cull_back_faces: bool,
+    /// Tests only: always take the per-triangle path, to compare the batched one with it.
+    #[cfg(test)]
+    per_triangle_only: bool,
 }
 
 /// `camera_from_object` as a matrix and translation: `p_cam = m · p + t`.
@@ -384,26 +387,140 @@ impl Raster {
         }
         Some(mask)
     }
+}
 
-    /// Plot the pixels of a [`Raster::small_mask`].
-    #[inline(always)]
-    fn plot_mask(
-        &self,
-        mut mask: u32,
-        d: InvDepth,
-        width: usize,
-        mut plot: impl FnMut(usize, f32),
-    ) {
-        while mask != 0 {
-            let bit = mask.trailing_zeros() as usize;
-            mask &= mask - 1;
-            let (dx, dy) = (bit & 1, bit >> 1);
-            plot(
-                (self.y0 + dy) * width + self.x0 + dx,
-                d.at(dx as f32, dy as f32),
-            );
+/// Plot the pixels of a coverage mask of a box whose first pixel is `(x0, y0)` (bits
+/// `dx + 2·dy`, see [`Raster::small_mask`]), with 1/z from `d` fitted for that box.
+#[inline(always)]
+fn plot_mask(
+    x0: usize,
+    y0: usize,
+    mut mask: u32,
+    d: InvDepth,
+    width: usize,
+    plot: &mut impl FnMut(usize, f32),
+) {
+    while mask != 0 {
+        let bit = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        let (dx, dy) = (bit & 1, bit >> 1);
+        plot((y0 + dy) * width + x0 + dx, d.at(dx as f32, dy as f32));
+    }
+}
+
+/// Triangles classified at once by [`Rasterizer::rasterize_batched`].
+const BATCH: usize = 64;
+
+/// The class of a triangle that needs the general path ([`Rasterizer::inside_triangle`]): its
+/// box holds more than 2 × 2 pixel centres, or it spans 3 pixels or more (too large for the
+/// `i32` edge functions of [`classify`]). Classes `1..=15` are 2 × 2 coverage masks; `0` is
+/// nothing to draw.
+const GENERAL: u8 = 1 << 4;
+
+/// A batch of triangles in structure-of-arrays form, so that [`classify`] vectorises.
+struct Batch {
+    /// Corner `k` of triangle `j` at `[k][j]`, fixed point (1/256 pixel).
+    x: [[i32; BATCH]; 3],
+    y: [[i32; BATCH]; 3],
+    /// Out: per triangle, `0`, a coverage mask (bits `dx + 2·dy`) or [`GENERAL`].
+    class: [u8; BATCH],
+    /// Out: the first pixel (column, row) of a coverage mask's box; non-negative there.
+    x0: [i32; BATCH],
+    y0: [i32; BATCH],
+}
+
+impl Default for Batch {
+    fn default() -> Self {
+        Batch {
+            x: [[0; BATCH]; 3],
+            y: [[0; BATCH]; 3],
+            class: [0; BATCH],
+            x0: [0; BATCH],
+            y0: [0; BATCH],
         }
     }
+}
+
+/// Classify every triangle of `b` as [`Raster::new`] followed by [`Raster::small_mask`] would
+/// (the same box clamped to the image, the same area sign and culling, the same top-left edge
+/// functions), branch-free so that it vectorises. The edge functions are `i32` here: a
+/// triangle spanning less than 3 pixels (768 in fixed point) each way has every edge product
+/// below 2²⁰; larger ones, whose lanes may wrap, are sent to the general path. Allocation-free;
+/// called per batch of [`BATCH`] triangles.
+#[inline(always)]
+fn classify(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
+    // Both sides are at most MAX_IMAGE_PX.
+    let (w, h) = (width as i32, height as i32);
+    let round_up = (1 << SUBPIXEL_BITS) - 1;
+    let span = 3 << SUBPIXEL_BITS;
+    for j in 0..BATCH {
+        let (ax, bx, cx) = (b.x[0][j], b.x[1][j], b.x[2][j]);
+        let (ay, by, cy) = (b.y[0][j], b.y[1][j], b.y[2][j]);
+        let (min_x, max_x) = (ax.min(bx).min(cx), ax.max(bx).max(cx));
+        let (min_y, max_y) = (ay.min(by).min(cy), ay.max(by).max(cy));
+        let tiny = (max_x - min_x < span) & (max_y - min_y < span);
+        // Pixel centres inside [min, max], clamped to the image.
+        let x0 = ((min_x + round_up) >> SUBPIXEL_BITS).max(0);
+        let y0 = ((min_y + round_up) >> SUBPIXEL_BITS).max(0);
+        let x1 = (max_x >> SUBPIXEL_BITS).min(w - 1);
+        let y1 = (max_y >> SUBPIXEL_BITS).min(h - 1);
+        let empty = (x0 > x1) | (y0 > y1);
+        let small = (x1 - x0 <= 1) & (y1 - y0 <= 1);
+        // Exact where `tiny` (products below 2²⁰), as `area2` of `Raster::new`.
+        let area2 = (bx - ax)
+            .wrapping_mul(cy - ay)
+            .wrapping_sub((by - ay).wrapping_mul(cx - ax));
+        let drop = (area2 == 0) | (cull_back & (area2 > 0));
+        let flip = area2 >> 31;
+        let (qx, qy) = (x0 << SUBPIXEL_BITS, y0 << SUBPIXEL_BITS);
+        let mut acc = [0i32; 4];
+        for (xi, yi, xj, yj) in [(ax, ay, bx, by), (bx, by, cx, cy), (cx, cy, ax, ay)] {
+            let (dx, dy) = (((xj - xi) ^ flip) - flip, ((yj - yi) ^ flip) - flip);
+            let top_left = (dy < 0) | ((dy == 0) & (dx > 0));
+            let e = dx
+                .wrapping_mul(qy - yi)
+                .wrapping_sub(dy.wrapping_mul(qx - xi))
+                .wrapping_sub(i32::from(!top_left));
+            let (sx, sy) = (dy.wrapping_neg() << SUBPIXEL_BITS, dx << SUBPIXEL_BITS);
+            acc[0] |= e;
+            acc[1] |= e.wrapping_add(sx);
+            acc[2] |= e.wrapping_add(sy);
+            acc[3] |= e.wrapping_add(sx).wrapping_add(sy);
+        }
+        let (c1, r1) = (x1 > x0, y1 > y0);
+        let mask = u8::from(acc[0] >= 0)
+            | u8::from((acc[1] >= 0) & c1) << 1
+            | u8::from((acc[2] >= 0) & r1) << 2
+            | u8::from((acc[3] >= 0) & c1 & r1) << 3;
+        let general = !tiny | !small;
+        b.class[j] = if empty | (tiny & drop) {
+            0
+        } else if general {
+            GENERAL
+        } else {
+            mask
+        };
+        b.x0[j] = x0;
+        b.y0[j] = y0;
+    }
+}
+
+/// [`classify`], with AVX2 (8 lanes of `i32` rather than SSE2's 4) where the CPU has it.
+fn classify_dispatch(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above; nothing else is required.
+        unsafe { classify_avx2(b, width, height, cull_back) };
+        return;
+    }
+    classify(b, width, height, cull_back);
+}
+
+/// [`classify`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn classify_avx2(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
+    classify(b, width, height, cull_back);
 }
 
 /// 1/z over a triangle's box: `origin + a·(x − x0) + b·(y − y0)` at pixel `(x, y)`, clamped to
@@ -429,10 +546,9 @@ impl InvDepth {
     }
 
     /// Fit through the projected corners `[u, v, 1/z]` (`1/z` is affine in `(u, v)` over a
-    /// plane), for the box of `r`; `None` for a triangle without area in float.
+    /// plane), for the box whose first pixel is `(x0, y0)`; `None` for a triangle without area in float.
     #[inline(always)]
-    fn fit(p0: [f32; 3], p1: [f32; 3], p2: [f32; 3], r: &Raster) -> Option<InvDepth> {
-        let p = [p0, p1, p2];
+    fn fit(p: [[f32; 3]; 3], x0: usize, y0: usize) -> Option<InvDepth> {
         let (du1, dv1, dz1) = (p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]);
         let (du2, dv2, dz2) = (p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]);
         let det = du1 * dv2 - du2 * dv1;
@@ -442,7 +558,7 @@ impl InvDepth {
         let inv_det = 1.0 / det;
         let a = (dz1 * dv2 - dz2 * dv1) * inv_det;
         let b = (du1 * dz2 - du2 * dz1) * inv_det;
-        let origin = p[0][2] + a * (r.x0 as f32 - p[0][0]) + b * (r.y0 as f32 - p[0][1]);
+        let origin = p[0][2] + a * (x0 as f32 - p[0][0]) + b * (y0 as f32 - p[0][1]);
         Some(InvDepth {
             origin,
             a,
@@ -531,13 +647,18 @@ impl Rasterizer {
         }
         let view = View::new(k, width, height);
         let camera_from = CameraFrom::new(pose);
-        if self.transform(mesh, &camera_from, &view) != 0 {
+        let (and_code, or_code) = self.transform(mesh, &camera_from, &view);
+        if and_code != 0 {
             return; // every vertex is outside the same plane
+        }
+        if or_code == 0 && self.batched() {
+            // Nothing to clip (the common case: an object in view, every crop).
+            self.rasterize_batched(&mesh.triangles, width, height, &mut plot);
+            return;
         }
         let inv_near = 1.0 / NEAR_PLANE_M;
         let n = mesh.vertices.len();
-        let (xs, ys, codes) = (&self.x_fixed[..n], &self.y_fixed[..n], &self.code[..n]);
-        let (us, vs, izs) = (&self.u[..n], &self.v[..n], &self.inv_z[..n]);
+        let codes = &self.code[..n];
         for tri in &mesh.triangles {
             let (i0, i1, i2) = (tri[0] as usize, tri[1] as usize, tri[2] as usize);
             if i0.max(i1).max(i2) >= n {
@@ -546,30 +667,7 @@ impl Rasterizer {
             let (c0, c1, c2) = (codes[i0], codes[i1], codes[i2]);
             let (or, and) = (c0 | c1 | c2, c0 & c1 & c2);
             if or == 0 {
-                let Some(raster) = Raster::new(
-                    [[xs[i0], ys[i0]], [xs[i1], ys[i1]], [xs[i2], ys[i2]]],
-                    width,
-                    height,
-                    self.cull_back_faces,
-                ) else {
-                    continue;
-                };
-                let mask = raster.small_mask();
-                if mask == Some(0) {
-                    continue; // a small triangle between pixel centres
-                }
-                let Some(d) = InvDepth::fit(
-                    [us[i0], vs[i0], izs[i0]],
-                    [us[i1], vs[i1], izs[i1]],
-                    [us[i2], vs[i2], izs[i2]],
-                    &raster,
-                ) else {
-                    continue;
-                };
-                match mask {
-                    Some(mask) => raster.plot_mask(mask, d, width, &mut plot),
-                    None => raster.scan(d, width, &mut plot),
-                }
+                self.inside_triangle([i0, i1, i2], width, height, &mut plot);
             } else if and == 0 && (or & INVALID) == 0 {
                 let p = [i0, i1, i2].map(|i| camera_from.apply(&mesh.vertices[i]));
                 draw_clipped(&view, &p, or, inv_near, self.cull_back_faces, &mut plot);
@@ -577,9 +675,123 @@ impl Rasterizer {
         }
     }
 
+    /// Whether to take the batched path for meshes that need no clipping (tests compare it
+    /// with the per-triangle path).
+    #[inline(always)]
+    fn batched(&self) -> bool {
+        #[cfg(test)]
+        return !self.per_triangle_only;
+        #[cfg(not(test))]
+        true
+    }
+
+    /// Rasterise the triangle with corners `i` (valid indices, all with outcode 0), one at a
+    /// time: the general path behind [`Rasterizer::rasterize_batched`].
+    #[inline(always)]
+    fn inside_triangle(
+        &self,
+        i: [usize; 3],
+        width: usize,
+        height: usize,
+        plot: &mut impl FnMut(usize, f32),
+    ) {
+        let (xs, ys) = (&self.x_fixed, &self.y_fixed);
+        let Some(raster) = Raster::new(
+            [
+                [xs[i[0]], ys[i[0]]],
+                [xs[i[1]], ys[i[1]]],
+                [xs[i[2]], ys[i[2]]],
+            ],
+            width,
+            height,
+            self.cull_back_faces,
+        ) else {
+            return;
+        };
+        let mask = raster.small_mask();
+        if mask == Some(0) {
+            return; // a small triangle between pixel centres
+        }
+        let Some(d) = InvDepth::fit(self.corners(i), raster.x0, raster.y0) else {
+            return;
+        };
+        match mask {
+            Some(mask) => plot_mask(raster.x0, raster.y0, mask, d, width, plot),
+            None => raster.scan(d, width, plot),
+        }
+    }
+
+    /// The projected corners `[u, v, 1/z]` of the vertices `i`.
+    #[inline(always)]
+    fn corners(&self, i: [usize; 3]) -> [[f32; 3]; 3] {
+        let (u, v, iz) = (&self.u, &self.v, &self.inv_z);
+        [
+            [u[i[0]], v[i[0]], iz[i[0]]],
+            [u[i[1]], v[i[1]], iz[i[1]]],
+            [u[i[2]], v[i[2]], iz[i[2]]],
+        ]
+    }
+
+    /// [`Rasterizer::rasterize`] for meshes whose vertices all have outcode 0, in batches of
+    /// [`BATCH`] triangles: their corners are gathered into a [`Batch`], classified at once by
+    /// [`classify`] (vectorised: box, area sign, culling and the 2 × 2 coverage mask of the
+    /// sub-pixel triangles that dominate crops), and only those that cover a pixel centre or
+    /// need the general path are visited again, in mesh order, so the output is bit for bit
+    /// that of the per-triangle path. Allocation-free.
+    fn rasterize_batched(
+        &self,
+        triangles: &[[u32; 3]],
+        width: usize,
+        height: usize,
+        plot: &mut impl FnMut(usize, f32),
+    ) {
+        let n = self.x_fixed.len().min(self.y_fixed.len());
+        let (xs, ys) = (&self.x_fixed[..n], &self.y_fixed[..n]);
+        let mut batch = Batch::default();
+        let mut todo = [0u8; BATCH];
+        for chunk in triangles.chunks(BATCH) {
+            for (j, tri) in chunk.iter().enumerate() {
+                let i = [tri[0] as usize, tri[1] as usize, tri[2] as usize];
+                // A triangle with an index out of range becomes a point (vertex 0; `n > 0`
+                // here): no area, nothing drawn.
+                let ok = i[0].max(i[1]).max(i[2]) < n;
+                for k in 0..3 {
+                    let i = if ok { i[k] } else { 0 };
+                    batch.x[k][j] = xs[i];
+                    batch.y[k][j] = ys[i];
+                }
+            }
+            classify_dispatch(&mut batch, width, height, self.cull_back_faces);
+            // The triangles left to draw, in order (branch-free compaction).
+            let mut m = 0;
+            for (j, &class) in batch.class[..chunk.len()].iter().enumerate() {
+                todo[m] = j as u8;
+                m += usize::from(class != 0);
+            }
+            for &j in &todo[..m] {
+                let j = usize::from(j);
+                let i = [
+                    chunk[j][0] as usize,
+                    chunk[j][1] as usize,
+                    chunk[j][2] as usize,
+                ];
+                let class = batch.class[j];
+                if class == GENERAL {
+                    self.inside_triangle(i, width, height, plot);
+                } else {
+                    let (x0, y0) = (batch.x0[j] as usize, batch.y0[j] as usize);
+                    if let Some(d) = InvDepth::fit(self.corners(i), x0, y0) {
+                        plot_mask(x0, y0, u32::from(class), d, width, plot);
+                    }
+                }
+            }
+        }
+    }
+
     /// Fill the scratch with the projected vertices and their outcodes. Returns the AND of
-    /// all outcodes (non-zero: every vertex is outside one plane, nothing to draw).
-    fn transform(&mut self, mesh: &Mesh, camera_from: &CameraFrom, view: &View) -> i32 {
+    /// all outcodes (non-zero: every vertex is outside one plane, nothing to draw) and their OR
+    /// (zero: nothing to clip).
+    fn transform(&mut self, mesh: &Mesh, camera_from: &CameraFrom, view: &View) -> (i32, i32) {
         let n = mesh.vertices.len();
         for buf in [&mut self.x_fixed, &mut self.y_fixed, &mut self.code] {
             buf.resize(n, 0);
@@ -600,14 +812,15 @@ impl Rasterizer {
             (us[i], vs[i], izs[i]) = (u, v, iz);
         }
         // The few that did not get their real outcode from the planes.
-        let mut and_code = -1;
+        let (mut and_code, mut or_code) = (-1, 0);
         for (v, code) in mesh.vertices.iter().zip(codes.iter_mut()) {
             if *code != 0 {
                 *code = view.outcode(&camera_from.apply(v));
             }
             and_code &= *code;
+            or_code |= *code;
         }
-        and_code
+        (and_code, or_code)
     }
 }
 
@@ -1165,6 +1378,53 @@ mod tests {
                 assert!(covered * 10 < all * 6, "{covered} of {all}");
             }
         }
+    }
+
+    #[test]
+    fn batched_path_matches_the_per_triangle_path_bit_for_bit() {
+        // Sub-pixel triangles in 64 × 64 crops (the 2 × 2 masks), pixel-sized ones, and large
+        // ones in full frames (the general path), with and without culling, and a triangle
+        // with an index out of range.
+        let mut torus = torus(0.35, 0.12, 100, 50);
+        torus.triangles.push([0, 1, 5_000]);
+        let meshes = [torus, uv_sphere(0.5, 20, 40), cuboid(0.3, 0.2, 0.1)];
+        let mut rng = Rng::new(31);
+        let mut drawn = 0;
+        for mesh in &meshes {
+            for trial in 0..6 {
+                let [w, x, y, z] = rng.unit_quaternion();
+                let q = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z));
+                let t = Vector3::new(rng.range(-0.1, 0.1), rng.range(-0.1, 0.1), 0.8);
+                let pose = ObjectPose::new(q.cast::<f32>(), t, 0.3);
+                // Crops of 64, 16 and 4 pixels across the object, and the full frame.
+                let k = match trial % 4 {
+                    3 => K,
+                    s => {
+                        let c = K.project(&Point3::from(t)).unwrap();
+                        let r = 0.5 * 0.3 * K.fx / t.z;
+                        K.crop(
+                            c.x - r,
+                            c.y - r,
+                            2.0 * r / 64.0 * [1.0, 4.0, 16.0][s],
+                            64,
+                            64,
+                        )
+                    }
+                };
+                for cull in [false, true] {
+                    let mut out = [0, 1].map(|_| DepthBuffer::new(k.width, k.height));
+                    for (per_triangle, buf) in [false, true].into_iter().zip(&mut out) {
+                        let mut r = Rasterizer::new();
+                        r.set_back_face_culling(cull);
+                        r.per_triangle_only = per_triangle;
+                        r.draw(buf, &k, mesh, &pose, 7);
+                    }
+                    assert!(out[0] == out[1], "trial {trial}, cull {cull}");
+                    drawn += out[0].depth_m.iter().filter(|&&d| d > 0.0).count();
+                }
+            }
+        }
+        assert!(drawn > 100_000, "{drawn}");
     }
 
     #[test]
