@@ -505,24 +505,6 @@ fn classify(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
     }
 }
 
-/// [`classify`], with AVX2 (8 lanes of `i32` rather than SSE2's 4) where the CPU has it.
-fn classify_dispatch(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above; nothing else is required.
-        unsafe { classify_avx2(b, width, height, cull_back) };
-        return;
-    }
-    classify(b, width, height, cull_back);
-}
-
-/// [`classify`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn classify_avx2(b: &mut Batch, width: usize, height: usize, cull_back: bool) {
-    classify(b, width, height, cull_back);
-}
-
 /// 1/z over a triangle's box: `origin + a·(x − x0) + b·(y − y0)` at pixel `(x, y)`, clamped to
 /// `[lo, hi]` (the inverse of the triangle's depth range).
 #[derive(Debug, Clone, Copy)]
@@ -628,8 +610,45 @@ impl Rasterizer {
 
     /// Transform and project the mesh, then call `plot(pixel index, 1/z)` for every pixel
     /// centre covered by each triangle (each pixel at most once per triangle; shared edges
-    /// belong to exactly one side).
+    /// belong to exactly one side). Compiled for AVX2 as well, and run so where the CPU has
+    /// it: 8 lanes rather than SSE2's 4 for the vertex transform and [`classify`]. No fused
+    /// multiply-adds either way, so both give the same bits.
     fn rasterize(
+        &mut self,
+        width: u32,
+        height: u32,
+        k: &Intrinsics,
+        mesh: &Mesh,
+        pose: &ObjectPose,
+        plot: impl FnMut(usize, f32),
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above; nothing else is required.
+            unsafe { self.rasterize_avx2(width, height, k, mesh, pose, plot) };
+            return;
+        }
+        self.rasterize_any(width, height, k, mesh, pose, plot);
+    }
+
+    /// [`Rasterizer::rasterize_any`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn rasterize_avx2(
+        &mut self,
+        width: u32,
+        height: u32,
+        k: &Intrinsics,
+        mesh: &Mesh,
+        pose: &ObjectPose,
+        plot: impl FnMut(usize, f32),
+    ) {
+        self.rasterize_any(width, height, k, mesh, pose, plot);
+    }
+
+    /// The body of [`Rasterizer::rasterize`], for any target.
+    #[inline(always)]
+    fn rasterize_any(
         &mut self,
         width: u32,
         height: u32,
@@ -738,6 +757,7 @@ impl Rasterizer {
     /// sub-pixel triangles that dominate crops), and only those that cover a pixel centre or
     /// need the general path are visited again, in mesh order, so the output is bit for bit
     /// that of the per-triangle path. Allocation-free.
+    #[inline(always)]
     fn rasterize_batched(
         &self,
         triangles: &[[u32; 3]],
@@ -761,7 +781,7 @@ impl Rasterizer {
                     batch.y[k][j] = ys[i];
                 }
             }
-            classify_dispatch(&mut batch, width, height, self.cull_back_faces);
+            classify(&mut batch, width, height, self.cull_back_faces);
             // The triangles left to draw, in order (branch-free compaction).
             let mut m = 0;
             for (j, &class) in batch.class[..chunk.len()].iter().enumerate() {
@@ -791,6 +811,7 @@ impl Rasterizer {
     /// Fill the scratch with the projected vertices and their outcodes. Returns the AND of
     /// all outcodes (non-zero: every vertex is outside one plane, nothing to draw) and their OR
     /// (zero: nothing to clip).
+    #[inline(always)]
     fn transform(&mut self, mesh: &Mesh, camera_from: &CameraFrom, view: &View) -> (i32, i32) {
         let n = mesh.vertices.len();
         for buf in [&mut self.x_fixed, &mut self.y_fixed, &mut self.code] {
