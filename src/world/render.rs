@@ -25,6 +25,12 @@
 //! - Most triangles of a detailed mesh in a crop are sub-pixel: their box is tested first, and
 //!   boxes of at most 2 × 2 pixel centres get a branch-free coverage mask; only triangles that
 //!   cover a centre are set up for depth.
+//! - Where nothing needs clipping (an object in view: every crop), triangles go through in
+//!   batches of 64: their corners are gathered into structure-of-arrays, and box, area sign,
+//!   culling and that 2 × 2 mask are computed for the whole batch in `i32` lanes (vectorised;
+//!   the rasteriser is also compiled for AVX2 and picked at run time). Only the triangles that
+//!   cover a centre, or need the general path, are visited again, in mesh order, so the result
+//!   is bit for bit that of the per-triangle path.
 
 use nalgebra::{Point3, Vector3};
 
@@ -699,9 +705,10 @@ impl Rasterizer {
     #[inline(always)]
     fn batched(&self) -> bool {
         #[cfg(test)]
-        return !self.per_triangle_only;
+        let per_triangle = self.per_triangle_only;
         #[cfg(not(test))]
-        true
+        let per_triangle = false;
+        !per_triangle
     }
 
     /// Rasterise the triangle with corners `i` (valid indices, all with outcode 0), one at a
