@@ -534,7 +534,8 @@ impl InvDepth {
     }
 
     /// Fit through the projected corners `[u, v, 1/z]` (`1/z` is affine in `(u, v)` over a
-    /// plane), for the box whose first pixel is `(x0, y0)`; `None` for a triangle without area in float.
+    /// plane), for the box whose first pixel is `(x0, y0)`; `None` for a triangle without area
+    /// in float.
     #[inline(always)]
     fn fit(p: [[f32; 3]; 3], x0: usize, y0: usize) -> Option<InvDepth> {
         let (du1, dv1, dz1) = (p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]);
