@@ -34,6 +34,28 @@ const REJECTED: u16 = u16::MAX;
 /// when it was fitted (and [`TabletopParams::min_plane_fraction`]); otherwise RANSAC refits.
 const KEEP_PLANE_RATIO: f32 = 0.95;
 
+/// Fragments whose pixels come within this many pixels along a row or a column touch in the
+/// image (the cleaning's opening removes up to a 2-pixel seam between them).
+const ADJACENT_PX: usize = 3;
+
+/// Fragments that touch in the image join when their footprints on the table are at most this
+/// far apart, metres (a mug's handle and its body). The scene generator keeps separate objects'
+/// bounding discs at least 2 cm apart, and a footprint lies inside its object's bounding disc.
+const MERGE_GAP_M: f64 = 0.01;
+
+/// A plane-band pixel at least this fraction of `plane_inlier_m` above the plane may belong to
+/// an object standing over it (a bowl's floor, a laptop's base): 4 mm with the default band,
+/// twice the table's depth noise at 1 m, so few table pixels qualify on their own.
+const RAISED_FRACTION: f32 = 0.4;
+
+/// A region of undecided and raised pixels joins a mask only when at least this fraction of its
+/// pixels has depth (so a region is judged by its 3D footprint; a pure dropout band, such as
+/// the emitter's shadow beside an object, lies on the table and stays out).
+const MIN_DEPTH_FRACTION: u32 = 10;
+
+/// Slack of the footprint containment test for such a region, metres.
+const ENCLOSED_SLACK_M: f64 = 0.01;
+
 /// The detector's parameters, SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TabletopParams {
@@ -279,6 +301,19 @@ impl Cluster {
         self.sum_h2 += other.sum_h2;
         self.height_m = self.height_m.max(other.height_m);
     }
+
+    /// The footprint on the table: the in-plane centroid (camera frame, the normal component
+    /// removed) and radius √2 × the points' in-plane RMS distance from it (exact for a uniform
+    /// disc), metres. `normal` is the plane's unit normal.
+    fn footprint(&self, normal: &Vector3<f64>) -> (Vector3<f64>, f64) {
+        let m = self.pixels.max(1) as f64;
+        let mean = self.sum_m / m;
+        let h = normal.dot(&mean);
+        let trace = self.sum_sq_m2 / m - mean.norm_squared();
+        let normal_var = self.sum_h2 / m - (self.sum_h / m).powi(2);
+        let radius = (2.0 * (trace - normal_var).max(0.0)).sqrt();
+        (mean - normal * h, radius)
+    }
 }
 
 /// The tabletop detector (see the module docs). Every buffer is allocated at construction for
@@ -289,6 +324,8 @@ pub struct TabletopDetector {
     /// Back-projected depth samples of the plane fit, camera frame.
     samples: Box<[Vector3<f32>]>,
     classes: Box<[PixelClass]>,
+    /// Per pixel its height above the plane, metres (0 where no depth).
+    heights_m: Box<[f32]>,
     /// Eroded object mask of the cleaning (1 = object).
     eroded: Box<[u8]>,
     /// Per pixel its cluster's label, 0 where none, [`REJECTED`] for dropped clusters.
@@ -298,6 +335,9 @@ pub struct TabletopDetector {
     proposal_mask: Box<[u8]>,
     /// Fragments being measured and merged (capacity [`MAX_CANDIDATES`], never exceeded).
     candidates: Vec<Cluster>,
+    /// Per fragment index its footprint (in-plane centroid, radius; metres), then per group
+    /// root its group's footprint.
+    footprints: Box<[(Vector3<f64>, f64)]>,
     proposals: heapless::Vec<Proposal, MAX_DETECTIONS>,
     /// The previous frame's proposals' centroids and track hints.
     previous: heapless::Vec<(Vector3<f32>, u32), MAX_DETECTIONS>,
@@ -331,11 +371,13 @@ impl TabletopDetector {
             // (far narrower, far taller) may have more grid points, and samples the first ones.
             samples: vec![Vector3::zeros(); max_samples].into_boxed_slice(),
             classes: vec![PixelClass::Unknown; n].into_boxed_slice(),
+            heights_m: vec![0.0; n].into_boxed_slice(),
             eroded: vec![0; n].into_boxed_slice(),
             component: vec![0; n].into_boxed_slice(),
             queue: vec![0; n].into_boxed_slice(),
             proposal_mask: vec![NO_DETECTION; n].into_boxed_slice(),
             candidates: Vec::with_capacity(MAX_CANDIDATES),
+            footprints: vec![(Vector3::zeros(), 0.0); MAX_CANDIDATES].into_boxed_slice(),
             proposals: heapless::Vec::new(),
             previous: heapless::Vec::new(),
             next_hint: 0,
@@ -412,6 +454,7 @@ impl TabletopDetector {
         self.proposals.clear();
         self.proposal_mask[..n].fill(NO_DETECTION);
         self.classes[..n].fill(PixelClass::Unknown);
+        self.heights_m[..n].fill(0.0);
 
         let count = self.sample(depth_mm, k);
         if count < MIN_SAMPLES {
@@ -432,8 +475,8 @@ impl TabletopDetector {
         self.classify(depth_mm, k, &plane);
         self.clean(k.width as usize, k.height as usize);
         self.cluster(depth_mm, k, &plane);
-        self.merge(&plane);
-        self.order_and_track(k, &plane);
+        self.merge(k, &plane);
+        self.order_and_track(depth_mm, k, &plane);
         Ok(Outcome::Detected {
             proposals: self.proposals.len(),
             plane_tracked,
@@ -557,6 +600,7 @@ impl TabletopDetector {
                 }
                 let z = d as f32 * 1e-3;
                 let height = z * (n.x * (u as f32 - k.cx) / k.fx + row) + plane.offset_m;
+                self.heights_m[i] = height;
                 self.classes[i] = if height.abs() <= p.plane_inlier_m {
                     PixelClass::Plane
                 } else if height < 0.0 {
@@ -663,36 +707,50 @@ impl TabletopDetector {
         }
     }
 
-    /// Merge fragments whose footprints on the table overlap: objects stand apart on the
-    /// table, so two fragments whose in-plane centroids are closer than the sum of their
-    /// footprint radii are parts of one object (a bottle's cap and body, a mug's
-    /// inside seen over its rim, a laptop's screen and keyboard). The footprint radius of a
-    /// fragment is √2 × its points' in-plane RMS distance from their centroid (exact for a
-    /// uniform disc). Merged fragments share the first fragment's `group`.
-    fn merge(&mut self, plane: &Plane) {
+    /// Merge fragments that are parts of one object, in two tests on their footprints on the
+    /// table ([`Cluster::footprint`]):
+    /// - overlap: objects stand apart on the table, so two fragments whose in-plane centroids
+    ///   are closer than the sum of their footprint radii are parts of one object (a bottle's
+    ///   cap and body, a mug's inside seen over its rim, a laptop's screen and keyboard);
+    /// - contact: fragments that touch in the image (within [`ADJACENT_PX`]) and whose
+    ///   footprints are at most [`MERGE_GAP_M`] apart (a mug's handle, split from the body by
+    ///   a depth jump or the cleaning's seam, has a footprint beside the body's, not over it).
+    ///
+    /// Merged fragments share the first fragment's `group`.
+    fn merge(&mut self, k: &Intrinsics, plane: &Plane) {
         let count = self.candidates.len();
+        let n = plane.normal.cast::<f64>();
         for (i, c) in self.candidates.iter_mut().enumerate() {
             c.group = i as u16;
+            self.footprints[i] = c.footprint(&n);
         }
-        let n = plane.normal.cast::<f64>();
-        let footprint = |c: &Cluster| {
-            let m = c.pixels as f64;
-            let mean = c.sum_m / m;
-            let h = n.dot(&mean);
-            let trace = c.sum_sq_m2 / m - mean.norm_squared();
-            let normal_var = c.sum_h2 / m - (c.sum_h / m).powi(2);
-            let radius = (2.0 * (trace - normal_var).max(0.0)).sqrt();
-            (mean - n * h, radius)
-        };
         for i in 0..count {
             for j in i + 1..count {
-                let (ci, ri) = footprint(&self.candidates[i]);
-                let (cj, rj) = footprint(&self.candidates[j]);
+                let ((ci, ri), (cj, rj)) = (self.footprints[i], self.footprints[j]);
                 if (ci - cj).norm() < ri + rj {
-                    let (gi, gj) = (self.root(i), self.root(j));
-                    if gi != gj {
-                        let (lo, hi) = (gi.min(gj), gi.max(gj));
-                        self.candidates[hi].group = lo as u16;
+                    self.union(i, j);
+                }
+            }
+        }
+        let (w, h) = (k.width as usize, k.height as usize);
+        let fragment = |label: u16| (label != 0 && label != REJECTED).then(|| label as usize - 1);
+        for y in 0..h {
+            for x in 0..w {
+                let Some(a) = fragment(self.component[y * w + x]) else {
+                    continue;
+                };
+                for d in 1..=ADJACENT_PX {
+                    for (ok, j) in [(x + d < w, y * w + x + d), (y + d < h, (y + d) * w + x)] {
+                        let Some(b) = ok.then(|| fragment(self.component[j])).flatten() else {
+                            continue;
+                        };
+                        if b == a || self.root(a) == self.root(b) {
+                            continue;
+                        }
+                        let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
+                        if (ca - cb).norm() - ra - rb <= MERGE_GAP_M {
+                            self.union(a, b);
+                        }
                     }
                 }
             }
@@ -710,6 +768,15 @@ impl TabletopDetector {
         }
     }
 
+    /// Join the groups of fragments `i` and `j` under the smaller root index.
+    fn union(&mut self, i: usize, j: usize) {
+        let (gi, gj) = (self.root(i), self.root(j));
+        if gi != gj {
+            let (lo, hi) = (gi.min(gj), gi.max(gj));
+            self.candidates[hi].group = lo as u16;
+        }
+    }
+
     /// The root of fragment `i`'s group (union-find without path compression: a few hundred
     /// fragments at most).
     fn root(&self, mut i: usize) -> usize {
@@ -722,7 +789,7 @@ impl TabletopDetector {
     /// Keep the largest [`MAX_DETECTIONS`] groups of at least `min_cluster_px` pixels, order
     /// them along the table, write the proposal mask (with the masks cleaned: holes filled, a
     /// one-pixel rim of undecided pixels added), and give them their track hints.
-    fn order_and_track(&mut self, k: &Intrinsics, plane: &Plane) {
+    fn order_and_track(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         // Fragment label → its group root's index; read before the sort reorders them.
         let mut mask_of_label = [NO_DETECTION; MAX_CANDIDATES + 1];
         let mut root_of_label = [u16::MAX; MAX_CANDIDATES + 1];
@@ -745,7 +812,10 @@ impl TabletopDetector {
         } else {
             (Vector3::y() - nrm * nrm.y).normalize()
         };
+        let n64 = nrm.cast::<f64>();
         for c in &roots[..kept] {
+            // The group's footprint, now that its fragments are absorbed into the root.
+            self.footprints[c.group as usize] = c.footprint(&n64);
             let centroid_m = (c.sum_m / c.pixels as f64).cast::<f32>();
             // `kept` ≤ MAX_DETECTIONS, the capacity.
             let _ = self.proposals.push(Proposal {
@@ -763,8 +833,10 @@ impl TabletopDetector {
         self.proposals
             .sort_unstable_by(|a, b| a.along_table_m.total_cmp(&b.along_table_m));
         let mut mask_of_root = [NO_DETECTION; MAX_CANDIDATES + 1];
+        let mut mask_footprints = [(Vector3::zeros(), 0.0); MAX_DETECTIONS];
         for (i, p) in self.proposals.iter_mut().enumerate() {
             mask_of_root[p.track_hint as usize] = i as u8 + 1;
+            mask_footprints[i] = self.footprints[p.track_hint as usize];
             p.mask_id = i as u8 + 1;
         }
         for (label, root) in root_of_label.iter().enumerate() {
@@ -778,8 +850,99 @@ impl TabletopDetector {
                 *out = mask_of_label[label as usize];
             }
         }
+        self.join_enclosed(depth_mm, k, plane, &mask_footprints);
         self.refine_masks(k);
         self.assign_track_hints();
+    }
+
+    /// Give each mask the regions it encloses that the height test missed: 4-connected
+    /// regions of undecided pixels ([`PixelClass::Unknown`], [`PixelClass::Other`] no higher
+    /// than `max_height_m`) and raised plane-band pixels (at least [`RAISED_FRACTION`] of the
+    /// band above the plane) that touch one mask and no other, have depth on at least
+    /// 1/[`MIN_DEPTH_FRACTION`] of their pixels, and whose footprint on the table lies within
+    /// the mask's (`mask_footprints`, per mask id − 1): the centroid inside the mask's disc and
+    /// the radius no larger, with [`ENCLOSED_SLACK_M`] slack. A shallow bowl's floor and a
+    /// laptop's keyboard seen from above lie within the plane band; the table around an object
+    /// is far wider than the object's footprint and stays out.
+    fn join_enclosed(
+        &mut self,
+        depth_mm: &[u16],
+        k: &Intrinsics,
+        plane: &Plane,
+        mask_footprints: &[(Vector3<f64>, f64); MAX_DETECTIONS],
+    ) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
+        let raised_m = RAISED_FRACTION * self.params.plane_inlier_m;
+        let max_m = self.params.max_height_m;
+        let normal = plane.normal.cast::<f64>();
+        // `component` now marks the pixels visited by this pass (1), the fragments are written.
+        self.component[..n].fill(0);
+        let (classes, heights, mask) = (&self.classes, &self.heights_m, &mut self.proposal_mask);
+        let joinable = |i: usize| match classes[i] {
+            PixelClass::Unknown => true,
+            PixelClass::Other => heights[i] <= max_m,
+            PixelClass::Plane => heights[i] >= raised_m,
+            PixelClass::Object | PixelClass::Below => false,
+        };
+        for seed in 0..n {
+            if self.component[seed] != 0 || mask[seed] != NO_DETECTION || !joinable(seed) {
+                continue;
+            }
+            let (x, y) = (seed % w, seed / w);
+            let next_to_mask = (x > 0 && mask[seed - 1] != NO_DETECTION)
+                || (x + 1 < w && mask[seed + 1] != NO_DETECTION)
+                || (y > 0 && mask[seed - w] != NO_DETECTION)
+                || (y + 1 < h && mask[seed + w] != NO_DETECTION);
+            if !next_to_mask {
+                continue;
+            }
+            self.component[seed] = 1;
+            self.queue[0] = seed as u32;
+            let (mut head, mut tail) = (0usize, 1usize);
+            let mut touched = NO_DETECTION;
+            let mut conflict = false;
+            let mut region = Cluster::empty(0);
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                if depth_mm[i] != 0 {
+                    let p = k.backproject(x as f32, y as f32, depth_mm[i] as f32 * 1e-3);
+                    region.add(&p.coords, heights[i]);
+                }
+                for (ok, j) in [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ] {
+                    if !ok {
+                        continue;
+                    }
+                    if mask[j] != NO_DETECTION {
+                        conflict |= touched != NO_DETECTION && touched != mask[j];
+                        touched = mask[j];
+                    } else if self.component[j] == 0 && joinable(j) {
+                        self.component[j] = 1;
+                        self.queue[tail] = j as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            if conflict || region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
+                continue;
+            }
+            let (centre, radius) = region.footprint(&normal);
+            let (mask_centre, mask_radius) = mask_footprints[touched as usize - 1];
+            let within = (centre - mask_centre).norm() <= mask_radius + ENCLOSED_SLACK_M
+                && radius <= mask_radius + ENCLOSED_SLACK_M;
+            if within {
+                for &j in &self.queue[..tail] {
+                    mask[j as usize] = touched;
+                }
+            }
+        }
     }
 
     /// Clean the proposal masks: fill each mask's holes (pixels inside its box that its
