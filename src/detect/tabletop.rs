@@ -227,6 +227,18 @@ pub enum PixelClass {
     Other,
 }
 
+/// Whether a pixel of class `class` at `height_m` above the plane may belong to an object the
+/// height test missed: undecided ([`PixelClass::Unknown`], [`PixelClass::Other`] no higher than
+/// `max_m`) or a plane-band pixel at least `raised_m` above the plane.
+fn joinable(class: PixelClass, height_m: f32, raised_m: f32, max_m: f32) -> bool {
+    match class {
+        PixelClass::Unknown => true,
+        PixelClass::Other => height_m <= max_m,
+        PixelClass::Plane => height_m >= raised_m,
+        PixelClass::Object | PixelClass::Below => false,
+    }
+}
+
 /// One object candidate standing on the plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Proposal {
@@ -475,7 +487,7 @@ impl TabletopDetector {
         self.classify(depth_mm, k, &plane);
         self.clean(k.width as usize, k.height as usize);
         self.cluster(depth_mm, k, &plane);
-        self.merge(k, &plane);
+        self.merge(depth_mm, k, &plane);
         self.order_and_track(depth_mm, k, &plane);
         Ok(Outcome::Detected {
             proposals: self.proposals.len(),
@@ -714,10 +726,11 @@ impl TabletopDetector {
     ///   cap and body, a mug's inside seen over its rim, a laptop's screen and keyboard);
     /// - contact: fragments that touch in the image (within [`ADJACENT_PX`]) and whose
     ///   footprints are at most [`MERGE_GAP_M`] apart (a mug's handle, split from the body by
-    ///   a depth jump or the cleaning's seam, has a footprint beside the body's, not over it).
+    ///   a depth jump or the cleaning's seam, has a footprint beside the body's, not over it);
+    /// - bridge: fragments joined by an enclosed region ([`TabletopDetector::bridge`]).
     ///
     /// Merged fragments share the first fragment's `group`.
-    fn merge(&mut self, k: &Intrinsics, plane: &Plane) {
+    fn merge(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         let count = self.candidates.len();
         let n = plane.normal.cast::<f64>();
         for (i, c) in self.candidates.iter_mut().enumerate() {
@@ -755,6 +768,7 @@ impl TabletopDetector {
                 }
             }
         }
+        self.bridge(depth_mm, k, plane);
         // Fold every fragment into its group's root (roots come first: a root's index is the
         // smallest of its group).
         for i in 0..count {
@@ -764,6 +778,104 @@ impl TabletopDetector {
                 let c = self.candidates[i];
                 self.candidates[r].absorb(&c);
                 self.candidates[i].pixels = 0;
+            }
+        }
+    }
+
+    /// Join two fragments that an enclosed region lies between: a 4-connected region of
+    /// [`joinable`] pixels that touches exactly two fragments, has depth on at least
+    /// 1/[`MIN_DEPTH_FRACTION`] of its pixels, and whose footprint's centroid lies within both
+    /// fragments' footprint discs (with [`ENCLOSED_SLACK_M`] slack) and radius within the
+    /// larger one's. A shallow bowl seen from above splits into its far rim and its near rim
+    /// with its floor, in the plane band, between them; the table between two objects has its
+    /// centroid outside at least one of them. Uses `eroded` as the visited marks.
+    fn bridge(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
+        let raised_m = RAISED_FRACTION * self.params.plane_inlier_m;
+        let max_m = self.params.max_height_m;
+        let normal = plane.normal.cast::<f64>();
+        self.eroded[..n].fill(0);
+        let fragment = |label: u16| (label != 0 && label != REJECTED).then(|| label as usize - 1);
+        for seed in 0..n {
+            let open = |i: usize| {
+                self.eroded[i] == 0
+                    && self.component[i] == 0
+                    && joinable(self.classes[i], self.heights_m[i], raised_m, max_m)
+            };
+            if !open(seed) {
+                continue;
+            }
+            let (x, y) = (seed % w, seed / w);
+            let next_to_fragment = [
+                (x > 0, seed.wrapping_sub(1)),
+                (x + 1 < w, seed + 1),
+                (y > 0, seed.wrapping_sub(w)),
+                (y + 1 < h, seed + w),
+            ]
+            .iter()
+            .any(|&(ok, j)| ok && fragment(self.component[j]).is_some());
+            if !next_to_fragment {
+                continue;
+            }
+            self.eroded[seed] = 1;
+            self.queue[0] = seed as u32;
+            let (mut head, mut tail) = (0usize, 1usize);
+            // The first two fragments touched; `crowded` once a third one is.
+            let (mut first, mut second, mut crowded) = (None, None, false);
+            let mut region = Cluster::empty(0);
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                if depth_mm[i] != 0 {
+                    let p = k.backproject(x as f32, y as f32, depth_mm[i] as f32 * 1e-3);
+                    region.add(&p.coords, self.heights_m[i]);
+                }
+                for (ok, j) in [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ] {
+                    if !ok {
+                        continue;
+                    }
+                    if let Some(f) = fragment(self.component[j]) {
+                        if first.is_none() {
+                            first = Some(f);
+                        } else if first != Some(f) && second.is_none() {
+                            second = Some(f);
+                        } else if first != Some(f) && second != Some(f) {
+                            crowded = true;
+                        }
+                    } else if self.eroded[j] == 0
+                        && self.component[j] == 0
+                        && joinable(self.classes[j], self.heights_m[j], raised_m, max_m)
+                    {
+                        self.eroded[j] = 1;
+                        self.queue[tail] = j as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            let (Some(a), Some(b)) = (first, second) else {
+                continue;
+            };
+            if crowded
+                || region.pixels * MIN_DEPTH_FRACTION < tail as u32
+                || self.root(a) == self.root(b)
+            {
+                continue;
+            }
+            let (centre, radius) = region.footprint(&normal);
+            let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
+            let slack = ENCLOSED_SLACK_M;
+            if (centre - ca).norm() <= ra + slack
+                && (centre - cb).norm() <= rb + slack
+                && radius <= ra.max(rb) + slack
+            {
+                self.union(a, b);
             }
         }
     }
@@ -879,12 +991,7 @@ impl TabletopDetector {
         // `component` now marks the pixels visited by this pass (1), the fragments are written.
         self.component[..n].fill(0);
         let (classes, heights, mask) = (&self.classes, &self.heights_m, &mut self.proposal_mask);
-        let joinable = |i: usize| match classes[i] {
-            PixelClass::Unknown => true,
-            PixelClass::Other => heights[i] <= max_m,
-            PixelClass::Plane => heights[i] >= raised_m,
-            PixelClass::Object | PixelClass::Below => false,
-        };
+        let joinable = |i: usize| joinable(classes[i], heights[i], raised_m, max_m);
         for seed in 0..n {
             if self.component[seed] != 0 || mask[seed] != NO_DETECTION || !joinable(seed) {
                 continue;
