@@ -53,6 +53,10 @@ const RAISED_FRACTION: f32 = 0.4;
 /// the emitter's shadow beside an object, lies on the table and stays out).
 const MIN_DEPTH_FRACTION: u32 = 10;
 
+/// Most groups of fragments one enclosed region may touch and still bridge two of them (the
+/// floor of a bowl touches its two rims, and maybe a neighbour through a dropout band).
+const BRIDGE_GROUPS: usize = 4;
+
 /// Slack of the footprint containment test for such a region, metres.
 const ENCLOSED_SLACK_M: f64 = 0.01;
 
@@ -782,13 +786,15 @@ impl TabletopDetector {
         }
     }
 
-    /// Join two fragments that an enclosed region lies between: a 4-connected region of
-    /// [`joinable`] pixels that touches exactly two fragments, has depth on at least
-    /// 1/[`MIN_DEPTH_FRACTION`] of its pixels, and whose footprint's centroid lies within both
-    /// fragments' footprint discs (with [`ENCLOSED_SLACK_M`] slack) and radius within the
-    /// larger one's. A shallow bowl seen from above splits into its far rim and its near rim
-    /// with its floor, in the plane band, between them; the table between two objects has its
-    /// centroid outside at least one of them. Uses `eroded` as the visited marks.
+    /// Join fragments that an enclosed region lies between: a 4-connected region of
+    /// [`joinable`] pixels that touches fragments of two to [`BRIDGE_GROUPS`] groups and has
+    /// depth on at least 1/[`MIN_DEPTH_FRACTION`] of its pixels joins two of them (the first
+    /// fragment it touched of each group) when their footprints are at most [`MERGE_GAP_M`]
+    /// apart (as for fragments in contact: separate objects stand farther apart) and the
+    /// region's footprint lies within the two fragments' joint footprint (centroid inside its
+    /// disc, radius no larger, with [`ENCLOSED_SLACK_M`] slack). A shallow bowl seen from above
+    /// splits into its far rim and its near rim with its floor, in the plane band, between
+    /// them. Uses `eroded` as the visited marks.
     fn bridge(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         let (w, h) = (k.width as usize, k.height as usize);
         let n = w * h;
@@ -821,8 +827,9 @@ impl TabletopDetector {
             self.eroded[seed] = 1;
             self.queue[0] = seed as u32;
             let (mut head, mut tail) = (0usize, 1usize);
-            // The first two fragments touched; `crowded` once a third one is.
-            let (mut first, mut second, mut crowded) = (None, None, false);
+            // The first fragment touched of each group; `crowded` once more groups are.
+            let mut touched = [0usize; BRIDGE_GROUPS];
+            let (mut count, mut crowded) = (0usize, false);
             let mut region = Cluster::empty(0);
             while head < tail {
                 let i = self.queue[head] as usize;
@@ -842,12 +849,14 @@ impl TabletopDetector {
                         continue;
                     }
                     if let Some(f) = fragment(self.component[j]) {
-                        if first.is_none() {
-                            first = Some(f);
-                        } else if first != Some(f) && second.is_none() {
-                            second = Some(f);
-                        } else if first != Some(f) && second != Some(f) {
-                            crowded = true;
+                        let r = self.root(f);
+                        if !touched[..count].iter().any(|&g| self.root(g) == r) {
+                            if count < touched.len() {
+                                touched[count] = f;
+                                count += 1;
+                            } else {
+                                crowded = true;
+                            }
                         }
                     } else if self.eroded[j] == 0
                         && self.component[j] == 0
@@ -859,23 +868,24 @@ impl TabletopDetector {
                     }
                 }
             }
-            let (Some(a), Some(b)) = (first, second) else {
-                continue;
-            };
-            if crowded
-                || region.pixels * MIN_DEPTH_FRACTION < tail as u32
-                || self.root(a) == self.root(b)
-            {
+            if crowded || count < 2 || region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
                 continue;
             }
             let (centre, radius) = region.footprint(&normal);
-            let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
             let slack = ENCLOSED_SLACK_M;
-            if (centre - ca).norm() <= ra + slack
-                && (centre - cb).norm() <= rb + slack
-                && radius <= ra.max(rb) + slack
-            {
-                self.union(a, b);
+            for (ia, &a) in touched[..count].iter().enumerate() {
+                for &b in &touched[ia + 1..count] {
+                    let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
+                    let mut both = self.candidates[a];
+                    both.absorb(&self.candidates[b]);
+                    let (cab, rab) = both.footprint(&normal);
+                    if (ca - cb).norm() - ra - rb <= MERGE_GAP_M
+                        && (centre - cab).norm() <= rab + slack
+                        && radius <= rab + slack
+                    {
+                        self.union(a, b);
+                    }
+                }
             }
         }
     }
