@@ -788,10 +788,10 @@ impl TabletopDetector {
 
     /// Join fragments that an enclosed region lies between: a 4-connected region of
     /// [`joinable`] pixels that touches fragments of two to [`BRIDGE_GROUPS`] groups and has
-    /// depth on at least 1/[`MIN_DEPTH_FRACTION`] of its pixels joins two of them (the first
-    /// fragment it touched of each group) when their footprints are at most [`MERGE_GAP_M`]
-    /// apart (as for fragments in contact: separate objects stand farther apart) and the
-    /// region's footprint lies within the two fragments' joint footprint (centroid inside its
+    /// depth on at least 1/[`MIN_DEPTH_FRACTION`] of its pixels joins two of those groups when
+    /// their footprints are at most [`MERGE_GAP_M`] apart (as for fragments in contact:
+    /// separate objects stand farther apart) and the region's footprint lies within the two
+    /// groups' joint footprint (centroid inside its
     /// disc, radius no larger, with [`ENCLOSED_SLACK_M`] slack). A shallow bowl seen from above
     /// splits into its far rim and its near rim with its floor, in the plane band, between
     /// them. Uses `eroded` as the visited marks.
@@ -875,9 +875,11 @@ impl TabletopDetector {
             let slack = ENCLOSED_SLACK_M;
             for (ia, &a) in touched[..count].iter().enumerate() {
                 for &b in &touched[ia + 1..count] {
-                    let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
-                    let mut both = self.candidates[a];
-                    both.absorb(&self.candidates[b]);
+                    let (group_a, group_b) = (self.group(a), self.group(b));
+                    let (ca, ra) = group_a.footprint(&normal);
+                    let (cb, rb) = group_b.footprint(&normal);
+                    let mut both = group_a;
+                    both.absorb(&group_b);
                     let (cab, rab) = both.footprint(&normal);
                     if (ca - cb).norm() - ra - rb <= MERGE_GAP_M
                         && (centre - cab).norm() <= rab + slack
@@ -888,6 +890,18 @@ impl TabletopDetector {
                 }
             }
         }
+    }
+
+    /// The sums of fragment `i`'s group so far (before [`TabletopDetector::merge`] folds it).
+    fn group(&self, i: usize) -> Cluster {
+        let r = self.root(i);
+        let mut sum = Cluster::empty(0);
+        for (j, c) in self.candidates.iter().enumerate() {
+            if self.root(j) == r {
+                sum.absorb(c);
+            }
+        }
+        sum
     }
 
     /// Join the groups of fragments `i` and `j` under the smaller root index.
