@@ -992,12 +992,12 @@ impl TabletopDetector {
     }
 
     /// Give each mask the regions it encloses that the height test missed: 4-connected
-    /// regions of undecided pixels ([`PixelClass::Unknown`], [`PixelClass::Other`] no higher
-    /// than `max_height_m`) and raised plane-band pixels (at least [`RAISED_FRACTION`] of the
-    /// band above the plane) that touch one mask and no other, have depth on at least
-    /// 1/[`MIN_DEPTH_FRACTION`] of their pixels, and whose footprint on the table lies within
-    /// the mask's (`mask_footprints`, per mask id − 1): the centroid inside the mask's disc and
-    /// the radius no larger, with [`ENCLOSED_SLACK_M`] slack. A shallow bowl's floor and a
+    /// regions of [`joinable`] pixels (undecided, or raised plane-band pixels at least
+    /// [`RAISED_FRACTION`] of the band above the plane) that touch the mask, have depth on at
+    /// least 1/[`MIN_DEPTH_FRACTION`] of their pixels, and whose footprint on the table lies
+    /// within the mask's (`mask_footprints`, per mask id − 1: the centroid inside the mask's
+    /// disc and the radius no larger, with [`ENCLOSED_SLACK_M`] slack) and within no other
+    /// touched mask's. A shallow bowl's floor and a
     /// laptop's keyboard seen from above lie within the plane band; the table around an object
     /// is far wider than the object's footprint and stays out.
     fn join_enclosed(
@@ -1031,8 +1031,8 @@ impl TabletopDetector {
             self.component[seed] = 1;
             self.queue[0] = seed as u32;
             let (mut head, mut tail) = (0usize, 1usize);
-            let mut touched = NO_DETECTION;
-            let mut conflict = false;
+            // Bit `id − 1` for every mask id touched (ids ≤ MAX_DETECTIONS = 32).
+            let mut touched = 0u64;
             let mut region = Cluster::empty(0);
             while head < tail {
                 let i = self.queue[head] as usize;
@@ -1052,8 +1052,7 @@ impl TabletopDetector {
                         continue;
                     }
                     if mask[j] != NO_DETECTION {
-                        conflict |= touched != NO_DETECTION && touched != mask[j];
-                        touched = mask[j];
+                        touched |= 1 << (mask[j] - 1);
                     } else if self.component[j] == 0 && joinable(j) {
                         self.component[j] = 1;
                         self.queue[tail] = j as u32;
@@ -1061,16 +1060,23 @@ impl TabletopDetector {
                     }
                 }
             }
-            if conflict || region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
+            if region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
                 continue;
             }
             let (centre, radius) = region.footprint(&normal);
-            let (mask_centre, mask_radius) = mask_footprints[touched as usize - 1];
-            let within = (centre - mask_centre).norm() <= mask_radius + ENCLOSED_SLACK_M
-                && radius <= mask_radius + ENCLOSED_SLACK_M;
-            if within {
+            let mut owner = None;
+            let mut owners = 0;
+            for (m, &(mask_centre, mask_radius)) in mask_footprints.iter().enumerate() {
+                let within = (centre - mask_centre).norm() <= mask_radius + ENCLOSED_SLACK_M
+                    && radius <= mask_radius + ENCLOSED_SLACK_M;
+                if touched & (1 << m) != 0 && within {
+                    owner = Some(m as u8 + 1);
+                    owners += 1;
+                }
+            }
+            if let (Some(id), 1) = (owner, owners) {
                 for &j in &self.queue[..tail] {
-                    mask[j as usize] = touched;
+                    mask[j as usize] = id;
                 }
             }
         }
