@@ -127,17 +127,16 @@ fn unoccluded_targets_are_proposed_with_iou_at_least_0_7() {
         failures.len(),
         failures.join("\n")
     );
-    // The issue asks for IoU ≥ 0.7 on every unoccluded target; measured here: 144 of 159
-    // (one shallow bowl instance whose rim does not close, distant mugs whose handle stays a
-    // separate fragment, laptops at 0.675–0.70). Guard what holds so a regression shows.
+    // The issue asks for IoU ≥ 0.7 on every unoccluded target: measured 159 of 159, the lowest
+    // a laptop at 0.721 (its keyboard partly in dropouts), the lowest median 0.913 (bottle).
     assert!(
-        failures.len() * 10 <= total,
+        failures.is_empty(),
         "{} of {total} below 0.7",
         failures.len()
     );
     for c in Category::ALL {
         let m = median(&mut ious[c.index()]);
-        assert!(m >= 0.85, "{c}: median IoU {m}");
+        assert!(m >= 0.9, "{c}: median IoU {m}");
     }
     assert!(worst_normal_deg < 3.0, "normal error {worst_normal_deg}°");
     // The camera height above the plane: measured worst 16 mm (after a camera jump, the

@@ -6,8 +6,15 @@
 //! (O(pixels), a fixed queue, no k-d tree or voxel hash to build per frame) finds the clusters;
 //! the depth-jump test (a ratio of the depth, since the depth noise and the metric size of a
 //! pixel both grow with it) splits objects that touch in the image but stand apart in depth,
-//! which is the only case where a 3D distance would decide differently. On the generated
-//! scenes (`tests/tabletop.rs`) this already gives IoU ≥ 0.7 for every unoccluded target.
+//! which is the only case where a 3D distance would decide differently.
+//!
+//! An object comes apart into fragments (a mug's handle behind a depth jump, a shallow bowl's
+//! far and near rims), and parts of it fall in the plane band or have no depth (a bowl's floor,
+//! a laptop's keyboard behind dropouts). Fragments join by their footprints on the table
+//! (overlapping, or nearly touching where they touch in the image or where an enclosed region
+//! lies between them), and a mask takes the undecided and slightly raised regions it touches
+//! whose footprint lies within its own. On the generated scenes (`tests/tabletop.rs`) every
+//! unoccluded target gets IoU ≥ 0.7.
 
 use super::plane::{self, Plane};
 use crate::Category;
@@ -40,7 +47,7 @@ const ADJACENT_PX: usize = 3;
 
 /// Fragments that touch in the image join when their footprints on the table are at most this
 /// far apart, metres (a mug's handle and its body). The scene generator keeps separate objects'
-/// bounding discs at least 2 cm apart, and a footprint lies inside its object's bounding disc.
+/// bounding discs at least 2 cm apart; half of that leaves room for the footprint's error.
 const MERGE_GAP_M: f64 = 0.01;
 
 /// A plane-band pixel at least this fraction of `plane_inlier_m` above the plane may belong to
@@ -48,10 +55,13 @@ const MERGE_GAP_M: f64 = 0.01;
 /// twice the table's depth noise at 1 m, so few table pixels qualify on their own.
 const RAISED_FRACTION: f32 = 0.4;
 
-/// A region of undecided and raised pixels joins a mask only when at least this fraction of its
-/// pixels has depth (so a region is judged by its 3D footprint; a pure dropout band, such as
-/// the emitter's shadow beside an object, lies on the table and stays out).
-const MIN_DEPTH_FRACTION: u32 = 10;
+/// A region of undecided and raised pixels joins a mask only when at least 1/this of its pixels
+/// has depth, so that it is judged by its 3D footprint. The emitter's shadow band beside an
+/// object has depth only on the mixed pixels along the object's outline (12 % measured beside a
+/// bottle, whose footprint then holds it) and stays out; a laptop's keyboard behind its
+/// dropouts has 17–25 % in one view, 30–52 % in others, a bowl's floor 90 %
+/// (`tests/tabletop.rs`).
+const MIN_DEPTH_FRACTION: u32 = 6;
 
 /// Most groups of fragments one enclosed region may touch and still bridge two of them (the
 /// floor of a bowl touches its two rims, and maybe a neighbour through a dropout band).
@@ -1320,6 +1330,81 @@ mod tests {
             (W * H) as usize - 2800,
             "the speck is cleaned away"
         );
+    }
+
+    /// A shallow bowl on the table of [`table_frame`] without its boxes: a rim 3 cm high
+    /// (depth 970 mm) at 17–22.5 px from pixel (80, 60), only where |dx| < 18 px (a far and a
+    /// near arc, 16 rows apart in the image), around a floor 6 mm high (994 mm, inside the
+    /// 10 mm plane band) that fills the rest of the 22.5 px disc.
+    fn bowl_frame() -> DepthFrame {
+        let mut f = table_frame();
+        let depth = f.depth_mm_mut();
+        for v in 0..H as usize {
+            for u in 0..W as usize {
+                let (dx, dy) = (u as f32 - 80.0, v as f32 - 60.0);
+                let r = dx.hypot(dy);
+                depth[v * W as usize + u] = if r >= 22.5 {
+                    1000
+                } else if r >= 17.0 && dx.abs() < 18.0 {
+                    970
+                } else {
+                    994
+                };
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn a_shallow_bowl_is_one_proposal_with_its_floor() {
+        let mut d = detector();
+        let mut f = bowl_frame();
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Bowl))
+            .unwrap();
+        // The two arcs' footprints are 5 mm apart after the opening (not overlapping), and
+        // 236 px each: without the floor between them bridging them there would be two
+        // proposals, and without the floor joining the mask only the arcs.
+        assert!(
+            matches!(outcome, Outcome::Detected { proposals: 1, .. }),
+            "{outcome}"
+        );
+        let (mut inside, mut covered, mut outside) = (0, 0, 0);
+        for (i, &m) in f.detection_mask().iter().enumerate() {
+            let (u, v) = ((i % W as usize) as f32, (i / W as usize) as f32);
+            let r = (u - 80.0).hypot(v - 60.0);
+            if r < 22.5 {
+                inside += 1;
+                covered += (m == 1) as u32;
+            } else if m != NO_DETECTION {
+                outside += 1;
+            }
+        }
+        // The opening trims a few rim pixels at the arcs' corners; the floor is all in.
+        assert!(covered * 100 >= inside * 97, "{covered} of {inside}");
+        assert_eq!(outside, 0, "the table around the bowl stays out");
+    }
+
+    #[test]
+    fn raised_table_between_two_objects_joins_neither() {
+        let mut d = detector();
+        let mut f = table_frame();
+        let depth = f.depth_mm_mut();
+        for v in 40..80 {
+            for u in 50..100 {
+                // 6 mm above the table: in the plane band, raised; the speck is covered.
+                depth[v * W as usize + u] = 994;
+            }
+        }
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Can))
+            .unwrap();
+        assert!(
+            matches!(outcome, Outcome::Detected { proposals: 2, .. }),
+            "{outcome}"
+        );
+        let in_mask = |id| f.detection_mask().iter().filter(|&&m| m == id).count();
+        assert_eq!((in_mask(1), in_mask(2)), (1200, 1600));
     }
 
     #[test]
