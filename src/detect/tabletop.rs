@@ -364,6 +364,8 @@ pub struct TabletopDetector {
     /// Per fragment index its footprint (in-plane centroid, radius; metres), then per group
     /// root its group's footprint.
     footprints: Box<[(Vector3<f64>, f64)]>,
+    /// Per group root the sums of its group while [`TabletopDetector::merge`] joins them.
+    group_sums: Box<[Cluster]>,
     proposals: heapless::Vec<Proposal, MAX_DETECTIONS>,
     /// The previous frame's proposals' centroids and track hints.
     previous: heapless::Vec<(Vector3<f32>, u32), MAX_DETECTIONS>,
@@ -404,6 +406,7 @@ impl TabletopDetector {
             proposal_mask: vec![NO_DETECTION; n].into_boxed_slice(),
             candidates: Vec::with_capacity(MAX_CANDIDATES),
             footprints: vec![(Vector3::zeros(), 0.0); MAX_CANDIDATES].into_boxed_slice(),
+            group_sums: vec![Cluster::empty(0); MAX_CANDIDATES].into_boxed_slice(),
             proposals: heapless::Vec::new(),
             previous: heapless::Vec::new(),
             next_hint: 0,
@@ -750,6 +753,7 @@ impl TabletopDetector {
         for (i, c) in self.candidates.iter_mut().enumerate() {
             c.group = i as u16;
             self.footprints[i] = c.footprint(&n);
+            self.group_sums[i] = *c;
         }
         for i in 0..count {
             for j in i + 1..count {
@@ -904,14 +908,7 @@ impl TabletopDetector {
 
     /// The sums of fragment `i`'s group so far (before [`TabletopDetector::merge`] folds it).
     fn group(&self, i: usize) -> Cluster {
-        let r = self.root(i);
-        let mut sum = Cluster::empty(0);
-        for (j, c) in self.candidates.iter().enumerate() {
-            if self.root(j) == r {
-                sum.absorb(c);
-            }
-        }
-        sum
+        self.group_sums[self.root(i)]
     }
 
     /// Join the groups of fragments `i` and `j` under the smaller root index.
@@ -920,6 +917,8 @@ impl TabletopDetector {
         if gi != gj {
             let (lo, hi) = (gi.min(gj), gi.max(gj));
             self.candidates[hi].group = lo as u16;
+            let absorbed = self.group_sums[hi];
+            self.group_sums[lo].absorb(&absorbed);
         }
     }
 
