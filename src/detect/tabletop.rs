@@ -6,8 +6,15 @@
 //! (O(pixels), a fixed queue, no k-d tree or voxel hash to build per frame) finds the clusters;
 //! the depth-jump test (a ratio of the depth, since the depth noise and the metric size of a
 //! pixel both grow with it) splits objects that touch in the image but stand apart in depth,
-//! which is the only case where a 3D distance would decide differently. On the generated
-//! scenes (`tests/tabletop.rs`) this already gives IoU ≥ 0.7 for every unoccluded target.
+//! which is the only case where a 3D distance would decide differently.
+//!
+//! An object comes apart into fragments (a mug's handle behind a depth jump, a shallow bowl's
+//! far and near rims), and parts of it fall in the plane band or have no depth (a bowl's floor,
+//! a laptop's keyboard behind dropouts). Fragments join by their footprints on the table
+//! (overlapping, or nearly touching where they touch in the image or where an enclosed region
+//! lies between them), and a mask takes the undecided and slightly raised regions it touches
+//! whose footprint lies within its own. On the generated scenes (`tests/tabletop.rs`) every
+//! unoccluded target gets IoU ≥ 0.7.
 
 use super::plane::{self, Plane};
 use crate::Category;
@@ -33,6 +40,35 @@ const REJECTED: u16 = u16::MAX;
 /// The tracked plane is kept while it explains at least this share of the samples it explained
 /// when it was fitted (and [`TabletopParams::min_plane_fraction`]); otherwise RANSAC refits.
 const KEEP_PLANE_RATIO: f32 = 0.95;
+
+/// Fragments whose pixels come within this many pixels along a row or a column touch in the
+/// image (the cleaning's opening removes up to a 2-pixel seam between them).
+const ADJACENT_PX: usize = 3;
+
+/// Fragments that touch in the image join when their footprints on the table are at most this
+/// far apart, metres (a mug's handle and its body). The scene generator keeps separate objects'
+/// bounding discs at least 2 cm apart; half of that leaves room for the footprint's error.
+const MERGE_GAP_M: f64 = 0.01;
+
+/// A plane-band pixel at least this fraction of `plane_inlier_m` above the plane may belong to
+/// an object standing over it (a bowl's floor, a laptop's base): 4 mm with the default band,
+/// twice the table's depth noise at 1 m, so few table pixels qualify on their own.
+const RAISED_FRACTION: f32 = 0.4;
+
+/// A region of undecided and raised pixels joins a mask only when at least 1/this of its pixels
+/// has depth, so that it is judged by its 3D footprint. The emitter's shadow band beside an
+/// object has depth only on the mixed pixels along the object's outline (12 % measured beside a
+/// bottle, whose footprint then holds it) and stays out; a laptop's keyboard behind its
+/// dropouts has 17–25 % in one view, 30–52 % in others, a bowl's floor 90 %
+/// (`tests/tabletop.rs`).
+const MIN_DEPTH_FRACTION: u32 = 6;
+
+/// Most groups of fragments one enclosed region may touch and still bridge two of them (the
+/// floor of a bowl touches its two rims, and maybe a neighbour through a dropout band).
+const BRIDGE_GROUPS: usize = 4;
+
+/// Slack of the footprint containment test for such a region, metres.
+const ENCLOSED_SLACK_M: f64 = 0.01;
 
 /// The detector's parameters, SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -205,6 +241,18 @@ pub enum PixelClass {
     Other,
 }
 
+/// Whether a pixel of class `class` at `height_m` above the plane may belong to an object the
+/// height test missed: undecided ([`PixelClass::Unknown`], [`PixelClass::Other`] no higher than
+/// `max_m`) or a plane-band pixel at least `raised_m` above the plane.
+fn joinable(class: PixelClass, height_m: f32, raised_m: f32, max_m: f32) -> bool {
+    match class {
+        PixelClass::Unknown => true,
+        PixelClass::Other => height_m <= max_m,
+        PixelClass::Plane => height_m >= raised_m,
+        PixelClass::Object | PixelClass::Below => false,
+    }
+}
+
 /// One object candidate standing on the plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Proposal {
@@ -279,6 +327,19 @@ impl Cluster {
         self.sum_h2 += other.sum_h2;
         self.height_m = self.height_m.max(other.height_m);
     }
+
+    /// The footprint on the table: the in-plane centroid (camera frame, the normal component
+    /// removed) and radius √2 × the points' in-plane RMS distance from it (exact for a uniform
+    /// disc), metres. `normal` is the plane's unit normal.
+    fn footprint(&self, normal: &Vector3<f64>) -> (Vector3<f64>, f64) {
+        let m = self.pixels.max(1) as f64;
+        let mean = self.sum_m / m;
+        let h = normal.dot(&mean);
+        let trace = self.sum_sq_m2 / m - mean.norm_squared();
+        let normal_var = self.sum_h2 / m - (self.sum_h / m).powi(2);
+        let radius = (2.0 * (trace - normal_var).max(0.0)).sqrt();
+        (mean - normal * h, radius)
+    }
 }
 
 /// The tabletop detector (see the module docs). Every buffer is allocated at construction for
@@ -289,6 +350,8 @@ pub struct TabletopDetector {
     /// Back-projected depth samples of the plane fit, camera frame.
     samples: Box<[Vector3<f32>]>,
     classes: Box<[PixelClass]>,
+    /// Per pixel its height above the plane, metres (0 where no depth).
+    heights_m: Box<[f32]>,
     /// Eroded object mask of the cleaning (1 = object).
     eroded: Box<[u8]>,
     /// Per pixel its cluster's label, 0 where none, [`REJECTED`] for dropped clusters.
@@ -298,6 +361,11 @@ pub struct TabletopDetector {
     proposal_mask: Box<[u8]>,
     /// Fragments being measured and merged (capacity [`MAX_CANDIDATES`], never exceeded).
     candidates: Vec<Cluster>,
+    /// Per fragment index its footprint (in-plane centroid, radius; metres), then per group
+    /// root its group's footprint.
+    footprints: Box<[(Vector3<f64>, f64)]>,
+    /// Per group root the sums of its group while [`TabletopDetector::merge`] joins them.
+    group_sums: Box<[Cluster]>,
     proposals: heapless::Vec<Proposal, MAX_DETECTIONS>,
     /// The previous frame's proposals' centroids and track hints.
     previous: heapless::Vec<(Vector3<f32>, u32), MAX_DETECTIONS>,
@@ -331,11 +399,14 @@ impl TabletopDetector {
             // (far narrower, far taller) may have more grid points, and samples the first ones.
             samples: vec![Vector3::zeros(); max_samples].into_boxed_slice(),
             classes: vec![PixelClass::Unknown; n].into_boxed_slice(),
+            heights_m: vec![0.0; n].into_boxed_slice(),
             eroded: vec![0; n].into_boxed_slice(),
             component: vec![0; n].into_boxed_slice(),
             queue: vec![0; n].into_boxed_slice(),
             proposal_mask: vec![NO_DETECTION; n].into_boxed_slice(),
             candidates: Vec::with_capacity(MAX_CANDIDATES),
+            footprints: vec![(Vector3::zeros(), 0.0); MAX_CANDIDATES].into_boxed_slice(),
+            group_sums: vec![Cluster::empty(0); MAX_CANDIDATES].into_boxed_slice(),
             proposals: heapless::Vec::new(),
             previous: heapless::Vec::new(),
             next_hint: 0,
@@ -412,6 +483,7 @@ impl TabletopDetector {
         self.proposals.clear();
         self.proposal_mask[..n].fill(NO_DETECTION);
         self.classes[..n].fill(PixelClass::Unknown);
+        self.heights_m[..n].fill(0.0);
 
         let count = self.sample(depth_mm, k);
         if count < MIN_SAMPLES {
@@ -432,8 +504,8 @@ impl TabletopDetector {
         self.classify(depth_mm, k, &plane);
         self.clean(k.width as usize, k.height as usize);
         self.cluster(depth_mm, k, &plane);
-        self.merge(&plane);
-        self.order_and_track(k, &plane);
+        self.merge(depth_mm, k, &plane);
+        self.order_and_track(depth_mm, k, &plane);
         Ok(Outcome::Detected {
             proposals: self.proposals.len(),
             plane_tracked,
@@ -557,6 +629,7 @@ impl TabletopDetector {
                 }
                 let z = d as f32 * 1e-3;
                 let height = z * (n.x * (u as f32 - k.cx) / k.fx + row) + plane.offset_m;
+                self.heights_m[i] = height;
                 self.classes[i] = if height.abs() <= p.plane_inlier_m {
                     PixelClass::Plane
                 } else if height < 0.0 {
@@ -663,40 +736,57 @@ impl TabletopDetector {
         }
     }
 
-    /// Merge fragments whose footprints on the table overlap: objects stand apart on the
-    /// table, so two fragments whose in-plane centroids are closer than the sum of their
-    /// footprint radii are parts of one object (a bottle's cap and body, a mug's
-    /// inside seen over its rim, a laptop's screen and keyboard). The footprint radius of a
-    /// fragment is √2 × its points' in-plane RMS distance from their centroid (exact for a
-    /// uniform disc). Merged fragments share the first fragment's `group`.
-    fn merge(&mut self, plane: &Plane) {
+    /// Merge fragments that are parts of one object, in two tests on their footprints on the
+    /// table ([`Cluster::footprint`]):
+    /// - overlap: objects stand apart on the table, so two fragments whose in-plane centroids
+    ///   are closer than the sum of their footprint radii are parts of one object (a bottle's
+    ///   cap and body, a mug's inside seen over its rim, a laptop's screen and keyboard);
+    /// - contact: fragments that touch in the image (within [`ADJACENT_PX`]) and whose
+    ///   footprints are at most [`MERGE_GAP_M`] apart (a mug's handle, split from the body by
+    ///   a depth jump or the cleaning's seam, has a footprint beside the body's, not over it);
+    /// - bridge: fragments joined by an enclosed region ([`TabletopDetector::bridge`]).
+    ///
+    /// Merged fragments share the first fragment's `group`.
+    fn merge(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         let count = self.candidates.len();
+        let n = plane.normal.cast::<f64>();
         for (i, c) in self.candidates.iter_mut().enumerate() {
             c.group = i as u16;
+            self.footprints[i] = c.footprint(&n);
+            self.group_sums[i] = *c;
         }
-        let n = plane.normal.cast::<f64>();
-        let footprint = |c: &Cluster| {
-            let m = c.pixels as f64;
-            let mean = c.sum_m / m;
-            let h = n.dot(&mean);
-            let trace = c.sum_sq_m2 / m - mean.norm_squared();
-            let normal_var = c.sum_h2 / m - (c.sum_h / m).powi(2);
-            let radius = (2.0 * (trace - normal_var).max(0.0)).sqrt();
-            (mean - n * h, radius)
-        };
         for i in 0..count {
             for j in i + 1..count {
-                let (ci, ri) = footprint(&self.candidates[i]);
-                let (cj, rj) = footprint(&self.candidates[j]);
+                let ((ci, ri), (cj, rj)) = (self.footprints[i], self.footprints[j]);
                 if (ci - cj).norm() < ri + rj {
-                    let (gi, gj) = (self.root(i), self.root(j));
-                    if gi != gj {
-                        let (lo, hi) = (gi.min(gj), gi.max(gj));
-                        self.candidates[hi].group = lo as u16;
+                    self.union(i, j);
+                }
+            }
+        }
+        let (w, h) = (k.width as usize, k.height as usize);
+        let fragment = |label: u16| (label != 0 && label != REJECTED).then(|| label as usize - 1);
+        for y in 0..h {
+            for x in 0..w {
+                let Some(a) = fragment(self.component[y * w + x]) else {
+                    continue;
+                };
+                for d in 1..=ADJACENT_PX {
+                    for (ok, j) in [(x + d < w, y * w + x + d), (y + d < h, (y + d) * w + x)] {
+                        let Some(b) = ok.then(|| fragment(self.component[j])).flatten() else {
+                            continue;
+                        };
+                        if b == a || self.root(a) == self.root(b) {
+                            continue;
+                        }
+                        let ((ca, ra), (cb, rb)) = (self.footprints[a], self.footprints[b]);
+                        if (ca - cb).norm() - ra - rb <= MERGE_GAP_M {
+                            self.union(a, b);
+                        }
                     }
                 }
             }
         }
+        self.bridge(depth_mm, k, plane);
         // Fold every fragment into its group's root (roots come first: a root's index is the
         // smallest of its group).
         for i in 0..count {
@@ -707,6 +797,128 @@ impl TabletopDetector {
                 self.candidates[r].absorb(&c);
                 self.candidates[i].pixels = 0;
             }
+        }
+    }
+
+    /// Join fragments that an enclosed region lies between: a 4-connected region of
+    /// [`joinable`] pixels that touches fragments of two to [`BRIDGE_GROUPS`] groups and has
+    /// depth on at least 1/[`MIN_DEPTH_FRACTION`] of its pixels joins two of those groups when
+    /// their footprints are at most [`MERGE_GAP_M`] apart (as for fragments in contact:
+    /// separate objects stand farther apart) and the region's footprint lies within the two
+    /// groups' joint footprint (centroid inside its
+    /// disc, radius no larger, with [`ENCLOSED_SLACK_M`] slack). A shallow bowl seen from above
+    /// splits into its far rim and its near rim with its floor, in the plane band, between
+    /// them. Uses `eroded` as the visited marks.
+    fn bridge(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
+        let raised_m = RAISED_FRACTION * self.params.plane_inlier_m;
+        let max_m = self.params.max_height_m;
+        let normal = plane.normal.cast::<f64>();
+        self.eroded[..n].fill(0);
+        let fragment = |label: u16| (label != 0 && label != REJECTED).then(|| label as usize - 1);
+        for seed in 0..n {
+            let open = |i: usize| {
+                self.eroded[i] == 0
+                    && self.component[i] == 0
+                    && joinable(self.classes[i], self.heights_m[i], raised_m, max_m)
+            };
+            if !open(seed) {
+                continue;
+            }
+            let (x, y) = (seed % w, seed / w);
+            let next_to_fragment = [
+                (x > 0, seed.wrapping_sub(1)),
+                (x + 1 < w, seed + 1),
+                (y > 0, seed.wrapping_sub(w)),
+                (y + 1 < h, seed + w),
+            ]
+            .iter()
+            .any(|&(ok, j)| ok && fragment(self.component[j]).is_some());
+            if !next_to_fragment {
+                continue;
+            }
+            self.eroded[seed] = 1;
+            self.queue[0] = seed as u32;
+            let (mut head, mut tail) = (0usize, 1usize);
+            // The first fragment touched of each group; `crowded` once more groups are.
+            let mut touched = [0usize; BRIDGE_GROUPS];
+            let (mut count, mut crowded) = (0usize, false);
+            let mut region = Cluster::empty(0);
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                if depth_mm[i] != 0 {
+                    let p = k.backproject(x as f32, y as f32, depth_mm[i] as f32 * 1e-3);
+                    region.add(&p.coords, self.heights_m[i]);
+                }
+                for (ok, j) in [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ] {
+                    if !ok {
+                        continue;
+                    }
+                    if let Some(f) = fragment(self.component[j]) {
+                        let r = self.root(f);
+                        if !touched[..count].iter().any(|&g| self.root(g) == r) {
+                            if count < touched.len() {
+                                touched[count] = f;
+                                count += 1;
+                            } else {
+                                crowded = true;
+                            }
+                        }
+                    } else if self.eroded[j] == 0
+                        && self.component[j] == 0
+                        && joinable(self.classes[j], self.heights_m[j], raised_m, max_m)
+                    {
+                        self.eroded[j] = 1;
+                        self.queue[tail] = j as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            if crowded || count < 2 || region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
+                continue;
+            }
+            let (centre, radius) = region.footprint(&normal);
+            let slack = ENCLOSED_SLACK_M;
+            for (ia, &a) in touched[..count].iter().enumerate() {
+                for &b in &touched[ia + 1..count] {
+                    let (group_a, group_b) = (self.group(a), self.group(b));
+                    let (ca, ra) = group_a.footprint(&normal);
+                    let (cb, rb) = group_b.footprint(&normal);
+                    let mut both = group_a;
+                    both.absorb(&group_b);
+                    let (cab, rab) = both.footprint(&normal);
+                    if (ca - cb).norm() - ra - rb <= MERGE_GAP_M
+                        && (centre - cab).norm() <= rab + slack
+                        && radius <= rab + slack
+                    {
+                        self.union(a, b);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The sums of fragment `i`'s group so far (before [`TabletopDetector::merge`] folds it).
+    fn group(&self, i: usize) -> Cluster {
+        self.group_sums[self.root(i)]
+    }
+
+    /// Join the groups of fragments `i` and `j` under the smaller root index.
+    fn union(&mut self, i: usize, j: usize) {
+        let (gi, gj) = (self.root(i), self.root(j));
+        if gi != gj {
+            let (lo, hi) = (gi.min(gj), gi.max(gj));
+            self.candidates[hi].group = lo as u16;
+            let absorbed = self.group_sums[hi];
+            self.group_sums[lo].absorb(&absorbed);
         }
     }
 
@@ -722,7 +934,7 @@ impl TabletopDetector {
     /// Keep the largest [`MAX_DETECTIONS`] groups of at least `min_cluster_px` pixels, order
     /// them along the table, write the proposal mask (with the masks cleaned: holes filled, a
     /// one-pixel rim of undecided pixels added), and give them their track hints.
-    fn order_and_track(&mut self, k: &Intrinsics, plane: &Plane) {
+    fn order_and_track(&mut self, depth_mm: &[u16], k: &Intrinsics, plane: &Plane) {
         // Fragment label → its group root's index; read before the sort reorders them.
         let mut mask_of_label = [NO_DETECTION; MAX_CANDIDATES + 1];
         let mut root_of_label = [u16::MAX; MAX_CANDIDATES + 1];
@@ -745,7 +957,10 @@ impl TabletopDetector {
         } else {
             (Vector3::y() - nrm * nrm.y).normalize()
         };
+        let n64 = nrm.cast::<f64>();
         for c in &roots[..kept] {
+            // The group's footprint, now that its fragments are absorbed into the root.
+            self.footprints[c.group as usize] = c.footprint(&n64);
             let centroid_m = (c.sum_m / c.pixels as f64).cast::<f32>();
             // `kept` ≤ MAX_DETECTIONS, the capacity.
             let _ = self.proposals.push(Proposal {
@@ -763,8 +978,10 @@ impl TabletopDetector {
         self.proposals
             .sort_unstable_by(|a, b| a.along_table_m.total_cmp(&b.along_table_m));
         let mut mask_of_root = [NO_DETECTION; MAX_CANDIDATES + 1];
+        let mut mask_footprints = [(Vector3::zeros(), 0.0); MAX_DETECTIONS];
         for (i, p) in self.proposals.iter_mut().enumerate() {
             mask_of_root[p.track_hint as usize] = i as u8 + 1;
+            mask_footprints[i] = self.footprints[p.track_hint as usize];
             p.mask_id = i as u8 + 1;
         }
         for (label, root) in root_of_label.iter().enumerate() {
@@ -778,8 +995,100 @@ impl TabletopDetector {
                 *out = mask_of_label[label as usize];
             }
         }
+        self.join_enclosed(depth_mm, k, plane, &mask_footprints);
         self.refine_masks(k);
         self.assign_track_hints();
+    }
+
+    /// Give each mask the regions it encloses that the height test missed: 4-connected
+    /// regions of [`joinable`] pixels (undecided, or raised plane-band pixels at least
+    /// [`RAISED_FRACTION`] of the band above the plane) that touch the mask, have depth on at
+    /// least 1/[`MIN_DEPTH_FRACTION`] of their pixels, and whose footprint on the table lies
+    /// within the mask's (`mask_footprints`, per mask id − 1: the centroid inside the mask's
+    /// disc and the radius no larger, with [`ENCLOSED_SLACK_M`] slack) and within no other
+    /// touched mask's. A shallow bowl's floor and a
+    /// laptop's keyboard seen from above lie within the plane band; the table around an object
+    /// is far wider than the object's footprint and stays out.
+    fn join_enclosed(
+        &mut self,
+        depth_mm: &[u16],
+        k: &Intrinsics,
+        plane: &Plane,
+        mask_footprints: &[(Vector3<f64>, f64); MAX_DETECTIONS],
+    ) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = w * h;
+        let raised_m = RAISED_FRACTION * self.params.plane_inlier_m;
+        let max_m = self.params.max_height_m;
+        let normal = plane.normal.cast::<f64>();
+        // `component` now marks the pixels visited by this pass (1), the fragments are written.
+        self.component[..n].fill(0);
+        let (classes, heights, mask) = (&self.classes, &self.heights_m, &mut self.proposal_mask);
+        let joinable = |i: usize| joinable(classes[i], heights[i], raised_m, max_m);
+        for seed in 0..n {
+            if self.component[seed] != 0 || mask[seed] != NO_DETECTION || !joinable(seed) {
+                continue;
+            }
+            let (x, y) = (seed % w, seed / w);
+            let next_to_mask = (x > 0 && mask[seed - 1] != NO_DETECTION)
+                || (x + 1 < w && mask[seed + 1] != NO_DETECTION)
+                || (y > 0 && mask[seed - w] != NO_DETECTION)
+                || (y + 1 < h && mask[seed + w] != NO_DETECTION);
+            if !next_to_mask {
+                continue;
+            }
+            self.component[seed] = 1;
+            self.queue[0] = seed as u32;
+            let (mut head, mut tail) = (0usize, 1usize);
+            // Bit `id − 1` for every mask id touched (ids ≤ MAX_DETECTIONS = 32).
+            let mut touched = 0u64;
+            let mut region = Cluster::empty(0);
+            while head < tail {
+                let i = self.queue[head] as usize;
+                head += 1;
+                let (x, y) = (i % w, i / w);
+                if depth_mm[i] != 0 {
+                    let p = k.backproject(x as f32, y as f32, depth_mm[i] as f32 * 1e-3);
+                    region.add(&p.coords, heights[i]);
+                }
+                for (ok, j) in [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ] {
+                    if !ok {
+                        continue;
+                    }
+                    if mask[j] != NO_DETECTION {
+                        touched |= 1 << (mask[j] - 1);
+                    } else if self.component[j] == 0 && joinable(j) {
+                        self.component[j] = 1;
+                        self.queue[tail] = j as u32;
+                        tail += 1;
+                    }
+                }
+            }
+            if region.pixels * MIN_DEPTH_FRACTION < tail as u32 {
+                continue;
+            }
+            let (centre, radius) = region.footprint(&normal);
+            let mut owner = None;
+            let mut owners = 0;
+            for (m, &(mask_centre, mask_radius)) in mask_footprints.iter().enumerate() {
+                let within = (centre - mask_centre).norm() <= mask_radius + ENCLOSED_SLACK_M
+                    && radius <= mask_radius + ENCLOSED_SLACK_M;
+                if touched & (1 << m) != 0 && within {
+                    owner = Some(m as u8 + 1);
+                    owners += 1;
+                }
+            }
+            if let (Some(id), 1) = (owner, owners) {
+                for &j in &self.queue[..tail] {
+                    mask[j as usize] = id;
+                }
+            }
+        }
     }
 
     /// Clean the proposal masks: fill each mask's holes (pixels inside its box that its
@@ -1020,6 +1329,81 @@ mod tests {
             (W * H) as usize - 2800,
             "the speck is cleaned away"
         );
+    }
+
+    /// A shallow bowl on the table of [`table_frame`] without its boxes: a rim 3 cm high
+    /// (depth 970 mm) at 17–22.5 px from pixel (80, 60), only where |dx| < 18 px (a far and a
+    /// near arc, 16 rows apart in the image), around a floor 6 mm high (994 mm, inside the
+    /// 10 mm plane band) that fills the rest of the 22.5 px disc.
+    fn bowl_frame() -> DepthFrame {
+        let mut f = table_frame();
+        let depth = f.depth_mm_mut();
+        for v in 0..H as usize {
+            for u in 0..W as usize {
+                let (dx, dy) = (u as f32 - 80.0, v as f32 - 60.0);
+                let r = dx.hypot(dy);
+                depth[v * W as usize + u] = if r >= 22.5 {
+                    1000
+                } else if r >= 17.0 && dx.abs() < 18.0 {
+                    970
+                } else {
+                    994
+                };
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn a_shallow_bowl_is_one_proposal_with_its_floor() {
+        let mut d = detector();
+        let mut f = bowl_frame();
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Bowl))
+            .unwrap();
+        // The two arcs' footprints are 5 mm apart after the opening (not overlapping), and
+        // 236 px each: without the floor between them bridging them there would be two
+        // proposals, and without the floor joining the mask only the arcs.
+        assert!(
+            matches!(outcome, Outcome::Detected { proposals: 1, .. }),
+            "{outcome}"
+        );
+        let (mut inside, mut covered, mut outside) = (0, 0, 0);
+        for (i, &m) in f.detection_mask().iter().enumerate() {
+            let (u, v) = ((i % W as usize) as f32, (i / W as usize) as f32);
+            let r = (u - 80.0).hypot(v - 60.0);
+            if r < 22.5 {
+                inside += 1;
+                covered += (m == 1) as u32;
+            } else if m != NO_DETECTION {
+                outside += 1;
+            }
+        }
+        // The opening trims a few rim pixels at the arcs' corners; the floor is all in.
+        assert!(covered * 100 >= inside * 97, "{covered} of {inside}");
+        assert_eq!(outside, 0, "the table around the bowl stays out");
+    }
+
+    #[test]
+    fn raised_table_between_two_objects_joins_neither() {
+        let mut d = detector();
+        let mut f = table_frame();
+        let depth = f.depth_mm_mut();
+        for v in 40..80 {
+            for u in 50..100 {
+                // 6 mm above the table: in the plane band, raised; the speck is covered.
+                depth[v * W as usize + u] = 994;
+            }
+        }
+        let outcome = d
+            .detect(&mut f, Selection::Category(Category::Can))
+            .unwrap();
+        assert!(
+            matches!(outcome, Outcome::Detected { proposals: 2, .. }),
+            "{outcome}"
+        );
+        let in_mask = |id| f.detection_mask().iter().filter(|&&m| m == id).count();
+        assert_eq!((in_mask(1), in_mask(2)), (1200, 1600));
     }
 
     #[test]
