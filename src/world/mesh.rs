@@ -1,14 +1,16 @@
 //! Triangle meshes: the shared in-memory type, reading OBJ, PLY (ASCII and binary) and STL,
-//! writing PLY and OBJ, normalising into the NOCS canonical frame, and a signed distance for
-//! closed meshes.
+//! writing PLY and OBJ, normalising into the NOCS canonical frame, a signed distance for
+//! closed meshes, and their simplification into levels of detail for crops.
 //!
 //! The readers take the whole input into memory and parse it from a byte slice; every malformed
 //! input, truncated or garbage, ends in [`MeshError::Malformed`] naming the file and the place
 //! (line number for text, element number for binary), never in a panic.
 
+mod lod;
 mod obj;
 mod ply;
 mod sdf;
+mod simplify;
 mod stl;
 mod text;
 
@@ -18,7 +20,9 @@ use std::path::Path;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 pub use ply::PlyFormat;
+pub use lod::{LOD_MAX_ERROR_PX, LodLevel, LodMesh};
 pub use sdf::MeshSdf;
+pub use simplify::{SimplifyLimits, Simplified, simplify, simplify_levels};
 
 /// An indexed triangle mesh. Triangles are counter-clockwise seen from outside (outward normals
 /// by the right-hand rule), and index `vertices`.
