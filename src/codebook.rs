@@ -323,6 +323,9 @@ pub fn build(
         width: px as u32,
         height: px as u32,
     };
+    // Built once per codebook; every view draws the coarsest level within a quarter pixel of
+    // the full mesh (the views share z0 and the crop, so in practice one level).
+    let lod = crate::world::mesh::LodMesh::new(canonical);
     let mut raster = Rasterizer::new();
     // A closed canonical mesh is seen from outside (at z0, far beyond the near plane): culling
     // back faces skips half the triangles and changes no pixel beyond rounding at the
@@ -344,7 +347,7 @@ pub fn build(
                 nalgebra::Vector3::new(0.0, 0.0, header.z0),
                 1.0,
             );
-            raster.draw(&mut buf, &k, canonical, &pose, 1);
+            raster.draw(&mut buf, &k, lod.select(&k, &pose), &pose, 1);
             for (o, &d) in crop.iter_mut().zip(&buf.depth_m) {
                 *o = if d > 0.0 {
                     (d - header.z0 + 0.5).clamp(0.0, 1.0)

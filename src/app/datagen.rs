@@ -8,7 +8,7 @@ use crate::datagen::instances::{self, TrainingShape};
 use crate::datagen::{DatagenSpec, sdf};
 use crate::npy;
 use crate::rng::Rng;
-use crate::world::mesh::UpAxis;
+use crate::world::mesh::{LodMesh, UpAxis};
 use crate::world::shapes::{self, Split};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -60,6 +60,8 @@ fn ae_arrays(
     bar: &indicatif::ProgressBar,
 ) -> crate::Result<AeArrays> {
     let px2 = spec.crop_px * spec.crop_px;
+    // Once per call, shared by every chunk's pair maker.
+    let canonical_lod = LodMesh::new(canonical);
     let mut a = AeArrays {
         input: vec![0u8; n * px2],
         target: vec![0u8; n * px2],
@@ -73,7 +75,7 @@ fn ae_arrays(
         .zip(a.rotation.par_chunks_mut(CHUNK * 4))
         .enumerate()
         .try_for_each(|(c, (((inp, tgt), msk), rot))| {
-            let mut maker = PairMaker::new(spec, canonical);
+            let mut maker = PairMaker::new(spec, &canonical_lod);
             let mut rng = Rng::derive(spec.seed, &[stream, c as u64]);
             for (((i, t), m), r) in inp
                 .chunks_mut(px2)

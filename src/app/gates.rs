@@ -12,6 +12,7 @@ use crate::datagen::ae::{PairMaker, PairRows};
 use crate::datagen::instances::{self, TrainingShape};
 use crate::geometry::rotation::symmetric_rotation_error_deg;
 use crate::rng::Rng;
+use crate::world::mesh::LodMesh;
 use crate::world::shapes::{self, Split};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::Serialize;
@@ -47,7 +48,8 @@ pub fn rotation_gate(
     let clutter: Vec<TrainingShape> = (0..12)
         .map(|_| TrainingShape::distractor(shapes::distractor(&mut crng)))
         .collect();
-    let mut maker = PairMaker::new(&spec, &canonical.mesh);
+    let canonical_lod = LodMesh::new(&canonical.mesh);
+    let mut maker = PairMaker::new(&spec, &canonical_lod);
     maker.roi_jitter = 0.0;
     maker.size_jitter = (1.0, 1.0);
     let px2 = spec.crop_px * spec.crop_px;

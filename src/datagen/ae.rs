@@ -8,7 +8,7 @@ use crate::geometry::roi::Roi;
 use crate::geometry::rotation::egocentric_from_allocentric;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::rng::Rng;
-use crate::world::mesh::Mesh;
+use crate::world::mesh::{LodMesh, Mesh};
 use crate::world::noise::{NoiseModel, NoiseScratch};
 use crate::world::render::{DepthBuffer, Rasterizer};
 use crate::world::scene::box_mesh;
@@ -27,7 +27,9 @@ pub struct PairRows<'a> {
 /// Makes pairs; owns every buffer it needs (allocation-free per pair once warm).
 pub struct PairMaker<'a> {
     spec: &'a DatagenSpec,
-    canonical: &'a Mesh,
+    /// The canonical instance with its levels of detail: each target crop draws the coarsest
+    /// level within a quarter pixel of the full mesh ([`LodMesh::select`]).
+    canonical: &'a LodMesh,
     table: Mesh,
     k: Intrinsics,
     raster: Rasterizer,
@@ -67,11 +69,12 @@ pub fn random_view(rng: &mut Rng) -> UnitQuaternion<f32> {
 }
 
 impl<'a> PairMaker<'a> {
-    /// A pair maker for `spec` whose targets are renders of `canonical`.
-    pub fn new(spec: &'a DatagenSpec, canonical: &'a Mesh) -> Self {
+    /// A pair maker for `spec` whose targets are renders of `canonical` (build the
+    /// [`LodMesh`] once and share it between pair makers: it costs a simplification).
+    pub fn new(spec: &'a DatagenSpec, canonical: &'a LodMesh) -> Self {
         let px = spec.crop_px as u32;
         let mut canonical_raster = Rasterizer::new();
-        canonical_raster.set_back_face_culling(canonical.check_closed().is_ok());
+        canonical_raster.set_back_face_culling(canonical.full().check_closed().is_ok());
         PairMaker {
             spec,
             canonical,
@@ -109,8 +112,9 @@ impl<'a> PairMaker<'a> {
         let k = self.canonical_intrinsics();
         self.crop.clear();
         let pose = ObjectPose::new(*allo, Vector3::new(0.0, 0.0, self.spec.z0), 1.0);
+        let mesh = self.canonical.select(&k, &pose);
         self.canonical_raster
-            .draw(&mut self.crop, &k, self.canonical, &pose, 1);
+            .draw(&mut self.crop, &k, mesh, &pose, 1);
         out.copy_from_slice(&self.crop.depth_m);
         normalise_rendered(out, self.spec.z0, 1.0);
     }
@@ -241,6 +245,82 @@ fn y_extent(mesh: &Mesh) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Category;
+    use crate::world::shapes;
+
+    #[test]
+    fn canonical_targets_through_the_lod_match_the_full_mesh_but_at_the_silhouette() {
+        let spec = DatagenSpec::full(Category::Mug);
+        let mug = shapes::canonical(Category::Mug);
+        let lod = LodMesh::new(&mug.mesh);
+        let mut maker = PairMaker::new(&spec, &lod);
+        let k = maker.canonical_intrinsics();
+        let px = spec.crop_px;
+        let mut full_raster = Rasterizer::new();
+        full_raster.set_back_face_culling(true);
+        let mut full = DepthBuffer::new(px as u32, px as u32);
+        let mut lod_crop = vec![0.0f32; px * px];
+        let mut rng = Rng::new(11);
+        let (mut worst_depth, mut worst_coverage) = (0.0f32, 0);
+        let mut level = 0;
+        for _ in 0..40 {
+            let allo = random_view(&mut rng);
+            let pose = ObjectPose::new(allo, Vector3::new(0.0, 0.0, spec.z0), 1.0);
+            level = lod.level_for(&k, &pose);
+            maker.render_canonical(&allo, &mut lod_crop);
+            full.clear();
+            full_raster.draw(&mut full, &k, &mug.mesh, &pose, 1);
+            let mut reference = full.depth_m.clone();
+            normalise_rendered(&mut reference, spec.z0, 1.0);
+            let at = |x: i64, y: i64| {
+                let inside = (0..px as i64).contains(&x) && (0..px as i64).contains(&y);
+                if inside {
+                    reference[y as usize * px + x as usize]
+                } else {
+                    0.0
+                }
+            };
+            let mut coverage = 0;
+            for y in 0..px as i64 {
+                for x in 0..px as i64 {
+                    let (r, l) = (at(x, y), lod_crop[y as usize * px + x as usize]);
+                    // An edge pixel: its 3 × 3 neighbourhood in the full render holds empty
+                    // pixels or a depth step over 2 % of the size (the rim over the inside).
+                    let neighbours = (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)));
+                    let edge = neighbours
+                        .map(|(dx, dy)| at(x + dx, y + dy))
+                        .any(|n| n == 0.0 || (n - r).abs() > 0.02);
+                    if (r > 0.0) != (l > 0.0) {
+                        assert!(edge, "coverage changed off the silhouette at ({x}, {y})");
+                        coverage += 1;
+                    } else if r > 0.0 && !edge {
+                        // At an edge the pixel may show another surface: not bound.
+                        worst_depth = worst_depth.max((r - l).abs());
+                    }
+                }
+            }
+            worst_coverage = worst_coverage.max(coverage);
+        }
+        // The mug's 8,032 triangles go down to 1,004 (level 3, error 0.0024 units = 0.17 of a
+        // crop pixel of 0.896/64 units) when this was written; at least a quarter must go.
+        let chosen = &lod.levels()[level];
+        assert!(level > 0, "the canonical crop must take a simplified level");
+        assert!(4 * chosen.mesh.triangles.len() <= mug.mesh.triangles.len());
+        // Off the edges a depth moves by the error over the cosine of the slope; a step of at
+        // most 0.02 between neighbours (0.014 units apart) is a slope under 55°, 1/cos < 1.75.
+        // Measured 0.0031.
+        assert!(
+            worst_depth <= 2.0 * chosen.max_error,
+            "depth moved by {worst_depth} off the edges, level error {}",
+            chosen.max_error
+        );
+        // Only pixel centres within the error (0.17 px) of the ~200-pixel silhouette can change
+        // side: at most ~35; measured 11 in the worst of the 40 views.
+        assert!(
+            worst_coverage <= 20,
+            "{worst_coverage} pixels changed coverage"
+        );
+    }
 
     #[test]
     fn random_views_keep_the_object_upright_and_the_top_visible() {

@@ -19,10 +19,10 @@ use std::path::Path;
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
-pub use ply::PlyFormat;
 pub use lod::{LOD_MAX_ERROR_PX, LodLevel, LodMesh};
+pub use ply::PlyFormat;
 pub use sdf::MeshSdf;
-pub use simplify::{SimplifyLimits, Simplified, simplify, simplify_levels};
+pub use simplify::{Simplified, SimplifyLimits, simplify, simplify_levels};
 
 /// An indexed triangle mesh. Triangles are counter-clockwise seen from outside (outward normals
 /// by the right-hand rule), and index `vertices`.

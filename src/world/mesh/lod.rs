@@ -22,10 +22,11 @@ use super::simplify::simplify_levels;
 /// surface's slope.
 pub const LOD_MAX_ERROR_PX: f32 = 0.25;
 
-/// Levels stop once a collapse would cost more than this fraction of the mesh's bounding
-/// radius: a 64-pixel crop of the whole object has pixels of ~3 % of the radius, so coarser
-/// levels would only serve crops of a handful of pixels.
-const MAX_LEVEL_ERROR_OF_RADIUS: f32 = 0.02;
+/// Levels stop once a collapse's quadric error (a sum of squared plane distances, so a few
+/// times the measured error) would exceed this fraction of the mesh's bounding radius: a
+/// 64-pixel crop of the whole object has pixels of ~3 % of the radius, so coarser levels would
+/// only serve crops of a handful of pixels.
+const MAX_LEVEL_ERROR_OF_RADIUS: f32 = 0.05;
 
 /// No level below this many triangles is built.
 const MIN_LEVEL_TRIANGLES: usize = 64;
@@ -51,7 +52,7 @@ pub struct LodMesh {
 
 impl LodMesh {
     /// Build the levels of `mesh`: simplified copies at ½, ¼, … of its triangles (at least
-    /// `MIN_LEVEL_TRIANGLES`), stopping at an error of 2 % of its bounding radius, each with
+    /// `MIN_LEVEL_TRIANGLES`), stopping at a quadric error of 5 % of its bounding radius, each with
     /// its measured error. A mesh that cannot be simplified (not closed, see
     /// [`super::simplify()`]) gets the full level only, so every mesh can be drawn through
     /// a `LodMesh`. Costs a few tens of milliseconds for 10k triangles: once per mesh.
@@ -71,8 +72,7 @@ impl LodMesh {
             targets.push(n);
             n /= 2;
         }
-        if let Ok(simplified) =
-            simplify_levels(mesh, &targets, MAX_LEVEL_ERROR_OF_RADIUS * radius)
+        if let Ok(simplified) = simplify_levels(mesh, &targets, MAX_LEVEL_ERROR_OF_RADIUS * radius)
         {
             // Errors are measured, so a later level could in principle measure lower than an
             // earlier one; keep them non-decreasing so that the choice can stop at the first
@@ -167,10 +167,17 @@ mod tests {
             pair[1].mesh.check_closed().unwrap();
         }
         // A 64-pixel crop spanning the torus's bounding sphere (radius 0.47 units) at 1 m.
-        let pose = ObjectPose::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 1.0), 0.25);
+        let pose = ObjectPose::new(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0, 0.0, 1.0),
+            0.25,
+        );
         let k = crop_k(64.0 / (2.0 * 0.47 * 0.25));
         let chosen = lod.level_for(&k, &pose);
-        assert!(chosen > 0, "a crop this coarse must take a simplified level");
+        assert!(
+            chosen > 0,
+            "a crop this coarse must take a simplified level"
+        );
         let z_near: f32 = 1.0 - 0.25 * 0.47;
         let tan = 0.25 * 0.47 / z_near;
         let px = |e: f32| e * k.fx * 0.25 * (1.0 + 2.0 * tan * tan).sqrt() / z_near;
@@ -182,7 +189,11 @@ mod tests {
         let fine = crop_k(k.fx * 10.0);
         assert!(lod.level_for(&fine, &pose) < chosen);
         // An object reaching the near plane is drawn in full.
-        let near = ObjectPose::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 0.1), 0.25);
+        let near = ObjectPose::new(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0, 0.0, 0.1),
+            0.25,
+        );
         assert_eq!(lod.level_for(&k, &near), 0);
         assert_eq!(lod.select(&k, &near), &mesh);
     }

@@ -146,7 +146,11 @@ fn measure_error(
             let [a, b, c] = t.map(|i| m.vertices[i as usize].coords);
             Point3::from((a + b + c) / 3.0)
         });
-        m.vertices.clone().into_iter().chain(centroids).collect::<Vec<_>>()
+        m.vertices
+            .clone()
+            .into_iter()
+            .chain(centroids)
+            .collect::<Vec<_>>()
     };
     let worst = |points: Vec<Point3<f32>>, sdf: &MeshSdf| {
         points
@@ -278,8 +282,11 @@ struct Collapser {
 impl Collapser {
     /// Quadrics from the face planes and every edge's candidate; `mesh` passed `check_closed`.
     fn new(mesh: &Mesh) -> Collapser {
-        let positions: Vec<Vector3<f64>> =
-            mesh.vertices.iter().map(|p| p.coords.cast::<f64>()).collect();
+        let positions: Vec<Vector3<f64>> = mesh
+            .vertices
+            .iter()
+            .map(|p| p.coords.cast::<f64>())
+            .collect();
         let mut quadrics = vec![Quadric::default(); positions.len()];
         let mut incident = vec![Vec::new(); positions.len()];
         for (t, tri) in mesh.triangles.iter().enumerate() {
@@ -331,10 +338,10 @@ impl Collapser {
             .filter(|p| (p - mid).norm() <= MAX_OFFSET_EDGES * edge);
         let (position, cost) = match optimal {
             Some(p) => (p, q.cost(&p)),
-            None => [pu, pv, mid]
-                .into_iter()
-                .map(|p| (p, q.cost(&p)))
-                .fold((pu, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best }),
+            None => [pu, pv, mid].into_iter().map(|p| (p, q.cost(&p))).fold(
+                (pu, f64::INFINITY),
+                |best, c| if c.1 < best.1 { c } else { best },
+            ),
         };
         self.heap.push(Candidate {
             cost,
@@ -439,7 +446,13 @@ impl Collapser {
                 }
                 let [a, b, c] = tri.map(|i| self.positions[i as usize]);
                 let before = (b - a).cross(&(c - a));
-                let moved = tri.map(|i| if i == w { *p } else { self.positions[i as usize] });
+                let moved = tri.map(|i| {
+                    if i == w {
+                        *p
+                    } else {
+                        self.positions[i as usize]
+                    }
+                });
                 let after = (moved[1] - moved[0]).cross(&(moved[2] - moved[0]));
                 let (nb, na) = (before.norm(), after.norm());
                 // A zero-area result, or one tilted past the bound, is refused.
@@ -491,7 +504,11 @@ impl Collapser {
         let mut index = vec![u32::MAX; self.positions.len()];
         let mut vertices = Vec::new();
         for (i, p) in self.positions.iter().enumerate() {
-            if self.vertex_alive[i] && self.incident[i].iter().any(|&t| self.triangle_alive[t as usize]) {
+            if self.vertex_alive[i]
+                && self.incident[i]
+                    .iter()
+                    .any(|&t| self.triangle_alive[t as usize])
+            {
                 index[i] = vertices.len() as u32;
                 vertices.push(Point3::from(p.cast::<f32>()));
             }
@@ -543,14 +560,17 @@ mod tests {
                     let p = o + du * (i as f32 / n as f32) + dv * (j as f32 / n as f32);
                     // Snap to the grid so that the faces' shared vertices are bit-equal.
                     let nf = n as f32;
-                    face.vertices.push(Point3::from(p.map(|c| (c * nf).round() / nf)));
+                    face.vertices
+                        .push(Point3::from(p.map(|c| (c * nf).round() / nf)));
                 }
             }
             let id = |i: u32, j: u32| j * (n + 1) + i;
             for j in 0..n {
                 for i in 0..n {
-                    face.triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-                    face.triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+                    face.triangles
+                        .push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                    face.triangles
+                        .push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
                 }
             }
             mesh.append(&face);
@@ -568,7 +588,11 @@ mod tests {
                 }
             })
             .collect();
-        let triangles = mesh.triangles.iter().map(|t| t.map(|i| remap[i as usize])).collect();
+        let triangles = mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| remap[i as usize]))
+            .collect();
         Mesh::new(welded, triangles)
     }
 
@@ -584,7 +608,11 @@ mod tests {
             },
         )
         .unwrap();
-        assert!(out.mesh.triangles.len() <= n / 4, "{}", out.mesh.triangles.len());
+        assert!(
+            out.mesh.triangles.len() <= n / 4,
+            "{}",
+            out.mesh.triangles.len()
+        );
         out.mesh.check_closed().unwrap();
         // The input's own chordal error: 40 rings, 80 segments; the sagitta of the longest
         // chord (an equatorial segment 2π/80) is 1 − cos(π/80) ≈ 7.7e-4, the quarter mesh's
@@ -595,7 +623,10 @@ mod tests {
             .iter()
             .map(|p| (p.coords.norm() - 1.0).abs())
             .fold(0.0, f32::max);
-        assert!(worst_radius < 4e-3, "vertex off the sphere by {worst_radius}");
+        assert!(
+            worst_radius < 4e-3,
+            "vertex off the sphere by {worst_radius}"
+        );
         assert!(out.max_error < 4e-3, "measured error {}", out.max_error);
         assert!(out.max_error > 0.0);
         // Orientation kept: the volume stays positive and close to the input's.
@@ -617,10 +648,11 @@ mod tests {
         )
         .unwrap();
         out.mesh.check_closed().unwrap();
-        // Every collapse within a flat face or along a straight edge is free; a few may be
-        // refused by the normal test, so allow up to twice the minimal 12.
-        assert!(out.mesh.triangles.len() <= 24, "{}", out.mesh.triangles.len());
-        assert!(out.max_error < 1e-5, "{}", out.max_error);
+        // Every collapse within a flat face or along a straight edge is free, down to the
+        // minimal box of 12 triangles (its corners, rank-3 quadrics, cannot move for free).
+        assert_eq!(out.mesh.triangles.len(), 12);
+        // Only f32 rounding of the corners (the box is 2 units wide).
+        assert!(out.max_error < 1e-6, "{}", out.max_error);
         assert!((volume(&out.mesh) - 8.0).abs() < 1e-4);
     }
 
@@ -650,7 +682,11 @@ mod tests {
         )
         .unwrap();
         tiny.mesh.check_closed().unwrap();
-        assert!(tiny.mesh.triangles.len() < 40, "{}", tiny.mesh.triangles.len());
+        assert!(
+            tiny.mesh.triangles.len() < 40,
+            "{}",
+            tiny.mesh.triangles.len()
+        );
         assert!(volume(&tiny.mesh) > 0.0);
     }
 
@@ -696,7 +732,10 @@ mod tests {
         ));
         let mut open = cuboid(1.0, 1.0, 1.0);
         open.triangles.pop();
-        assert!(matches!(simplify(&open, limits), Err(MeshError::NotClosed(_))));
+        assert!(matches!(
+            simplify(&open, limits),
+            Err(MeshError::NotClosed(_))
+        ));
         let mut nan = cuboid(1.0, 1.0, 1.0);
         nan.vertices[0].x = f32::NAN;
         assert!(simplify(&nan, limits).is_err());
