@@ -12,6 +12,10 @@
 //! - `crops_100_64x64_no_culling`: the same without culling (open meshes, scene renders).
 //! - `crops_100_64x64_2k5_tris`: the same culled crops of a 2,500-triangle torus (the cost
 //!   scales with the triangle count).
+//! - `crops_100_64x64_lod`: the same culled crops of the 10k torus drawn through its levels of
+//!   detail (`LodMesh`, built once outside the timing; the per-crop level choice is timed), as
+//!   the codebook and training-target renders draw them. Guards the crop target through the
+//!   path those renders take.
 //! - `sdf_query_10k_tris_x1000`: 1,000 signed-distance queries against the same torus, points
 //!   spread over its box and around it. Guards the BVH and closest-feature code: target a few
 //!   µs per query.
@@ -34,7 +38,7 @@ use std::time::Duration;
 use criterion::{Criterion, criterion_group};
 use icaps::geometry::{Intrinsics, ObjectPose};
 use icaps::rng::Rng;
-use icaps::world::mesh::{Mesh, MeshSdf};
+use icaps::world::mesh::{LOD_MAX_ERROR_PX, LodMesh, Mesh, MeshSdf};
 use icaps::world::render::{DepthBuffer, Rasterizer};
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 
@@ -148,6 +152,36 @@ fn bench_render(c: &mut Criterion) {
                 for (pose, kc) in &crops {
                     crop_buf.clear();
                     culling.draw(&mut crop_buf, kc, black_box(&coarse), pose, 1);
+                    black_box(&crop_buf);
+                }
+            })
+        })
+    });
+
+    // The same crops through the levels of detail: built once per mesh, chosen per crop.
+    let lod = LodMesh::new(&mesh);
+    for (pose, kc) in crops.iter().take(1) {
+        let level = lod.level_for(kc, pose);
+        let chosen = &lod.levels()[level];
+        println!(
+            "crops_100_64x64_lod: level {level} of {}, {} triangles, error {} units (budget {LOD_MAX_ERROR_PX} px)",
+            lod.levels().len(),
+            chosen.mesh.triangles.len(),
+            chosen.max_error,
+        );
+    }
+    let mut chosen_levels = vec![0usize; lod.levels().len()];
+    for (pose, kc) in &crops {
+        chosen_levels[lod.level_for(kc, pose)] += 1;
+    }
+    println!("crops_100_64x64_lod: crops per level {chosen_levels:?}");
+    c.bench_function("crops_100_64x64_lod", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                for (pose, kc) in &crops {
+                    crop_buf.clear();
+                    let level = black_box(&lod).select(kc, pose);
+                    culling.draw(&mut crop_buf, kc, level, pose, 1);
                     black_box(&crop_buf);
                 }
             })
