@@ -110,7 +110,8 @@ impl LodMesh {
         let t = pose.translation_m;
         let reach = pose.size_m * self.radius;
         let z_near = t.z - reach;
-        if !(z_near > NEAR_PLANE_M) || !pose.size_m.is_finite() {
+        // NaN poses fail `is_finite` and so take the full mesh too.
+        if !z_near.is_finite() || z_near <= NEAR_PLANE_M {
             return 0;
         }
         let tan_x = (t.x.abs() + reach) / z_near;
