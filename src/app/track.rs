@@ -282,6 +282,8 @@ pub struct TrackSummary {
     /// First-frame initialisation time, milliseconds (median over sequences).
     pub median_init_ms: f32,
     pub reinitialisations: usize,
+    /// Sequences whose final shape was written (with `shapes`).
+    pub shapes: usize,
     /// Keyframe refinements accepted and rejected (by the sanity limits).
     pub refinements_accepted: u32,
     pub refinements_rejected: u32,
@@ -301,7 +303,7 @@ fn percentile(v: &mut [f32], q: f32) -> f32 {
 
 /// Grid resolution of the exported shapes (the canonical box spans it; ~1.6 % of the
 /// diagonal a cell).
-pub const SHAPE_EXPORT_RESOLUTION: usize = 40;
+pub const SHAPE_EXPORT_RESOLUTION: usize = 64;
 
 /// The folder beside the prediction file `out` that holds its shapes: `<stem>_shapes`.
 pub fn shapes_dir(out: &Path) -> PathBuf {
@@ -314,24 +316,30 @@ pub fn shapes_dir(out: &Path) -> PathBuf {
 
 /// Write `tracker`'s current shape (canonical surface scaled by the estimated size: object
 /// frame, metres) as `<shapes_dir>/<scene>_<instance>.ply`, and name it, with the latent, in
-/// the sequence's last prediction (the last of `preds`, if it is this sequence's). Nothing
-/// when the tracker has no shape yet.
+/// the sequence's last prediction (the last of `preds`, if it is this sequence's). `false`
+/// (nothing written) when the tracker has no shape: never refined, or its latent decodes to
+/// no surface.
 fn export_shape(
     tracker: &mut Tracker,
     out: &Path,
     scene: &str,
     instance: u8,
     preds: &mut [Prediction],
-) -> crate::Result<()> {
+) -> crate::Result<bool> {
     let Some(last) = preds
         .last_mut()
         .filter(|p| p.sequence == scene && p.track_id == instance as u32)
     else {
-        return Ok(());
+        return Ok(false);
     };
     let latent = tracker.latent().map(<[f32]>::to_vec);
-    let Some(mut mesh) = tracker.surface(SHAPE_EXPORT_RESOLUTION) else {
-        return Ok(());
+    let Some(mut mesh) = tracker
+        .surface(SHAPE_EXPORT_RESOLUTION)
+        .filter(|m| !m.triangles.is_empty())
+    else {
+        // No refinement yet, or a latent whose decoded SDF has no zero level set in the box:
+        // no shape to score (the evaluation counts the sequence as without one).
+        return Ok(false);
     };
     for v in &mut mesh.vertices {
         *v *= last.size_m;
@@ -346,7 +354,7 @@ fn export_shape(
     let folder = dir.file_name().map(|f| f.to_string_lossy().into_owned());
     last.shape_ply = folder.map(|f| format!("{f}/{name}"));
     last.latent = latent;
-    Ok(())
+    Ok(true)
 }
 
 /// Track every target sequence of `dataset` and write the predictions to `out`.
@@ -475,7 +483,11 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             }
         }
         if opts.shapes {
-            export_shape(&mut tracker, out, scene, *instance, &mut preds)?;
+            if export_shape(&mut tracker, out, scene, *instance, &mut preds)? {
+                summary.shapes += 1;
+            } else {
+                eprintln!("{scene}/{}: no shape to export", category.name());
+            }
         }
         let (a, r) = tracker.refinement_counts();
         summary.refinements_accepted += a;

@@ -68,7 +68,11 @@ pub struct ShapeStage {
     /// The same refiner with the size fixed (after a size search, the pose first).
     pose_refiner: PoseRefiner,
     y_symmetric: bool,
+    /// The latent of the round in progress.
     latent: Vec<f32>,
+    /// The latent of the last accepted refinement: the track's shape (a rejected round's
+    /// latent came from a pose the sanity limits turned down, and is dropped).
+    accepted_latent: Vec<f32>,
     has_latent: bool,
     eroded: Vec<u8>,
     scratch: Vec<u8>,
@@ -122,6 +126,7 @@ impl ShapeStage {
             pose_refiner,
             y_symmetric,
             latent: vec![0.0; mlp.latent_dim()],
+            accepted_latent: vec![0.0; mlp.latent_dim()],
             has_latent: false,
             eroded: vec![0; pixels],
             scratch: vec![0; pixels],
@@ -141,9 +146,9 @@ impl ShapeStage {
         &self.params
     }
 
-    /// The last predicted latent, if any.
+    /// The latent of the last accepted refinement, if any.
     pub fn latent(&self) -> Option<&[f32]> {
-        self.has_latent.then_some(&self.latent[..])
+        self.has_latent.then_some(&self.accepted_latent[..])
     }
 
     /// Mean truncated |SDF| of the sampled points at `pose` (canonical units; outliers count
@@ -245,7 +250,6 @@ impl ShapeStage {
             if self.evaluator.set_latent(&self.latent).is_err() {
                 break;
             }
-            self.has_latent = true;
             let searched = search_size && round == 0;
             if searched {
                 // The filter's size is only the mask's lower bound on a new track: choose the
@@ -303,11 +307,18 @@ impl ShapeStage {
             self.rejected += 1;
             return Ok(None);
         }
-        self.accepted += 1;
         let e = extents(&extract_surface(
             &mut self.evaluator,
             self.params.extents_resolution,
         ));
+        if e.min() <= 0.0 {
+            // The latent decodes to no surface in the box: nothing was refined against.
+            self.rejected += 1;
+            return Ok(None);
+        }
+        self.accepted += 1;
+        self.accepted_latent.copy_from_slice(&self.latent);
+        self.has_latent = true;
         Ok(Some(ShapeOutcome {
             pose,
             last,
@@ -323,7 +334,7 @@ impl ShapeStage {
             return None;
         }
         let mut evaluator = SdfEvaluator::new(&self.mlp);
-        evaluator.set_latent(&self.latent).ok()?;
+        evaluator.set_latent(&self.accepted_latent).ok()?;
         Some(extract_surface(&mut evaluator, resolution))
     }
 }
