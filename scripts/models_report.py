@@ -5,12 +5,11 @@
     icaps gates --views 400 --precision int8 --json out/gates_int8.json
     python3 scripts/models_report.py out/gates_f32.json out/gates_int8.json > models/REPORT.md
 
-Reads every models/<category>/manifest.toml ([evaluation], training steps) and train.log (the
-first "done in" line is the from-scratch training time); the gates JSON files are the
+Reads every models/<category>/manifest.toml ([evaluation], training steps) and metrics.json
+(seconds spent in each training stage, summed over resumed runs); the gates JSON files are the
 auto-encoder's rotation retrieval on held-out test instances against the real codebook.
 """
 import json
-import re
 import sys
 import tomllib
 from pathlib import Path
@@ -46,18 +45,18 @@ for c in CATS:
 print("\n## DeepSDF and LatentNet: Chamfer distance (×10⁻³, canonical units², paper definition)\n")
 print("Gates: DeepSDF latent optimisation ≤ 0.2, LatentNet from partial views with 5° pose error")
 print("≤ 0.3 (mean per category; validation instances, measured by `train_category.py`).\n")
-print("| category | AE steps | SDF steps | LatentNet steps | training time (s) | DeepSDF CD | gate | LatentNet CD | gate | AE proxy median (°) |")
-print("|---|---:|---:|---:|---:|---:|---|---:|---|---:|")
+print("| category | AE steps | SDF steps | LatentNet steps | training stages (s) | AE steps/s | DeepSDF CD | gate | LatentNet CD | gate | AE proxy median (°) |")
+print("|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|")
 for c in CATS:
     d = ROOT / "models" / c
     m = tomllib.loads((d / "manifest.toml").read_text())
     ev = m["evaluation"]
-    log = (d / "train.log").read_text() if (d / "train.log").exists() else ""
-    done = re.search(r"done in ([0-9.]+) s", log)
+    metrics = json.loads((d / "metrics.json").read_text())
+    stage_s = sum(metrics.get(k, {}).get("seconds", 0.0) for k in ("ae", "sdf", "latentnet"))
     sdf = ev["sdf_val_chamfer_mean_x1e3"]
     ln = ev["latentnet_val_chamfer_mean_x1e3"]
     n = m["nets"]
     print(f"| {c} | {n['encoder'].get('training_steps', '?')} | {n['sdf_decoder'].get('training_steps', '?')} "
-          f"| {n['latentnet'].get('training_steps', '?')} | {done.group(1) if done else '?'} "
+          f"| {n['latentnet'].get('training_steps', '?')} | {stage_s:.0f} | {metrics.get('ae', {}).get('steps_per_s', float('nan')):.2f} "
           f"| {sdf:.3f} | {mark(sdf <= 0.2)} | {ln:.3f} | {mark(ln <= 0.3)} "
           f"| {ev['ae_rotation_retrieval_median_deg']:.1f} |")
