@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerate docs/RESULTS.md: the paper's tables on synth275, measured on this machine.
 #   scripts/results.sh            (ICAPS=path/to/icaps, DATA=data/synth275, OUT=out/results)
+#   REPORT_ONLY=1 scripts/results.sh   rewrites docs/RESULTS.md from the runs already in OUT
 # Writes the suite if it is missing (~8 min), then runs, each followed by `icaps eval`:
 #   1. tracking, refinement every 10 frames (the default), whole sequences;
 #   2. tracking without refinement, whole sequences;
@@ -26,11 +27,13 @@ run() {  # name, max_frames ("" for all), extra track args...
     "$ICAPS" track --dataset "$DATA" --out "$OUT/$name.jsonl" "${limit[@]}" "$@" > "$OUT/$name.log"
     "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" "${limit[@]}" > "$OUT/$name.md"
 }
+if [ -z "${REPORT_ONLY:-}" ]; then
 run track_k10 "" --shapes
 run track_norefine "" --refine-every 0
 run track_k1 60 --refine-every 1 --shapes
 run track_k1_nolatent 60 --refine-every 1 --no-latentnet --shapes
 run single_frame 20 --single-frame
+fi
 for name in track_k10 track_norefine; do
     "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" --max-frames 60 \
         --json "$OUT/$name.first60.eval.json" > /dev/null
@@ -62,6 +65,10 @@ PY
     echo "Machine: $(nproc) vCPU, $(uname -m); commit $(git rev-parse --short HEAD); $(date -u +%Y-%m-%d)."
     echo "Every number below comes from the run logs in \`$OUT/\` of that command."
     echo
+    echo "## Targets of the tracker issue"
+    echo
+    python3 scripts/results_targets.py "$OUT"
+    echo
     echo "## Ablation (Table III): first 60 frames of every sequence"
     echo
     table3
@@ -84,5 +91,9 @@ PY
         echo
         sed -n '/^### Pose/,/^### Sequences/p' "$OUT/$name.md" | sed '$d'
     done
+    if [ -f docs/particle_curve.md ]; then
+        echo
+        cat docs/particle_curve.md
+    fi
 } > docs/RESULTS.md
 echo "wrote docs/RESULTS.md"
