@@ -642,6 +642,14 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
                 s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
             );
+            if opts.shapes {
+                println!(
+                    "shapes: {} of {} sequences written to {}",
+                    s.shapes,
+                    s.sequences,
+                    app::track::shapes_dir(&out).display()
+                );
+            }
             let t = s.stage_median_ms;
             println!(
                 "stage medians (ms): crop {:.2}, encode {:.2}, similarity {:.2}, filter {:.2}, total {:.2}",

@@ -224,14 +224,9 @@ fn stream(
         report.pictures = viz.finish()?;
         let dir = viz.dir().to_path_buf();
         for track in &mut processor.tracks {
-            let Some(mut mesh) = track.tracker.surface(PLY_RESOLUTION) else {
+            let Some(mesh) = track.tracker.shape_mesh_m(PLY_RESOLUTION) else {
                 continue;
             };
-            // Metres in the object frame: the canonical shape times the estimated size.
-            if let Some(pose) = track.tracker.pose() {
-                let s = pose.size_m;
-                mesh.map_vertices(|p| p * s);
-            }
             let path = dir.join(format!(
                 "shape_track{}_{}.ply",
                 track.track_id,

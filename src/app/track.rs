@@ -314,11 +314,10 @@ pub fn shapes_dir(out: &Path) -> PathBuf {
     out.with_file_name(format!("{stem}_shapes"))
 }
 
-/// Write `tracker`'s current shape (canonical surface scaled by the estimated size: object
-/// frame, metres) as `<shapes_dir>/<scene>_<instance>.ply`, and name it, with the latent, in
-/// the sequence's last prediction (the last of `preds`, if it is this sequence's). `false`
-/// (nothing written) when the tracker has no shape: never refined, or its latent decodes to
-/// no surface.
+/// Write `tracker`'s shape ([`Tracker::shape_mesh_m`]: object frame, metres) as
+/// `<shapes_dir>/<scene>_<instance>.ply`, and name it, with the latent, in the sequence's last
+/// prediction (the last of `preds`, if it is this sequence's). `false` (nothing written) when
+/// the tracker has no shape: no accepted refinement, or its latent decodes to no surface.
 fn export_shape(
     tracker: &mut Tracker,
     out: &Path,
@@ -332,18 +331,9 @@ fn export_shape(
     else {
         return Ok(false);
     };
-    let latent = tracker.latent().map(<[f32]>::to_vec);
-    let Some(mut mesh) = tracker
-        .surface(SHAPE_EXPORT_RESOLUTION)
-        .filter(|m| !m.triangles.is_empty())
-    else {
-        // No refinement yet, or a latent whose decoded SDF has no zero level set in the box:
-        // no shape to score (the evaluation counts the sequence as without one).
+    let Some(mesh) = tracker.shape_mesh_m(SHAPE_EXPORT_RESOLUTION) else {
         return Ok(false);
     };
-    for v in &mut mesh.vertices {
-        *v *= last.size_m;
-    }
     let dir = shapes_dir(out);
     std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
         path: dir.clone(),
@@ -353,7 +343,7 @@ fn export_shape(
     mesh.write_ply(dir.join(&name))?;
     let folder = dir.file_name().map(|f| f.to_string_lossy().into_owned());
     last.shape_ply = folder.map(|f| format!("{f}/{name}"));
-    last.latent = latent;
+    last.latent = tracker.latent().map(<[f32]>::to_vec);
     Ok(true)
 }
 

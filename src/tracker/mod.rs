@@ -543,6 +543,18 @@ impl Tracker {
         self.shape.as_mut()?.surface(resolution)
     }
 
+    /// The track's shape for export: the decoded surface in the object frame, metres (the
+    /// canonical surface times the estimated size). `None` before an accepted refinement,
+    /// without a pose, or when the latent decodes to no surface. Allocates.
+    pub fn shape_mesh_m(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+        let size_m = self.pose()?.size_m;
+        let mut mesh = self
+            .surface(resolution)
+            .filter(|m| !m.triangles.is_empty())?;
+        mesh.map_vertices(|p| p * size_m);
+        Some(mesh)
+    }
+
     /// Keyframe refinements accepted and rejected so far.
     pub fn refinement_counts(&self) -> (u32, u32) {
         self.shape
