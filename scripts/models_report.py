@@ -22,6 +22,11 @@ for path in sys.argv[1:]:
         gates[(g["category"], g["precision"])] = g
 
 
+def fmt(gate: dict, key: str) -> str:
+    """A percentage of a gates record, or "–" for records written before the field existed."""
+    return f"{gate[key]:.1f}" if key in gate else "–"
+
+
 def mark(ok: bool) -> str:
     return "met" if ok else "**missed**"
 
@@ -31,9 +36,13 @@ print("Gates of the networks issue, on held-out *test* instances the networks ne
 print("## Auto-encoder: rotation retrieval with the true translation and size\n")
 print("Gate: within 15° (symmetry-aware) for ≥ 80 % of views and median ≤ 10°. Codebook: the")
 print("level-2 rotation grid (super-Fibonacci, table-top views), the canonical instance rendered")
-print("and encoded in Rust; views rendered in clutter with sensor noise (`icaps gates`).\n")
-print("| category | precision | views | within 15° (%) | median (°) | mean (°) | gate |")
-print("|---|---|---:|---:|---:|---:|---|")
+print("and encoded in Rust; views rendered in clutter with sensor noise (`icaps gates`).")
+print("The last three columns say how a miss fails: within 30°, off by more than 150° (the view")
+print("turned round: a near-symmetry, not a poor code), and a rotation within 15° among the 5")
+print("most similar codes (what a particle's rotation distribution can still recover).\n")
+print("| category | precision | views | within 15° (%) | median (°) | mean (°) | gate "
+      "| within 30° (%) | beyond 150° (%) | top-5 within 15° (%) |")
+print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|")
 for c in CATS:
     for p in ("f32", "int8"):
         g = gates.get((c, p))
@@ -41,7 +50,8 @@ for c in CATS:
             continue
         ok = g["pct_within_15deg"] >= 80.0 and g["median_deg"] <= 10.0
         print(f"| {c} | {p} | {g['views']} | {g['pct_within_15deg']:.1f} | {g['median_deg']:.1f} "
-              f"| {g['mean_deg']:.1f} | {mark(ok)} |")
+              f"| {g['mean_deg']:.1f} | {mark(ok)} | {fmt(g, 'pct_within_30deg')} "
+              f"| {fmt(g, 'pct_beyond_150deg')} | {fmt(g, 'pct_top_k_within_15deg')} |")
 print("\n## DeepSDF and LatentNet: Chamfer distance (×10⁻³, canonical units², paper definition)\n")
 print("Gates: DeepSDF latent optimisation ≤ 0.2, LatentNet from partial views with 5° pose error")
 print("≤ 0.3 (mean per category; validation instances, measured by `train_category.py`).\n")

@@ -798,21 +798,26 @@ fn run(cli: Cli) -> icaps::Result<()> {
             opts.grid_level = grid_level;
             let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
             println!(
-                "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) |"
+                "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) \
+                 | within 30° (%) | beyond 150° (%) | top-{} within 15° (%) |",
+                app::gates::TOP_K
             );
-            println!("|---|---|---:|---:|---:|---:|---:|");
+            println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
             let mut all = Vec::new();
             for c in cats {
                 let g = app::gates::rotation_gate(c, &opts, views, 11)?;
                 println!(
-                    "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} |",
+                    "| {} | {:?} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
                     c,
                     g.precision,
                     g.views,
                     g.codebook_rotations,
                     g.pct_within_15deg,
                     g.median_deg,
-                    g.mean_deg
+                    g.mean_deg,
+                    g.pct_within_30deg,
+                    g.pct_beyond_150deg,
+                    g.pct_top_k_within_15deg
                 );
                 all.push(g);
             }

@@ -28,7 +28,18 @@ pub struct RotationGate {
     pub pct_within_15deg: f64,
     pub median_deg: f64,
     pub mean_deg: f64,
+    /// % of views within 30°.
+    pub pct_within_30deg: f64,
+    /// % of views off by more than 150°: the nearest code is the view turned round, the
+    /// ambiguity of a near-symmetric shape rather than a poor code.
+    pub pct_beyond_150deg: f64,
+    /// % of views with a rotation within 15° among the [`TOP_K`] most similar codes: what a
+    /// particle's rotation distribution can still recover when the nearest code is wrong.
+    pub pct_top_k_within_15deg: f64,
 }
+
+/// How many of the most similar codes `pct_top_k_within_15deg` looks at.
+pub const TOP_K: usize = 5;
 
 /// Measure the gate on `views` held-out views (seeded; the same call gives the same views).
 ///
@@ -63,6 +74,8 @@ pub fn rotation_gate(
     let mut codes = vec![0.0f32; chunk * d];
     let mut sim = vec![0.0f32; chunk * kit.codebook.len()];
     let mut errors = Vec::with_capacity(views);
+    let mut top_k_errors = Vec::with_capacity(views);
+    let mut order: Vec<usize> = Vec::with_capacity(kit.codebook.len());
     while errors.len() < views {
         truths.clear();
         for c in crops.chunks_mut(px2) {
@@ -89,20 +102,30 @@ pub fn rotation_gate(
         kit.codebook.similarity(&codes, chunk, &mut sim);
         let m = kit.codebook.len();
         for (row, truth) in sim.chunks(m).zip(&truths) {
-            let best = row
-                .iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .map_or(0, |(i, _)| i);
-            let found = kit.codebook.grid().rotations()[best];
-            errors.push(symmetric_rotation_error_deg(
-                &found,
-                truth,
-                category.is_y_symmetric(),
-            ));
+            order.clear();
+            order.extend(0..row.len());
+            let k = TOP_K.min(row.len());
+            if k == 0 {
+                continue;
+            }
+            order.select_nth_unstable_by(k - 1, |&a, &b| row[b].total_cmp(&row[a]));
+            order[..k].sort_unstable_by(|&a, &b| row[b].total_cmp(&row[a]));
+            let error_of = |i: usize| {
+                let found = kit.codebook.grid().rotations()[i];
+                symmetric_rotation_error_deg(&found, truth, category.is_y_symmetric())
+            };
+            errors.push(error_of(order[0]));
+            top_k_errors.push(
+                order[..k]
+                    .iter()
+                    .map(|&i| error_of(i))
+                    .fold(f64::INFINITY, f64::min),
+            );
         }
     }
     errors.truncate(views);
+    top_k_errors.truncate(views);
+    let pct = |n: usize| 100.0 * n as f64 / views.max(1) as f64;
     let mut sorted = errors.clone();
     sorted.sort_by(f64::total_cmp);
     Ok(RotationGate {
@@ -110,9 +133,11 @@ pub fn rotation_gate(
         precision: opts.precision,
         views,
         codebook_rotations: kit.codebook.len(),
-        pct_within_15deg: 100.0 * errors.iter().filter(|&&e| e < 15.0).count() as f64
-            / views.max(1) as f64,
+        pct_within_15deg: pct(errors.iter().filter(|&&e| e < 15.0).count()),
         median_deg: sorted.get(views / 2).copied().unwrap_or(f64::NAN),
         mean_deg: errors.iter().sum::<f64>() / views.max(1) as f64,
+        pct_within_30deg: pct(errors.iter().filter(|&&e| e < 30.0).count()),
+        pct_beyond_150deg: pct(errors.iter().filter(|&&e| e > 150.0).count()),
+        pct_top_k_within_15deg: pct(top_k_errors.iter().filter(|&&e| e < 15.0).count()),
     })
 }
