@@ -274,6 +274,10 @@ enum Command {
         precision: String,
         #[arg(long, default_value_t = 2)]
         grid_level: u32,
+        /// Model root (default: the shipped models/), e.g. a training run's output to gate
+        /// before it replaces the shipped one.
+        #[arg(long)]
+        models: Option<PathBuf>,
         /// Also write the results as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -791,11 +795,15 @@ fn run(cli: Cli) -> icaps::Result<()> {
             views,
             precision,
             grid_level,
+            models,
             json,
         } => {
             let mut opts = app::track::TrackOptions::new();
             opts.precision = parse_precision(&precision)?;
             opts.grid_level = grid_level;
+            if let Some(root) = models {
+                opts.models = root;
+            }
             let cats = categories.unwrap_or_else(|| icaps::Category::ALL.to_vec());
             println!(
                 "| category | precision | views | codebook | within 15° (%) | median (°) | mean (°) \

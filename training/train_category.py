@@ -186,8 +186,9 @@ def stage_sdf(args: argparse.Namespace, data: CategoryData,
     cd_train = deepsdf.chamfer_of_latents(decoder, train_latents[tr],
                                           data.shapes_train.surface_points[tr], res)
     cd_val = deepsdf.chamfer_of_latents(decoder, val_latents[va], data.shapes_val.surface_points[va], res)
-    LOG.info("sdf Chamfer x1e-3: train (trained codes) %.3f, val (reconstructed) %.3f",
-             np.median(cd_train) * 1e3, np.median(cd_val) * 1e3)
+    LOG.info("sdf Chamfer x1e-3 mean (median): train (trained codes) %.3f (%.3f), "
+             "val (reconstructed) %.3f (%.3f)", np.mean(cd_train) * 1e3, np.median(cd_train) * 1e3,
+             np.mean(cd_val) * 1e3, np.median(cd_val) * 1e3)
     metrics = record_summary(
         record, final_l1=record.final("l1"), shapes_per_batch=args.sdf_shapes,
         points_per_shape=args.sdf_points, config=asdict(cfg),
@@ -232,8 +233,9 @@ def stage_latent(args: argparse.Namespace, data: CategoryData, run_dir: Path,
     pick = spread(len(pred), args.eval_clouds)
     cd_pred = deepsdf.chamfer_of_latents(decoder, pred[pick], val.surface_points[val.pc_instance[pick]],
                                          args.eval_resolution)
-    LOG.info("latentnet val MSE %.6f (codes' mean square %.6f), val Chamfer x1e-3 %.3f",
-             val_mse, float(np.mean(target**2)), np.median(cd_pred) * 1e3)
+    LOG.info("latentnet val MSE %.6f (codes' mean square %.6f), val Chamfer x1e-3 mean %.3f, "
+             "median %.3f", val_mse, float(np.mean(target**2)), np.mean(cd_pred) * 1e3,
+             np.median(cd_pred) * 1e3)
     metrics.update(val_mse=val_mse, val_target_mean_square=float(np.mean(target**2)),
                    chamfer_val_predicted=chamfer_summary(cd_pred))
     return model, metrics
