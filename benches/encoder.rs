@@ -1,7 +1,8 @@
 //! The depth encoder in tract, on one thread: one call of the exported chunk (8 crops of
 //! 64×64) with the f32 and the int8 (QLinearConv/QLinearMatMul) graphs of the shipped mug model,
-//! and 100 crops through `Encoder::encode` (13 calls, the last one padded). Guards the budget of
-//! issue 3: ≤ 0.25 ms per crop in the best chunk size.
+//! and 100 crops through `Encoder::encode` (13 calls, the last one padded); and LatentNet on one
+//! cloud. Guards the budgets of issue 3: ≤ 0.25 ms per crop in the best chunk size, ≤ 5 ms per
+//! LatentNet call.
 //!
 //! Times are this thread's CPU time. Run:
 //! `cargo bench --bench encoder -- --warm-up-time 1 --measurement-time 3`.
@@ -49,7 +50,33 @@ fn bench_encoder(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_encoder);
+/// LatentNet in tract on one thread, one cloud per call (issue 3: ≤ 5 ms per call).
+fn bench_latentnet(c: &mut Criterion) {
+    let dir = CategoryModels::dir_of(&CategoryModels::shipped_root(), Category::Mug);
+    let mut models = match CategoryModels::load(&dir, Category::Mug, Precision::F32) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("skipping latentnet: {e}");
+            return;
+        }
+    };
+    let net = &mut models.latentnet;
+    let mut rng = Rng::new(5);
+    let points: Vec<f32> = (0..net.points() * 3)
+        .map(|_| rng.uniform_f32() - 0.5)
+        .collect();
+    let mut latent = vec![0.0f32; net.latent_dim()];
+    c.bench_function("latentnet_f32/one_cloud", |b| {
+        b.iter_custom(|iters| {
+            cpu_timed(iters, || {
+                net.predict(black_box(&points), &mut latent)
+                    .expect("predict");
+            })
+        })
+    });
+}
+
+criterion_group!(benches, bench_encoder, bench_latentnet);
 
 fn main() {
     benches();

@@ -73,6 +73,12 @@ pub fn rotation_gate(
     let d = kit.codebook.code_dim();
     let mut codes = vec![0.0f32; chunk * d];
     let mut sim = vec![0.0f32; chunk * kit.codebook.len()];
+    if kit.codebook.is_empty() {
+        return Err(crate::Error::Usage(format!(
+            "the {category} codebook has no rotations (grid level {})",
+            opts.grid_level
+        )));
+    }
     let mut errors = Vec::with_capacity(views);
     let mut top_k_errors = Vec::with_capacity(views);
     let mut order: Vec<usize> = Vec::with_capacity(kit.codebook.len());
@@ -105,22 +111,16 @@ pub fn rotation_gate(
             order.clear();
             order.extend(0..row.len());
             let k = TOP_K.min(row.len());
-            if k == 0 {
-                continue;
-            }
-            order.select_nth_unstable_by(k - 1, |&a, &b| row[b].total_cmp(&row[a]));
-            order[..k].sort_unstable_by(|&a, &b| row[b].total_cmp(&row[a]));
-            let error_of = |i: usize| {
+            let more_similar = |a: &usize, b: &usize| row[*b].total_cmp(&row[*a]);
+            order.select_nth_unstable_by(k - 1, more_similar);
+            order[..k].sort_unstable_by(more_similar);
+            let error_of = |&i: &usize| {
                 let found = kit.codebook.grid().rotations()[i];
                 symmetric_rotation_error_deg(&found, truth, category.is_y_symmetric())
             };
-            errors.push(error_of(order[0]));
-            top_k_errors.push(
-                order[..k]
-                    .iter()
-                    .map(|&i| error_of(i))
-                    .fold(f64::INFINITY, f64::min),
-            );
+            let nearest = error_of(&order[0]);
+            errors.push(nearest);
+            top_k_errors.push(order[1..k].iter().map(error_of).fold(nearest, f64::min));
         }
     }
     errors.truncate(views);
