@@ -1,7 +1,7 @@
 //! The depth encoder in tract, on one thread: one call of the exported chunk (8 crops of
 //! 64×64) with the f32 and the int8 (QLinearConv/QLinearMatMul) graphs of the shipped mug model,
 //! and 100 crops through `Encoder::encode` (13 calls, the last one padded); and LatentNet on one
-//! cloud. Guards the budgets of issue 3: ≤ 0.25 ms per crop in the best chunk size, ≤ 5 ms per
+//! cloud. Guards the budgets: ≤ 0.25 ms per crop in the best chunk size, ≤ 5 ms per
 //! LatentNet call.
 //!
 //! Times are this thread's CPU time. Run:
@@ -50,7 +50,7 @@ fn bench_encoder(c: &mut Criterion) {
     }
 }
 
-/// LatentNet in tract on one thread, one cloud per call (issue 3: ≤ 5 ms per call).
+/// LatentNet in tract on one thread, one cloud per call (budget: ≤ 5 ms per call).
 fn bench_latentnet(c: &mut Criterion) {
     let dir = CategoryModels::dir_of(&CategoryModels::shipped_root(), Category::Mug);
     let mut models = match CategoryModels::load(&dir, Category::Mug, Precision::F32) {

@@ -44,8 +44,9 @@ What the pickles do not say, and what is written instead:
   frame / 30 (the sequences carry no time stamps; 30 Hz assumed).
 * `track_id` of a detection: 0 (no association), or with --gt-association the instance id of the
   same-class ground-truth box with the highest IoU >= 0.5. That is the association by ground
-  truth that the iCaps protocol uses (ICAPS_REFERENCE section 7.1); it is not available at run
-  time, so the flag exists only to reproduce the paper's numbers.
+  truth that the iCaps evaluation uses (the NOCS-REAL275 tracking protocol it inherits from
+  6-PACK takes each target's detection box by its ground-truth instance id); it is not available
+  at run time, so the flag exists only to reproduce the paper's numbers.
 * `gt_handle_visibility`: not carried (the schema has no field; iCaps scores mugs as asymmetric).
 """
 

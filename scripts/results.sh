@@ -8,7 +8,7 @@
 #   3. tracking with refinement on every frame, first 60 frames of each sequence;
 #   4. the same without LatentNet (refined against the decoder's prior-mean shape);
 #   5. the single-frame mode (every frame initialised from its detection), first 20 frames.
-# (3)-(5) run on the start of each sequence to fit a session; their tables say so. Table III
+# (3)-(5) run on the start of each sequence to keep the run short; their tables say so. Table III
 # (the ablation) scores all four tracking runs on the first 60 frames, so its rows compare.
 # Runs (1) and (3)-(4) write each sequence's final shape, for Table II (Chamfer).
 set -euo pipefail
@@ -65,7 +65,7 @@ PY
     echo "Machine: $(nproc) vCPU, $(uname -m); commit $(git rev-parse --short HEAD); $(date -u +%Y-%m-%d)."
     echo "Every number below comes from the run logs in \`$OUT/\` of that command."
     echo
-    echo "## Targets of the tracker issue"
+    echo "## Targets"
     echo
     python3 scripts/results_targets.py "$OUT"
     echo

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The tracker issue's targets against what `scripts/results.sh` measured (a Markdown table).
+"""The tracker's targets on synth275 against what `scripts/results.sh` measured (a Markdown table).
 
     python3 scripts/results_targets.py out/results
 

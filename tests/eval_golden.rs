@@ -1,6 +1,6 @@
 //! Golden values of the yardstick: predictions made from the ground truth with known offsets
 //! give hand-computed scores, and the aggregation is per sequence, then per category, then
-//! over categories, with missing frames counted as failures (ICAPS_REFERENCE §7.2).
+//! over categories, as in the iCaps evaluation code, with missing frames counted as failures.
 
 use icaps::Category;
 use icaps::dataset::ObjectAnnotation;

@@ -1,7 +1,8 @@
-//! `icaps gates` on the shipped can model: the rotation-retrieval gate of the networks issue,
-//! small enough for CI (32 held-out views), with its failure-mode columns consistent with each
-//! other. The can's encoder meets the gate by a wide margin (97 % within 15° at 400 views,
-//! `models/REPORT.md`), so a broken crop, codebook or symmetry rule shows up here.
+//! `icaps gates` on the shipped can model: the auto-encoder's rotation-retrieval gate (within
+//! 15° for ≥ 80 % of views, median ≤ 10°; `models/REPORT.md`), small enough for CI (32
+//! held-out views), with its failure-mode columns consistent with each other. The can's
+//! encoder meets the gate by a wide margin (97 % within 15° at 400 views, `models/REPORT.md`),
+//! so a broken crop, codebook or symmetry rule shows up here.
 
 use icaps::Category;
 use icaps::app::gates::{TOP_K, rotation_gate};

@@ -127,8 +127,9 @@ fn unoccluded_targets_are_proposed_with_iou_at_least_0_7() {
         failures.len(),
         failures.join("\n")
     );
-    // The issue asks for IoU ≥ 0.7 on every unoccluded target: measured 159 of 159, the lowest
-    // a laptop at 0.721 (its keyboard partly in dropouts), the lowest median 0.913 (bottle).
+    // The detector's target is IoU ≥ 0.7 on every unoccluded target: measured 159 of 159, the
+    // lowest a laptop at 0.721 (its keyboard partly in dropouts), the lowest median 0.913
+    // (bottle).
     assert!(
         failures.is_empty(),
         "{} of {total} below 0.7",

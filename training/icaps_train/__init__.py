@@ -15,7 +15,7 @@ Modules, in the order the data flows through them:
 * ``export``      ONNX export, onnxruntime checks and timing, int8 (QOp-std) quantisation.
 * ``manifest``    ``models/<category>/manifest.toml`` and file hashes.
 
-Conventions (ARCHITECTURE.md): object frame NOCS canonical (box centred at the origin, y up,
-box diagonal 1), quaternions ``(w, x, y, z)``; lengths in the object frame are "canonical
-units" (fractions of the box diagonal).
+Conventions (those of the Rust side, README.md "Dataset layout"): object frame NOCS canonical
+(box centred at the origin, y up, box diagonal 1), quaternions ``(w, x, y, z)``; lengths in the
+object frame are "canonical units" (fractions of the box diagonal).
 """

@@ -1,4 +1,4 @@
-"""Category-level depth auto-encoder (paper section III-A; reference section 1).
+"""Category-level depth auto-encoder (paper section III-A).
 
 The encoder is what the tracker runs per RoI crop (64 x 64 normalised depth in [0, 1], holes 0,
 far background 1) and its 128-d code is compared by cosine similarity with a codebook of

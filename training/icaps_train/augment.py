@@ -1,4 +1,4 @@
-"""On-the-fly augmentation of the auto-encoder inputs (paper section III-A; reference section 1.3).
+"""On-the-fly augmentation of the auto-encoder inputs (paper section III-A).
 
 Applied to the noisy input crop only, never to the canonical target, in this order:
 

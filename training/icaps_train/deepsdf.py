@@ -1,4 +1,4 @@
-"""DeepSDF auto-decoder (paper section III-C; reference section 5), sized for CPU refinement.
+"""DeepSDF auto-decoder (paper section III-C), sized for CPU refinement.
 
 ``f(z, x) -> sdf``: an MLP on ``[z (latent_dim), x, y, z (canonical units)]``. Default
 (latent 64, width 128, 5 hidden layers, skip concat of the input into hidden layer 2)::

@@ -1,8 +1,9 @@
 """ONNX export with fixed input shapes, onnxruntime checks and timing, int8 QOp-std quantisation.
 
 tract 0.23 runs the f32 files; for int8 it runs real integer kernels only for QLinearConv and
-QLinearMatMul graphs without com.microsoft ops ("QOp-std", TOOLCHAIN.md section 2). The
-quantiser turns Gemm into com.microsoft QGemm, so Gemm is first rewritten as MatMul + Add.
+QLinearMatMul graphs without com.microsoft ops ("QOp-std"; tract has no com.microsoft contrib
+ops and runs QDQ graphs as fake quantisation in f32). The quantiser turns Gemm into
+com.microsoft QGemm, so Gemm is first rewritten as MatMul + Add.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ def rotation_error_deg(q_a: np.ndarray, q_b: np.ndarray, y_symmetric: bool) -> n
     """Angle between rotations ``[..., 4]`` in degrees.
 
     For categories symmetric about the object y axis (bottle, bowl, can) only the angle between
-    the rotated y axes counts, as in the NOCS evaluation (ICAPS_REFERENCE.md section 7.2).
+    the rotated y axes counts, as in the NOCS evaluation that iCaps uses.
     """
     if y_symmetric:
         ya = quat_to_matrix(q_a)[..., :, 1]
@@ -79,9 +79,9 @@ def farthest_point_sampling(points: np.ndarray, count: int) -> np.ndarray:
     """Indices of ``count`` points chosen by farthest point sampling.
 
     Starts at index 0 and repeatedly takes the point farthest (Euclidean) from the chosen set,
-    the first maximum on ties, as the reference does (ICAPS_REFERENCE.md section 4.1). With fewer
-    than ``count`` points, every point is taken once and the rest are repeats of the FPS order
-    (index ``i % n``), so the result always has ``count`` entries.
+    the first maximum on ties, as the PointNet++ sampling of the authors' iCaps code does. With
+    fewer than ``count`` points, every point is taken once and the rest are repeats of the FPS
+    order (index ``i % n``), so the result always has ``count`` entries.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = pts.shape[0]
@@ -106,9 +106,9 @@ def chamfer_distance(a: np.ndarray | torch.Tensor, b: np.ndarray | torch.Tensor,
                      chunk: int = 4096) -> float:
     """Chamfer distance ``(sum_a min_b |a-b|^2 + sum_b min_a |b-a|^2) / (N_a + N_b)``.
 
-    Squared distances, one sum over the union of both clouds (the reference's definition,
-    ICAPS_REFERENCE.md section 7.2), in the units of the input squared. Returns ``inf`` when
-    either cloud is empty.
+    Squared distances, one sum over the union of both clouds (the definition of the iCaps
+    evaluation code: chamferdist's bidirectional sum), in the units of the input squared.
+    Returns ``inf`` when either cloud is empty.
     """
     ta = torch.as_tensor(np.array(a, dtype=np.float32))  # a copy: inputs may be read-only memmaps
     tb = torch.as_tensor(np.array(b, dtype=np.float32))
