@@ -37,9 +37,9 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group};
 use icaps::geometry::{Intrinsics, ObjectPose};
+use icaps::mesh::render::{DepthBuffer, Rasterizer};
+use icaps::mesh::{LOD_MAX_ERROR_PX, LodMesh, Mesh, MeshSdf};
 use icaps::rng::Rng;
-use icaps::world::mesh::{LOD_MAX_ERROR_PX, LodMesh, Mesh, MeshSdf};
-use icaps::world::render::{DepthBuffer, Rasterizer};
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 
 /// A closed torus around y (major radius `big_r`, tube `r`), `2·n_major·n_minor` triangles.

@@ -1,6 +1,6 @@
 //! One tracking step of the real tracker (shipped mug models, level-2 codebook) on frames of a
 //! generated sequence, swept over the particle count: crop + normalise, encoder, similarity and
-//! the filter together (the per-frame budget of issue 4). One encoder thread, this thread's CPU
+//! the filter together (the per-frame budget). One encoder thread, this thread's CPU
 //! time, so the numbers do not depend on what else runs; after criterion, the same steps with
 //! two encoder threads are timed on the wall clock and their per-stage p50 / p99 printed.
 //!
@@ -11,10 +11,11 @@ mod common;
 use common::cpu_timed;
 use criterion::{BenchmarkId, Criterion, criterion_group};
 use icaps::Category;
-use icaps::app::track::{TrackOptions, load_kit, make_tracker};
+use icaps::app::track::TrackOptions;
 use icaps::dataset::annotation::FrameData;
 use icaps::filter::crop::DepthView;
-use icaps::tracker::{ObjectMask, StageTimes, TrackerParams};
+use icaps::tracker::kit::CategoryKit;
+use icaps::tracker::{ObjectMask, StageTimings, TrackerParams};
 use icaps::world::scene::SceneGenerator;
 use icaps::world::suite::SuiteSpec;
 use std::hint::black_box;
@@ -64,13 +65,13 @@ fn bench_step(c: &mut Criterion) {
     let mut opts = TrackOptions::new();
     opts.cache = std::env::temp_dir().join("icaps-bench-cache");
     opts.show_progress = false;
-    let kit = load_kit(Category::Mug, &opts).expect("models");
+    let kit = CategoryKit::load(Category::Mug, &opts.kit(), |_, _| {}).expect("models");
     let k = icaps::geometry::Intrinsics::NOCS_REAL;
     let mut group = c.benchmark_group("track_step");
     for n in [25usize, 50, 100, 200] {
         let mut params = TrackerParams::shipped(Category::Mug).unwrap();
         params.filter.particles = n;
-        let mut tracker = make_tracker(&kit, k, params, 1).expect("tracker");
+        let mut tracker = kit.tracker(k, params, 1).expect("tracker");
         tracker
             .step(view(&frames[0]), &masks(&frames[0]))
             .expect("init");
@@ -90,16 +91,16 @@ fn bench_step(c: &mut Criterion) {
     for n in [50usize, 100] {
         let mut params = TrackerParams::shipped(Category::Mug).unwrap();
         params.filter.particles = n;
-        let mut tracker = make_tracker(&kit, k, params, 2).expect("tracker");
+        let mut tracker = kit.tracker(k, params, 2).expect("tracker");
         tracker
             .step(view(&frames[0]), &masks(&frames[0]))
             .expect("init");
-        let mut times: Vec<StageTimes> = Vec::new();
+        let mut times: Vec<StageTimings> = Vec::new();
         for r in 0..200 {
             let f = &frames[1 + r % (frames.len() - 1)];
             times.push(tracker.step(view(f), &masks(f)).expect("step").times);
         }
-        let q = |g: fn(&StageTimes) -> f32, p: f32| {
+        let q = |g: fn(&StageTimings) -> f32, p: f32| {
             let mut v: Vec<f32> = times.iter().map(g).collect();
             v.sort_by(f32::total_cmp);
             v[((v.len() - 1) as f32 * p) as usize]

@@ -1,5 +1,5 @@
 //! The codebook: the canonical instance rendered at every rotation of the grid and encoded
-//! (paper §III-B, reference §2), the similarity kernel that scores particle embeddings against
+//! (paper §III-B), the similarity kernel that scores particle embeddings against
 //! it, and its versioned file.
 //!
 //! Codes are L2-normalised once, so cosine similarity is a dot product: a batch of `n`
@@ -298,12 +298,12 @@ impl Codebook {
 pub fn build(
     header: CodebookHeader,
     grid: RotationGrid,
-    canonical: &crate::world::mesh::Mesh,
+    canonical: &crate::mesh::Mesh,
     encoder: &mut crate::nn::Encoder,
     mut progress: impl FnMut(usize),
 ) -> crate::Result<Codebook> {
     use crate::geometry::{Intrinsics, ObjectPose};
-    use crate::world::render::{DepthBuffer, Rasterizer};
+    use crate::mesh::render::{DepthBuffer, Rasterizer};
     let px = header.crop_px;
     if encoder.crop_len() != px * px || encoder.code_dim() != header.code_dim {
         return Err(crate::Error::Usage(format!(
@@ -325,11 +325,11 @@ pub fn build(
     };
     // Built once per codebook; every view draws the coarsest level within a quarter pixel of
     // the full mesh (the views share z0 and the crop, so in practice one level).
-    let lod = crate::world::mesh::LodMesh::new(canonical);
+    let lod = crate::mesh::LodMesh::new(canonical);
     let mut raster = Rasterizer::new();
     // A closed canonical mesh is seen from outside (at z0, far beyond the near plane): culling
     // back faces skips half the triangles and changes no pixel beyond rounding at the
-    // silhouette (`world::render` tests `back_face_culling_changes_nothing_for_closed_meshes`).
+    // silhouette (`mesh::render` tests `back_face_culling_changes_nothing_for_closed_meshes`).
     raster.set_back_face_culling(canonical.check_closed().is_ok());
     let mut buf = DepthBuffer::new(px as u32, px as u32);
     let chunk = encoder.chunk();

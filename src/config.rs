@@ -1,6 +1,6 @@
 //! The tracker configuration: human-edited TOML in `firmware_config/`, validated into SI values.
 //!
-//! Two stages, as STYLE.md asks:
+//! Two stages:
 //! 1. a serde mirror of the file (`#[serde(deny_unknown_fields)]`, units in the key names:
 //!    `_mm`, `_deg`, `_ms`, `_px`), so a typo in a key is rejected with the key's name;
 //! 2. validation of every range and cross-field rule into [`Config`], whose fields are SI

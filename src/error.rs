@@ -7,7 +7,7 @@ use std::path::PathBuf;
 pub enum Error {
     /// Reading, writing or using a mesh failed.
     #[error(transparent)]
-    Mesh(#[from] crate::world::mesh::MeshError),
+    Mesh(#[from] crate::mesh::MeshError),
     /// Writing or reading a dataset failed.
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),

@@ -4,7 +4,7 @@
 //! Estimation") for robot onboard computers: depth only, no GPU, fixed memory, a hard per-frame
 //! time budget.
 //!
-//! The crate follows the data flow (see `docs/ARCHITECTURE.md` in the shared docs and the README):
+//! The crate follows the data flow (see the README):
 //!
 //! - [`geometry`]: intrinsics, projection, poses, SO(3) helpers, the errors the metrics use. Pure.
 //! - [`world`]: the synthetic world (procedural category shapes, mesh I/O, the depth rasteriser,
@@ -38,9 +38,11 @@ pub mod eval;
 pub mod filter;
 pub mod frame;
 pub mod geometry;
+pub mod mesh;
 pub mod nn;
 pub mod npy;
 pub mod pipeline;
+pub mod report;
 pub mod rng;
 pub mod shape;
 pub mod sink;

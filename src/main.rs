@@ -1,7 +1,7 @@
 //! The `icaps` command line: argument parsing and error printing only; the commands live in
 //! `icaps::app`.
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use icaps::app;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -56,7 +56,7 @@ enum Command {
         meshes: Option<PathBuf>,
         /// Up axis of the user's meshes: +x, -x, +y, -y, +z, -z.
         #[arg(long, default_value = "+y")]
-        up: icaps::world::mesh::UpAxis,
+        up: icaps::mesh::UpAxis,
         /// A tiny data set for smoke tests (seconds).
         #[arg(long)]
         tiny: bool,
@@ -117,8 +117,8 @@ enum Command {
         /// With --source: where the detections come from: `source` (the recording's own, e.g.
         /// BOP masks) or `tabletop` (support plane + clusters standing on it, all labelled with
         /// the one category of --categories).
-        #[arg(long, default_value = "source")]
-        detector: String,
+        #[arg(long, value_enum, default_value_t = DetectorArg::Source)]
+        detector: DetectorArg,
         /// With --detector tabletop: track only this cluster (0-based, left to right along
         /// the table in the first frame).
         #[arg(long)]
@@ -140,9 +140,9 @@ enum Command {
         /// Model root (default: the shipped models/).
         #[arg(long)]
         models: Option<PathBuf>,
-        /// Encoder precision: f32 or int8.
-        #[arg(long, default_value = "f32")]
-        precision: String,
+        /// Encoder precision.
+        #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+        precision: PrecisionArg,
         /// Particles.
         #[arg(long)]
         particles: Option<usize>,
@@ -269,9 +269,9 @@ enum Command {
         categories: Option<Vec<icaps::Category>>,
         #[arg(long, default_value_t = 400)]
         views: usize,
-        /// Encoder precision: f32 or int8.
-        #[arg(long, default_value = "f32")]
-        precision: String,
+        /// Encoder precision.
+        #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+        precision: PrecisionArg,
         #[arg(long, default_value_t = 2)]
         grid_level: u32,
         /// Model root (default: the shipped models/), e.g. a training run's output to gate
@@ -567,7 +567,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             if let Some(m) = models {
                 opts.models = m;
             }
-            opts.precision = parse_precision(&precision)?;
+            opts.precision = precision.into();
             opts.particles = particles;
             opts.threads = threads;
             opts.single_frame = single_frame;
@@ -576,9 +576,9 @@ fn run(cli: Cli) -> icaps::Result<()> {
             let Some(dataset) = dataset else {
                 // A source through the pipeline.
                 let (source, name) = input.open(opts.load_config()?.device)?;
-                let mut source: Box<dyn icaps::source::DepthSource> = match detector.as_str() {
-                    "source" => source,
-                    "tabletop" => {
+                let mut source: Box<dyn icaps::source::DepthSource> = match detector {
+                    DetectorArg::Source => source,
+                    DetectorArg::Tabletop => {
                         let category = match opts.categories.as_deref() {
                             Some([only]) => *only,
                             _ => {
@@ -598,11 +598,6 @@ fn run(cli: Cli) -> icaps::Result<()> {
                             icaps::detect::DetectingSource::new(source, params, selection)
                                 .map_err(|e| icaps::Error::Usage(e.to_string()))?,
                         )
-                    }
-                    other => {
-                        return Err(icaps::Error::Usage(format!(
-                            "--detector {other}: expected `source` or `tabletop`"
-                        )));
                     }
                 };
                 opts.frame_budget = input.realtime;
@@ -646,6 +641,12 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
                 s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
             );
+            if s.step_errors > 0 || s.frames_skipped > 0 {
+                println!(
+                    "faults: {} failed track steps, {} unreadable frames skipped",
+                    s.step_errors, s.frames_skipped
+                );
+            }
             if opts.shapes {
                 println!(
                     "shapes: {} of {} sequences written to {}",
@@ -799,7 +800,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             json,
         } => {
             let mut opts = app::track::TrackOptions::new();
-            opts.precision = parse_precision(&precision)?;
+            opts.precision = precision.into();
             opts.grid_level = grid_level;
             if let Some(root) = models {
                 opts.models = root;
@@ -900,14 +901,31 @@ fn run(cli: Cli) -> icaps::Result<()> {
     }
 }
 
-fn parse_precision(s: &str) -> icaps::Result<icaps::nn::Precision> {
-    match s {
-        "f32" => Ok(icaps::nn::Precision::F32),
-        "int8" => Ok(icaps::nn::Precision::Int8),
-        other => Err(icaps::Error::Usage(format!(
-            "--precision is f32 or int8, not {other:?}"
-        ))),
+/// `--precision`: which encoder file runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PrecisionArg {
+    /// The float32 encoder.
+    F32,
+    /// The int8 encoder (QLinearConv/QLinearMatMul kernels in tract).
+    Int8,
+}
+
+impl From<PrecisionArg> for icaps::nn::Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F32 => icaps::nn::Precision::F32,
+            PrecisionArg::Int8 => icaps::nn::Precision::Int8,
+        }
     }
+}
+
+/// `--detector`: where a source's detections come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum DetectorArg {
+    /// The source's own detections (e.g. a recording's masks).
+    Source,
+    /// The tabletop detector: support plane and the clusters standing on it.
+    Tabletop,
 }
 
 fn main() -> ExitCode {

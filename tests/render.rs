@@ -6,8 +6,8 @@ mod common;
 
 use common::count_allocations;
 use icaps::geometry::{Intrinsics, ObjectPose};
-use icaps::world::mesh::{Mesh, MeshSdf};
-use icaps::world::render::{DepthBuffer, Rasterizer};
+use icaps::mesh::render::{DepthBuffer, Rasterizer};
+use icaps::mesh::{Mesh, MeshSdf};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 /// A closed UV sphere of radius `r` (`2·(rings − 1)·segments` triangles).

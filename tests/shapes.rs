@@ -3,8 +3,8 @@
 //! reproducible and disjoint splits).
 
 use icaps::Category;
+use icaps::mesh::Mesh;
 use icaps::rng::Rng;
-use icaps::world::mesh::Mesh;
 use icaps::world::shapes::{
     self, Shape, ShapeParams, Split, check_closed_oriented, from_params, instance, signed_volume,
 };

@@ -11,7 +11,7 @@ use icaps::frame::DepthFrame;
 use icaps::geometry::ObjectPose;
 use icaps::sink::udp::PoseDatagram;
 use icaps::sink::{
-    FanOut, MAX_TRACKED, PoseReport, PoseSink, StageTimings, TrackedObject, UdpSink,
+    FanOut, MAX_TRACKS, PoseReport, PoseSink, StageTimings, TrackState, TrackedObject, UdpSink,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use std::net::UdpSocket;
@@ -23,9 +23,7 @@ fn full_report() -> PoseReport {
     let mut frame = DepthFrame::new(1, 1);
     frame.set_name(format_args!("scene_1/0042"));
     let mut r = PoseReport::for_frame(&frame);
-    for i in 0..MAX_TRACKED as u32 {
-        let mut state = heapless::String::new();
-        state.push_str("tracking").unwrap();
+    for i in 0..MAX_TRACKS as u32 {
         r.objects
             .push(TrackedObject {
                 track_id: i,
@@ -37,7 +35,10 @@ fn full_report() -> PoseReport {
                 ),
                 extents_m: [0.08, 0.16, 0.08],
                 confidence: 0.9,
-                state,
+                state: TrackState::Tracking,
+                initialised: false,
+                starts: 1,
+                refined: false,
                 latent: heapless::Vec::from_slice(&[0.5; 64]).unwrap(),
                 timings: StageTimings::default(),
                 skipped_refinement: false,
@@ -58,7 +59,7 @@ fn udp_publish_allocates_nothing_after_the_first_frame() {
     let mut buf = vec![0u8; 65_536];
     let n = rx.recv(&mut buf).unwrap();
     let first: PoseDatagram = serde_json::from_slice(&buf[..n]).unwrap();
-    assert_eq!(first.objects.len(), MAX_TRACKED);
+    assert_eq!(first.objects.len(), MAX_TRACKS);
     let allocations = count_allocations(|| {
         for i in 1..=FRAMES {
             report.frame_index = i;

@@ -5,7 +5,8 @@
 //! ground truth perturbed by 3 cm or 15° would score on its own axis).
 
 use icaps::Category;
-use icaps::app::{eval, synth, track};
+use icaps::app::{eval, stream, synth, track};
+use icaps::eval::prediction::{Prediction, read_predictions};
 use std::path::PathBuf;
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -22,8 +23,8 @@ fn bounds(category: Category) -> (f64, f64, f64) {
     match category {
         Category::Bottle | Category::Bowl | Category::Can => (85.0, 10.0, 20.0),
         Category::Mug => (60.0, 10.0, 90.0),
-        // The smoke laptop (50 cm across) ends 9-17 cm off on average with either the session-4
-        // or the session-5 model at 100-200 particles; a lost track scores IoU25 0.
+        // The smoke laptop (50 cm across) ends 9-17 cm off on average at 100-200 particles with
+        // the shipped model (manifest 13c16204ca33) and its predecessor; a lost track: IoU25 0.
         Category::Camera | Category::Laptop => (40.0, 20.0, 180.0),
     }
 }
@@ -49,8 +50,8 @@ fn every_category_is_tracked_from_its_first_detection() {
     // Twice the default particles: with one 30-frame sequence per category, whether the smoke
     // mug (mug_test_000, approached by the camera among distractors) is kept or lost is
     // otherwise up to the particle draw. Measured with `icaps track --particles N` on this
-    // suite: the session-4 mug model kept it only at 100 of 50/100/150/200 particles, the
-    // session-5 model at 150 and 200 (IoU25 97 %). synth275 (`scripts/results.sh`) measures
+    // suite: of 50/100/150/200 particles, the shipped mug model (manifest 14375ffe773d) keeps it
+    // at 150 and 200 (IoU25 97 %). synth275 (`scripts/results.sh`) measures
     // the default.
     opts.particles = Some(200);
     let pred = dir.join("pred.jsonl");
@@ -114,5 +115,87 @@ fn every_category_is_tracked_from_its_first_detection() {
         "overall IoU25 {}",
         o.pct_iou25_legacy
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `icaps track --dataset` and `icaps stream` run one loop (the pipeline with the one frame
+/// processor): on the same scene they give the same poses, frame by frame, bit for bit. A
+/// dataset path with its own detection selection or tracker assembly would drift apart within
+/// a few frames.
+#[test]
+fn the_dataset_path_and_the_stream_path_give_identical_poses() {
+    let dir = temp_dir("one-loop");
+    let data = dir.join("data");
+    let info = synth::run(
+        &synth::SynthOptions {
+            suite: "smoke".into(),
+            seed: None,
+            frames: Some(12),
+            show_progress: false,
+        },
+        &data,
+    )
+    .expect("synth smoke");
+    let scene = info
+        .scenes
+        .iter()
+        .find(|s| {
+            s.objects
+                .iter()
+                .any(|o| o.target && o.category == Category::Can)
+        })
+        .expect("a can scene")
+        .name
+        .clone();
+    let mut opts = track::TrackOptions::new();
+    opts.cache = dir.join("cache");
+    opts.show_progress = false;
+    opts.particles = Some(50);
+    // A keyframe at frames 0, 5 and 10: refinement is part of the loop compared.
+    opts.refine_every = Some(5);
+    opts.categories = Some(vec![Category::Can]);
+    let pred = dir.join("dataset.jsonl");
+    let summary = track::run(&data, &pred, &opts).expect("track --dataset");
+    assert_eq!(summary.sequences, 1);
+    let streamed = dir.join("stream");
+    stream::run(
+        &data,
+        &stream::StreamOptions {
+            scene: scene.clone(),
+            realtime: false,
+            track: opts.clone(),
+            output: stream::OutputOptions {
+                out: streamed.clone(),
+                viz: None,
+                viz_every: 1,
+                sinks: Vec::new(),
+            },
+        },
+    )
+    .expect("stream");
+    let pose = |p: &Prediction| {
+        (
+            p.sequence.clone(),
+            p.frame,
+            p.track_id,
+            p.rotation_wxyz,
+            p.translation_m,
+            p.extents_m,
+            p.size_m,
+        )
+    };
+    let a: Vec<_> = read_predictions(&pred)
+        .expect("dataset predictions")
+        .iter()
+        .map(pose)
+        .collect();
+    let b: Vec<_> = read_predictions(&streamed.join("predictions.jsonl"))
+        .expect("stream predictions")
+        .iter()
+        .map(pose)
+        .collect();
+    assert!(a.len() >= 10, "{} poses", a.len());
+    assert!(a.iter().all(|p| p.0 == scene));
+    assert_eq!(a, b);
     std::fs::remove_dir_all(&dir).ok();
 }

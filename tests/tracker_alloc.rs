@@ -8,13 +8,14 @@ mod common;
 
 use common::count_allocations;
 use icaps::Category;
-use icaps::app::track::{TrackOptions, load_kit, make_tracker};
+use icaps::app::track::TrackOptions;
 use icaps::dataset::annotation::FrameData;
 use icaps::filter::crop::DepthView;
 use icaps::filter::{Hypothesis, Rbpf};
 use icaps::geometry::Intrinsics;
 use icaps::geometry::rotation_grid::{GridSpec, RotationGrid};
 use icaps::rng::Rng;
+use icaps::tracker::kit::CategoryKit;
 use icaps::tracker::{ObjectMask, TrackerParams};
 use icaps::world::scene::SceneGenerator;
 use icaps::world::suite::SuiteSpec;
@@ -75,11 +76,13 @@ fn a_tracking_step_allocates_the_same_every_frame() {
     let mut opts = TrackOptions::new();
     opts.cache = std::env::temp_dir().join(format!("icaps-alloc-cache-{}", std::process::id()));
     opts.show_progress = false;
-    let kit = load_kit(Category::Can, &opts).expect("models");
+    let kit = CategoryKit::load(Category::Can, &opts.kit(), |_, _| {}).expect("models");
     let mut params = TrackerParams::shipped(Category::Can).unwrap();
     params.filter.particles = 50;
     params.shape.refine_every_frames = 0;
-    let mut tracker = make_tracker(&kit, Intrinsics::NOCS_REAL, params, 1).expect("tracker");
+    let mut tracker = kit
+        .tracker(Intrinsics::NOCS_REAL, params, 1)
+        .expect("tracker");
     let mut per_step = Vec::new();
     for step in 0..40 {
         let f = &frames[step % frames.len()];

@@ -6,9 +6,9 @@ use crate::datagen::ae::{PairMaker, PairRows};
 use crate::datagen::clouds::CloudMaker;
 use crate::datagen::instances::{self, TrainingShape};
 use crate::datagen::{DatagenSpec, sdf};
+use crate::mesh::{LodMesh, UpAxis};
 use crate::npy;
 use crate::rng::Rng;
-use crate::world::mesh::{LodMesh, UpAxis};
 use crate::world::shapes::{self, Split};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -52,7 +52,7 @@ const CHUNK: usize = 256;
 
 fn ae_arrays(
     spec: &DatagenSpec,
-    canonical: &crate::world::mesh::Mesh,
+    canonical: &crate::mesh::Mesh,
     shapes: &[TrainingShape],
     clutter: &[TrainingShape],
     n: usize,

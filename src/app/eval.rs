@@ -7,8 +7,8 @@ use crate::eval::EvalError;
 use crate::eval::chamfer::sample_surface;
 use crate::eval::prediction::{Prediction, read_predictions};
 use crate::eval::report::{GroundTruthFrame, Report, ShapeLookup, evaluate};
+use crate::mesh::Mesh;
 use crate::rng::Rng;
-use crate::world::mesh::Mesh;
 use nalgebra::Point3;
 use std::path::{Path, PathBuf};
 

@@ -15,11 +15,11 @@
 
 use crate::Error;
 use crate::dataset::Dataset;
+use crate::mesh::Mesh;
 use crate::source::bop::{BopCategoryMap, BopGt, BopObject, BopWriter};
 use crate::source::raw::RawWriter;
 use crate::source::recorded::{DepthScale, write_camera_file};
 use crate::source::tum::{TUM_UNITS_PER_M, TumWriter};
-use crate::world::mesh::Mesh;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;

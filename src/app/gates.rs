@@ -1,4 +1,4 @@
-//! `icaps gates`: the auto-encoder quality gate of the networks issue, measured the way the
+//! `icaps gates`: the auto-encoder's quality gate (`models/REPORT.md`), measured the way the
 //! tracker uses the encoder: held-out *test* instances (never trained on) rendered in clutter
 //! with sensor noise, cropped at the true translation and size, encoded, and matched against
 //! the real codebook of the canonical instance; the rotation of the nearest code is compared
@@ -11,8 +11,8 @@ use crate::datagen::DatagenSpec;
 use crate::datagen::ae::{PairMaker, PairRows};
 use crate::datagen::instances::{self, TrainingShape};
 use crate::geometry::rotation::symmetric_rotation_error_deg;
+use crate::mesh::LodMesh;
 use crate::rng::Rng;
-use crate::world::mesh::LodMesh;
 use crate::world::shapes::{self, Split};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::Serialize;

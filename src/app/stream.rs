@@ -7,16 +7,18 @@
 //! shapes as PLY (`--viz`). Prints the per-stage telemetry and the dropped frames.
 
 use crate::Category;
-use crate::app::track::{TrackOptions, load_kit, make_tracker};
+use crate::app::track::{self as dataset_track, TrackOptions, load_kit};
 use crate::config::Config;
+use crate::frame::DepthFrame;
 use crate::pipeline::{self, DropPolicy, PipelineConfig, PipelineSummary};
+use crate::report::{FrameProcessor, PoseReport};
 use crate::sink::jsonl::JsonlSink;
 use crate::sink::ros2::Ros2Names;
 use crate::sink::tum::TumSink;
 use crate::sink::{PoseSink, SinkContext, SinkSpec};
 use crate::source::replay::ReplaySource;
 use crate::source::{DepthSource, Pacing};
-use crate::tracker::processor::{MAX_TRACKS, StartOn, StreamTracker, Track};
+use crate::tracker::processor::{MAX_TRACKS, Mode, StartOn, StreamTracker, Track};
 use crate::viz::stream::StreamViz;
 use std::path::{Path, PathBuf};
 
@@ -79,17 +81,19 @@ pub fn run(dataset: &Path, opts: &StreamOptions) -> crate::Result<StreamReport> 
         .clone();
     let rate = ds.info().rate_hz;
     let tracker_config = opts.track.load_config()?;
-    let mut tracks = Vec::new();
-    for o in scene.objects.iter().filter(|o| o.target) {
-        let kit = load_kit(o.category, &opts.track)?;
-        let params = opts.track.tracker_params(&tracker_config, o.category);
-        tracks.push(Track {
-            tracker: make_tracker(&kit, k, params, opts.track.threads)?,
-            track_id: o.instance_id as u32,
-            start: StartOn::Hint(o.instance_id as u32),
-            default_extents: kit.canonical_extents,
-        });
-    }
+    let targets: Vec<_> = scene
+        .objects
+        .iter()
+        .filter(|o| o.target)
+        .map(|o| (o.instance_id as u32, o.category))
+        .collect();
+    let tracks = dataset_track::scene_tracks(
+        &targets,
+        k,
+        &tracker_config,
+        &opts.track,
+        &mut Default::default(),
+    )?;
     let pacing = if opts.realtime {
         Pacing::Recorded { fps: rate }
     } else {
@@ -151,7 +155,7 @@ pub fn run_source(
         let params = opts.track.tracker_params(&tracker_config, category);
         for _ in 0..opts.objects_per_category {
             tracks.push(Track {
-                tracker: make_tracker(&kit, k, params, opts.track.threads)?,
+                tracker: kit.tracker(k, params, opts.track.threads)?,
                 track_id: tracks.len() as u32,
                 start: StartOn::Unclaimed,
                 default_extents: kit.canonical_extents,
@@ -209,21 +213,34 @@ fn stream(
         },
         ..tracker_config.pipeline
     };
-    let mut processor = StreamTracker::new(tracks);
-    if let Some(dir) = &output.viz {
-        let (w, h) = source.size();
-        processor.viz = Some(StreamViz::new(dir, output.viz_every, w, h)?);
-    }
-    let pipeline = pipeline::run(source, &mut processor, &mut sinks, &config)?;
+    let mut processor =
+        StreamTracker::new(tracks, Mode::Track).map_err(|e| crate::Error::Usage(e.to_string()))?;
+    let mut viz = match &output.viz {
+        Some(dir) => {
+            let (w, h) = source.size();
+            Some(StreamViz::new(dir, output.viz_every, w, h)?)
+        }
+        None => None,
+    };
+    let pipeline = match &mut viz {
+        Some(viz) => {
+            let mut drawn = Drawn {
+                tracker: &mut processor,
+                viz,
+            };
+            pipeline::run(source, &mut drawn, &mut sinks, &config)?
+        }
+        None => pipeline::run(source, &mut processor, &mut sinks, &config)?,
+    };
     let mut report = StreamReport {
         pipeline,
         pictures: 0,
         shapes: Vec::new(),
     };
-    if let Some(viz) = &mut processor.viz {
+    if let Some(viz) = &mut viz {
         report.pictures = viz.finish()?;
         let dir = viz.dir().to_path_buf();
-        for track in &mut processor.tracks {
+        for track in processor.tracks_mut() {
             let Some(mesh) = track.tracker.shape_mesh_m(PLY_RESOLUTION) else {
                 continue;
             };
@@ -237,4 +254,31 @@ fn stream(
         }
     }
     Ok(report)
+}
+
+/// Grid resolution of the shapes drawn in the overlay pictures.
+const VIZ_SHAPE_RESOLUTION: usize = 24;
+
+/// The frame processor with overlay pictures (`--viz`): each frame is tracked, then drawn with
+/// its report; a track's shape is decoded for the pictures when a keyframe refined it.
+struct Drawn<'a> {
+    tracker: &'a mut StreamTracker,
+    viz: &'a mut StreamViz,
+}
+
+impl FrameProcessor for Drawn<'_> {
+    fn process(&mut self, frame: &DepthFrame, report: &mut PoseReport) {
+        self.tracker.process(frame, report);
+        for o in report.objects.iter().filter(|o| o.refined) {
+            let track = self
+                .tracker
+                .tracks_mut()
+                .iter_mut()
+                .find(|t| t.track_id == o.track_id);
+            if let Some(mesh) = track.and_then(|t| t.tracker.surface(VIZ_SHAPE_RESOLUTION)) {
+                self.viz.set_shape(o.track_id, mesh);
+            }
+        }
+        self.viz.record(frame, report);
+    }
 }

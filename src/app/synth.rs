@@ -4,7 +4,7 @@ use crate::Error;
 use crate::app::progress;
 use crate::dataset::DatasetWriter;
 use crate::dataset::annotation::{DatasetInfo, ModelInfo};
-use crate::world::mesh::PlyFormat;
+use crate::mesh::PlyFormat;
 use crate::world::shapes::Shape;
 use crate::world::suite::{self, SUITE_NAMES, SuiteSpec};
 use rayon::prelude::*;

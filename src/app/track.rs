@@ -7,18 +7,22 @@
 
 use crate::Category;
 use crate::app::progress;
-use crate::codebook::{self, Codebook, CodebookError, CodebookHeader};
 use crate::config::{Config, ConfigError};
 use crate::dataset::Dataset;
 use crate::eval::prediction::{Prediction, write_predictions};
-use crate::filter::crop::DepthView;
-use crate::geometry::Intrinsics;
-use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
 use crate::nn::{CategoryModels, Precision};
-use crate::tracker::{ObjectMask, TrackState, Tracker, TrackerParams};
+use crate::pipeline::{self, DropPolicy, PipelineConfig};
+use crate::report::{PoseReport, StageTimings};
+use crate::sink::{PoseSink, SinkError};
+use crate::source::Pacing;
+use crate::source::replay::ReplaySource;
+use crate::tracker::kit::{CategoryKit, KitOptions};
+use crate::tracker::processor::{Mode, StartOn, StreamTracker, Track};
+use crate::tracker::{Tracker, TrackerParams};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+
+pub use crate::tracker::kit::default_cache_dir;
 
 /// Options of `icaps track`.
 #[derive(Debug, Clone)]
@@ -124,164 +128,79 @@ impl TrackOptions {
     }
 }
 
+impl TrackOptions {
+    /// Where these options take the models and codebooks from.
+    pub fn kit(&self) -> KitOptions {
+        KitOptions {
+            models: self.models.clone(),
+            precision: self.precision,
+            grid_level: self.grid_level,
+            cache: self.cache.clone(),
+        }
+    }
+
+    /// How the tracks use the past: tracking, or every frame afresh (`single_frame`).
+    pub fn mode(&self) -> Mode {
+        if self.single_frame {
+            Mode::SingleFrame
+        } else {
+            Mode::Track
+        }
+    }
+}
+
 impl Default for TrackOptions {
     fn default() -> Self {
         TrackOptions::new()
     }
 }
 
-/// `$ICAPS_CACHE`, else `$XDG_CACHE_HOME/icaps`, else `~/.cache/icaps`, else `./.icaps-cache`.
-pub fn default_cache_dir() -> PathBuf {
-    if let Some(p) = std::env::var_os("ICAPS_CACHE") {
-        return PathBuf::from(p);
-    }
-    if let Some(p) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(p).join("icaps");
-    }
-    if let Some(h) = std::env::var_os("HOME") {
-        return PathBuf::from(h).join(".cache").join("icaps");
-    }
-    PathBuf::from(".icaps-cache")
-}
-
-/// A category's loaded networks and codebook, ready to make trackers.
-#[derive(Debug)]
-pub struct CategoryKit {
-    pub models: CategoryModels,
-    pub codebook: Codebook,
-    /// Seconds spent building the codebook (0 when it came from the cache).
-    pub codebook_build_s: f32,
-    /// Box side lengths of the canonical instance (diagonal 1): the 3D box until a shape is
-    /// decoded.
-    pub canonical_extents: [f32; 3],
-}
-
-impl CategoryKit {
-    /// The 3D box extents (metres) of an object of box diagonal `size_m` shaped like the
-    /// category's canonical instance.
-    pub fn extents_m(&self, size_m: f32) -> [f32; 3] {
-        self.canonical_extents.map(|e| e * size_m)
-    }
-}
-
-/// Load a category's models and its codebook: from the cache when it matches the encoder and
-/// grid, else built (with a progress bar) and cached.
+/// Load a category's kit ([`CategoryKit::load`]) with a progress bar while its codebook is
+/// built.
 ///
 /// # Errors
 /// Model loading fails, or a codebook cannot be built or written.
 pub fn load_kit(category: Category, opts: &TrackOptions) -> crate::Result<CategoryKit> {
-    let dir = CategoryModels::dir_of(&opts.models, category);
-    let mut models = CategoryModels::load(&dir, category, opts.precision)?;
-    let m = &models.manifest;
-    let header = CodebookHeader {
-        category,
-        encoder_sha256: models.encoder_sha256.clone(),
-        grid: GridSpec::level(opts.grid_level),
-        count: 0,
-        code_dim: m.code_dim,
-        crop_px: m.crop_px,
-        z0: m.normalisation.z0,
-        side_per_size: m.normalisation.side_per_size,
-    };
-    let path = opts.cache.join(format!(
-        "{}-{}-l{}.codebook",
-        category.name(),
-        &header.encoder_sha256[..12.min(header.encoder_sha256.len())],
-        opts.grid_level
-    ));
-    let canonical = crate::world::shapes::canonical(category);
-    let e = canonical.extents();
-    let canonical_extents = [e.x, e.y, e.z].map(|v| v / e.norm().max(1e-9));
-    match Codebook::load(&path, &header) {
-        Ok(codebook) => {
-            return Ok(CategoryKit {
-                models,
-                codebook,
-                codebook_build_s: 0.0,
-                canonical_extents,
-            });
-        }
-        Err(CodebookError::Io { .. }) | Err(CodebookError::Stale { .. }) => {}
-        Err(e) => eprintln!("{e}; rebuilding it"),
-    }
-    let start = Instant::now();
-    let grid = RotationGrid::new(header.grid);
-    let mut header = header;
-    header.count = grid.len();
-    let bar = progress::bar(grid.len() as u64, "codebook");
-    if !opts.show_progress {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    bar.set_message(format!("{} codebook", category.name()));
-    let codebook = codebook::build(header, grid, &canonical.mesh, &mut models.encoder, |done| {
-        bar.set_position(done as u64)
-    })?;
-    bar.finish_and_clear();
-    codebook.save(&path)?;
-    // Track with the codes as stored (int8), so a fresh build and a cached codebook give the
-    // same poses bit for bit.
-    let codebook = Codebook::load(&path, &codebook.header)?;
-    Ok(CategoryKit {
-        models,
-        codebook,
-        codebook_build_s: start.elapsed().as_secs_f32(),
-        canonical_extents,
-    })
-}
-
-/// Make a tracker from a kit.
-///
-/// # Errors
-/// An encoder cannot be forked.
-pub fn make_tracker(
-    kit: &CategoryKit,
-    k: Intrinsics,
-    params: TrackerParams,
-    threads: usize,
-) -> crate::Result<Tracker> {
-    let mut encoders = Vec::with_capacity(threads.max(1));
-    for _ in 0..threads.clamp(1, 2) {
-        encoders.push(kit.models.encoder.fork()?);
-    }
-    let shape = if params.shape.refine_every_frames > 0 {
-        let mlp = crate::shape::sdf_mlp::SdfMlp::load(&kit.models.sdf_weights).map_err(|e| {
-            crate::nn::ModelError::Manifest {
-                path: kit.models.sdf_weights.clone(),
-                message: e.to_string(),
+    // Drawn only when a codebook is built (a cached one loads at once).
+    let mut bar: Option<indicatif::ProgressBar> = None;
+    let kit = CategoryKit::load(category, &opts.kit(), |done, total| {
+        let bar = bar.get_or_insert_with(|| {
+            let bar = progress::bar(total as u64, "codebook");
+            if !opts.show_progress {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
             }
-        })?;
-        Some(crate::tracker::refine::ShapeStage::new(
-            params.shape,
-            &k,
-            kit.models.latentnet.fork()?,
-            mlp,
-            kit.models.manifest.category.is_y_symmetric(),
-        )?)
-    } else {
-        None
-    };
-    Ok(Tracker::new(
-        kit.models.manifest.category,
-        k,
-        params,
-        kit.codebook.clone(),
-        encoders,
-        shape,
-    ))
+            bar.set_message(format!("{} codebook", category.name()));
+            bar
+        });
+        bar.set_position(done as u64);
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    kit
 }
 
 /// What `icaps track` measured.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct TrackSummary {
+    /// Target sequences tracked (one target object of one scene each).
     pub sequences: usize,
+    /// Frames of the sequences, summed (a frame of a scene with two targets counts twice).
     pub frames: usize,
     pub predictions: usize,
-    /// Per-frame tracker time, milliseconds.
+    /// Per-frame tracker time of one object, milliseconds (frames that started a track not
+    /// included).
     pub median_ms: f32,
     pub p99_ms: f32,
-    /// First-frame initialisation time, milliseconds (median over sequences).
+    /// First-frame initialisation time, milliseconds (median over sequences; in single-frame
+    /// mode over every frame).
     pub median_init_ms: f32,
+    /// Tracks restarted on a detection after their first start.
     pub reinitialisations: usize,
+    /// Track steps that failed (the frame has no estimate for that object).
+    pub step_errors: u64,
+    /// Frames the source could not read (skipped; the first error is printed).
+    pub frames_skipped: u64,
     /// Sequences whose final shape was written (with `shapes`).
     pub shapes: usize,
     /// Keyframe refinements accepted and rejected (by the sanity limits).
@@ -290,7 +209,7 @@ pub struct TrackSummary {
     /// Median milliseconds of a keyframe's refinement.
     pub median_refine_ms: f32,
     /// Median milliseconds per stage over the tracking frames.
-    pub stage_median_ms: crate::tracker::StageTimes,
+    pub stage_median_ms: StageTimings,
 }
 
 fn percentile(v: &mut [f32], q: f32) -> f32 {
@@ -315,19 +234,20 @@ pub fn shapes_dir(out: &Path) -> PathBuf {
 }
 
 /// Write `tracker`'s shape ([`Tracker::shape_mesh_m`]: object frame, metres) as
-/// `<shapes_dir>/<scene>_<instance>.ply`, and name it, with the latent, in the sequence's last
-/// prediction (the last of `preds`, if it is this sequence's). `false` (nothing written) when
+/// `<shapes_dir>/<scene>_<track>.ply`, and name it, with the latent, in the sequence's last
+/// prediction in `preds`. `false` (nothing written) when the sequence has no prediction or
 /// the tracker has no shape: no accepted refinement, or its latent decodes to no surface.
 fn export_shape(
     tracker: &mut Tracker,
     out: &Path,
     scene: &str,
-    instance: u8,
+    track_id: u32,
     preds: &mut [Prediction],
 ) -> crate::Result<bool> {
     let Some(last) = preds
-        .last_mut()
-        .filter(|p| p.sequence == scene && p.track_id == instance as u32)
+        .iter_mut()
+        .rev()
+        .find(|p| p.sequence == scene && p.track_id == track_id)
     else {
         return Ok(false);
     };
@@ -339,7 +259,7 @@ fn export_shape(
         path: dir.clone(),
         source,
     })?;
-    let name = format!("{scene}_{instance}.ply");
+    let name = format!("{scene}_{track_id}.ply");
     mesh.write_ply(dir.join(&name))?;
     let folder = dir.file_name().map(|f| f.to_string_lossy().into_owned());
     last.shape_ply = folder.map(|f| format!("{f}/{name}"));
@@ -347,7 +267,109 @@ fn export_shape(
     Ok(true)
 }
 
+/// The per-object times of a run, split as [`TrackSummary`] reports them.
+#[derive(Debug, Default)]
+struct TimeLog {
+    frames: Vec<f32>,
+    inits: Vec<f32>,
+    stages: Vec<StageTimings>,
+    reinitialisations: usize,
+}
+
+/// The dataset run's sink: every report of a scene becomes prediction lines (the same lines
+/// [`crate::sink::JsonlSink`] writes, without the per-frame latent) and timing samples, and
+/// advances the progress bar.
+struct DatasetSink<'a> {
+    scene: &'a str,
+    mode: Mode,
+    preds: &'a mut Vec<Prediction>,
+    log: &'a mut TimeLog,
+    bar: &'a indicatif::ProgressBar,
+}
+
+impl PoseSink for DatasetSink<'_> {
+    fn publish(&mut self, report: &PoseReport) -> Result<(), SinkError> {
+        self.bar.inc(1);
+        let frame = u32::try_from(report.frame_index).map_err(|_| SinkError::Unrepresentable {
+            path: PathBuf::from(self.scene),
+            frame: report.frame_index,
+            what: "the prediction format numbers frames with 32 bits",
+        })?;
+        for o in &report.objects {
+            let mut p = Prediction::of_object(self.scene, frame, o);
+            p.latent = None;
+            self.preds.push(p);
+            let ms = o.timings.total_ms;
+            match (self.mode, o.initialised) {
+                (Mode::SingleFrame, _) => self.log.inits.push(ms),
+                (Mode::Track, true) if o.starts > 1 => self.log.reinitialisations += 1,
+                (Mode::Track, true) => self.log.inits.push(ms),
+                (Mode::Track, false) => {
+                    self.log.frames.push(ms);
+                    self.log.stages.push(o.timings);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// A scene to track: its name, its frames (cut to `max_frames`) and its targets.
+type SceneRun = (String, u32, Vec<(u32, Category)>);
+
+/// One scene's target objects (of the asked categories): `(instance id, category)`.
+fn targets(scene: &crate::dataset::SceneInfo, opts: &TrackOptions) -> Vec<(u32, Category)> {
+    scene
+        .objects
+        .iter()
+        .filter(|o| o.target)
+        .filter(|o| {
+            opts.categories
+                .as_ref()
+                .is_none_or(|cs| cs.contains(&o.category))
+        })
+        .map(|o| (o.instance_id as u32, o.category))
+        .collect()
+}
+
+/// The tracks of one scene's targets, each started on its own detector track hint (the
+/// user's "track this one"), and each track's tracker parameters.
+///
+/// # Errors
+/// A category's models or codebook cannot be loaded, or a tracker not made.
+pub fn scene_tracks(
+    targets: &[(u32, Category)],
+    k: crate::geometry::Intrinsics,
+    config: &Config,
+    opts: &TrackOptions,
+    kits: &mut HashMap<Category, CategoryKit>,
+) -> crate::Result<Vec<Track>> {
+    let mut tracks = Vec::with_capacity(targets.len());
+    for &(instance, category) in targets {
+        let kit = match kits.entry(category) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(load_kit(category, opts)?),
+        };
+        let params: TrackerParams = opts.tracker_params(config, category);
+        tracks.push(Track {
+            tracker: kit.tracker(k, params, opts.threads)?,
+            track_id: instance,
+            start: StartOn::Hint(instance),
+            default_extents: kit.canonical_extents,
+        });
+    }
+    Ok(tracks)
+}
+
 /// Track every target sequence of `dataset` and write the predictions to `out`.
+///
+/// Each scene goes through the pipeline robots run ([`pipeline::run`] with the one frame
+/// processor, [`StreamTracker`]): a replay that never drops a frame, every target of the
+/// scene a track started on its first detection.
 ///
 /// # Errors
 /// The dataset, the models or the output cannot be read or written.
@@ -355,151 +377,96 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
     let ds = Dataset::open(dataset)?;
     let k = ds.info().intrinsics;
     let config = opts.load_config()?;
-    let mut kits: HashMap<Category, CategoryKit> = HashMap::new();
-    let mut preds = Vec::new();
-    let mut times = Vec::new();
-    let mut inits = Vec::new();
-    let mut stages: Vec<crate::tracker::StageTimes> = Vec::new();
-    let mut summary = TrackSummary::default();
-    let sequences: Vec<(String, u8, Category, u32)> = ds
+    let pipeline_config = PipelineConfig {
+        drop_policy: DropPolicy::Block,
+        frame_budget_ms: 0.0,
+        ..config.pipeline
+    };
+    // Each scene with its frames to track and its targets.
+    let scenes: Vec<SceneRun> = ds
         .info()
         .scenes
         .iter()
-        .flat_map(|s| {
-            s.objects
-                .iter()
-                .filter(|o| o.target)
-                .map(|o| (s.name.clone(), o.instance_id, o.category, s.frames))
+        .map(|s| {
+            let frames = opts.max_frames.map_or(s.frames, |m| s.frames.min(m));
+            (s.name.clone(), frames, targets(s, opts))
         })
-        .filter(|(_, _, c, _)| opts.categories.as_ref().is_none_or(|cs| cs.contains(c)))
+        .filter(|(_, _, t)| !t.is_empty())
         .collect();
-    let total: u64 = sequences
-        .iter()
-        .map(|s| opts.max_frames.map_or(s.3, |m| s.3.min(m)) as u64)
-        .sum();
+    let total: u64 = scenes.iter().map(|s| s.1 as u64).sum();
     let bar = progress::bar(total, "tracking");
     if !opts.show_progress {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    for (scene, instance, category, frames) in &sequences {
-        if !kits.contains_key(category) {
-            kits.insert(*category, load_kit(*category, opts)?);
+    let mut kits: HashMap<Category, CategoryKit> = HashMap::new();
+    let mut preds = Vec::new();
+    let mut log = TimeLog::default();
+    let mut summary = TrackSummary::default();
+    for (scene, frames, targets) in &scenes {
+        let tracks = scene_tracks(targets, k, &config, opts, &mut kits)?;
+        let mut processor = StreamTracker::new(tracks, opts.mode())
+            .map_err(|e| crate::Error::Usage(format!("{scene}: {e}")))?;
+        bar.set_message(scene.clone());
+        let mut source = ReplaySource::new(ds.clone(), scene, Pacing::AsFastAsPossible)?
+            .limit_frames(Some(*frames));
+        let mut sink = DatasetSink {
+            scene,
+            mode: opts.mode(),
+            preds: &mut preds,
+            log: &mut log,
+            bar: &bar,
+        };
+        let run = pipeline::run(
+            &mut source,
+            &mut processor,
+            &mut [&mut sink],
+            &pipeline_config,
+        )?;
+        summary.sequences += targets.len();
+        summary.frames += targets.len() * run.frames_processed as usize;
+        summary.frames_skipped += run.frames_skipped;
+        summary.step_errors += run.telemetry.faults.step_errors;
+        if let Some(why) = &run.first_skip {
+            bar.suspend(|| {
+                eprintln!(
+                    "{scene}: {} frames skipped, the first: {why}",
+                    run.frames_skipped
+                )
+            });
         }
-        let kit = &kits[category];
-        let params = opts.tracker_params(&config, *category);
-        let mut tracker = make_tracker(kit, k, params, opts.threads)?;
-        bar.set_message(format!("{scene}/{}", category.name()));
-        summary.sequences += 1;
-        let frames = opts.max_frames.map_or(*frames, |m| (*frames).min(m));
-        for frame in 0..frames {
-            let data = ds.read_frame(scene, frame)?;
-            bar.inc(1);
-            summary.frames += 1;
-            let depth = DepthView {
-                width: data.width,
-                height: data.height,
-                depth_mm: &data.depth_mm,
-            };
-            // This frame's detections of the category; before the track starts, only the
-            // object the user asked for (its first detection).
-            let started = tracker.state() != TrackState::Waiting;
-            let masks: Vec<ObjectMask<'_>> = data
-                .annotation
-                .detections
-                .iter()
-                .filter(|d| d.category == *category)
-                .filter(|d| started || d.track_id == *instance)
-                .map(|d| ObjectMask {
-                    bbox_px: d.bbox_px,
-                    mask: &data.detection_mask,
-                    id: d.det_id,
-                })
-                .collect();
-            let t0 = Instant::now();
-            let mut single_ok = false;
-            if opts.single_frame {
-                // Every frame afresh from the detection of this object (the detector's track
-                // id names it, as the first frame does in tracking).
-                if let Some(d) = data
-                    .annotation
-                    .detections
-                    .iter()
-                    .find(|d| d.category == *category && d.track_id == *instance)
-                {
-                    let m = ObjectMask {
-                        bbox_px: d.bbox_px,
-                        mask: &data.detection_mask,
-                        id: d.det_id,
-                    };
-                    single_ok = tracker.initialise(depth, &m)?;
-                }
-            }
-            let outcome = if opts.single_frame {
-                None
-            } else {
-                Some(tracker.step(depth, &masks)?)
-            };
-            let ms = t0.elapsed().as_secs_f32() * 1e3;
-            if opts.single_frame {
-                if single_ok {
-                    inits.push(ms);
-                }
-            } else if outcome.is_some_and(|o| o.initialised) {
-                if started {
-                    summary.reinitialisations += 1;
+        for track in processor.tracks_mut() {
+            if opts.shapes {
+                if export_shape(&mut track.tracker, out, scene, track.track_id, &mut preds)? {
+                    summary.shapes += 1;
                 } else {
-                    inits.push(ms);
-                }
-            } else {
-                times.push(ms);
-                if let Some(o) = outcome {
-                    stages.push(o.times);
+                    let c = track.tracker.category().name();
+                    bar.suspend(|| eprintln!("{scene}/{c}: no shape to export"));
                 }
             }
-            let pose = match outcome {
-                Some(o) => o.pose,
-                None if !single_ok => None,
-                None => tracker.pose(),
-            };
-            if let Some(pose) = pose {
-                let extents = match outcome.and_then(|o| o.extents) {
-                    Some(e) => e.map(|v| v * pose.size_m),
-                    None => kit.extents_m(pose.size_m),
-                };
-                let mut p =
-                    Prediction::new(scene, frame, *instance as u32, *category, &pose, extents);
-                p.time_ms = Some(ms);
-                preds.push(p);
-            }
+            let (a, r) = track.tracker.refinement_counts();
+            summary.refinements_accepted += a;
+            summary.refinements_rejected += r;
         }
-        if opts.shapes {
-            if export_shape(&mut tracker, out, scene, *instance, &mut preds)? {
-                summary.shapes += 1;
-            } else {
-                eprintln!("{scene}/{}: no shape to export", category.name());
-            }
-        }
-        let (a, r) = tracker.refinement_counts();
-        summary.refinements_accepted += a;
-        summary.refinements_rejected += r;
     }
     bar.finish_and_clear();
-    let mut refine_ms: Vec<f32> = stages
+    write_predictions(out, &preds)?;
+    summary.predictions = preds.len();
+    summary.reinitialisations = log.reinitialisations;
+    summary.median_ms = percentile(&mut log.frames, 0.5);
+    summary.p99_ms = percentile(&mut log.frames, 0.99);
+    summary.median_init_ms = percentile(&mut log.inits, 0.5);
+    let median = |f: fn(&StageTimings) -> f32| {
+        let mut v: Vec<f32> = log.stages.iter().map(f).collect();
+        percentile(&mut v, 0.5)
+    };
+    let mut refine_ms: Vec<f32> = log
+        .stages
         .iter()
         .map(|t| t.refine_ms)
         .filter(|&t| t > 0.0)
         .collect();
     summary.median_refine_ms = percentile(&mut refine_ms, 0.5);
-    write_predictions(out, &preds)?;
-    summary.predictions = preds.len();
-    summary.median_ms = percentile(&mut times, 0.5);
-    summary.p99_ms = percentile(&mut times, 0.99);
-    summary.median_init_ms = percentile(&mut inits, 0.5);
-    let median = |f: fn(&crate::tracker::StageTimes) -> f32| {
-        let mut v: Vec<f32> = stages.iter().map(f).collect();
-        percentile(&mut v, 0.5)
-    };
-    summary.stage_median_ms = crate::tracker::StageTimes {
+    summary.stage_median_ms = StageTimings {
         crop_ms: median(|t| t.crop_ms),
         encode_ms: median(|t| t.encode_ms),
         similarity_ms: median(|t| t.similarity_ms),

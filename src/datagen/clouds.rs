@@ -10,10 +10,10 @@ use super::ae::random_view;
 use super::instances::TrainingShape;
 use crate::geometry::rotation::egocentric_from_allocentric;
 use crate::geometry::{Intrinsics, ObjectPose};
+use crate::mesh::render::{DepthBuffer, Rasterizer};
 use crate::rng::Rng;
 use crate::shape::points::farthest_point_sampling;
 use crate::world::noise::{NoiseModel, NoiseScratch};
-use crate::world::render::{DepthBuffer, Rasterizer};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
 /// Makes clouds; owns its buffers.

@@ -1,7 +1,7 @@
 //! The shapes training data is made from: procedural split instances or a user's meshes.
 
 use crate::Category;
-use crate::world::mesh::{Mesh, MeshSdf, UpAxis};
+use crate::mesh::{Mesh, MeshSdf, UpAxis};
 use crate::world::shapes::{self, Distractor, Shape, Split};
 use nalgebra::Point3;
 use std::path::Path;

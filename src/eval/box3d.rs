@@ -1,5 +1,5 @@
 //! 3D box overlap: the exact IoU of two oriented boxes, and the legacy NOCS "IoU" that the
-//! paper's tables use (ICAPS_REFERENCE §7.2).
+//! paper's tables use (the NOCS-REAL275 evaluation that the iCaps code inherits).
 //!
 //! Boxes are in the camera frame, metres, f64. A box is the object's tight box: centred on the
 //! object origin (NOCS convention), sides `extents` along the object's axes, placed by the
@@ -10,7 +10,7 @@
 //!   the cap polygon that closes each cut), and its volume by the divergence theorem.
 //! * [`legacy_iou`] reproduces `compute_3d_iou_new` of the NOCS evaluation as iCaps calls it:
 //!   the 8 transformed corners form a 3×8 array and `np.amax/amin(axis=0)` is taken over the
-//!   *coordinates* of each corner (NOCS issue #47), so the "box" has 8 per-corner extents
+//!   *coordinates* of each corner (NOCS_CVPR2019 issue #47), so the "box" has 8 per-corner extents
 //!   `max(x, y, z) − min(x, y, z)` and the "IoU" is a product over those 8 numbers. It is neither
 //!   rotation- nor translation-invariant and says little about the overlap; it is here only to
 //!   compare with published numbers.

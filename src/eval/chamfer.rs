@@ -1,6 +1,6 @@
 //! Chamfer distance between point clouds, and area-weighted surface sampling of meshes.
 //!
-//! The Chamfer distance is the paper's (ICAPS_REFERENCE §7.2, chamferdist's bidirectional sum):
+//! The Chamfer distance is the paper's (the iCaps evaluation's: chamferdist's bidirectional sum):
 //! `CD(A, B) = (Σ_{a∈A} min_b ‖a − b‖² + Σ_{b∈B} min_a ‖b − a‖²) / (N_A + N_B)`, in the input
 //! units squared (m² for metric points). Tables report it ×10³.
 //!
@@ -264,7 +264,7 @@ mod tests {
         let elapsed = start.elapsed();
         assert!(cd > 0.0 && cd.is_finite());
         eprintln!("chamfer 10k × 10k: {elapsed:?}");
-        // Brute force is 2·10⁸ distances (≈ 0.2–1 s); the tree takes 50–120 ms on a loaded
+        // Brute force is 2·10⁸ distances (≈ 0.2–1 s); the tree takes 50–120 ms under load on a
         // 2-core machine. The bound leaves room for more load.
         assert!(elapsed.as_secs_f64() < 0.5, "took {elapsed:?}");
     }

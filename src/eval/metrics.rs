@@ -1,5 +1,5 @@
 //! Per-frame scores of a prediction against the ground truth of its target, and the thresholds
-//! of the paper's table (ICAPS_REFERENCE §7.2).
+//! of the paper's table (the NOCS-REAL275 tracking evaluation of the iCaps code).
 //!
 //! Symmetry follows the iCaps evaluation: bottle, bowl and can are scored by the angle between
 //! their y axes (rotation about y is free) and by the best of 20 turns about y for the IoU;

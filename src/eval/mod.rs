@@ -1,7 +1,7 @@
 //! The yardstick: the paper's metrics (5°5cm, 10°5cm, IoU25, IoU50, rotation and translation
 //! error, Chamfer distance), the prediction file, and the report tables.
 //!
-//! The pieces follow the evaluation of iCaps (ICAPS_REFERENCE §7.2), which inherits NOCS' and
+//! The pieces follow the evaluation code of iCaps, which inherits NOCS' and
 //! 6-PACK's code:
 //!
 //! - [`box3d`]: the exact oriented-box IoU and the legacy NOCS "IoU" (the axis-0 bug) that the

@@ -58,6 +58,22 @@ pub struct Prediction {
 }
 
 impl Prediction {
+    /// The prediction of one object of a frame's report: its pose, box, latent (when it has
+    /// one) and tracker time (when measured).
+    pub fn of_object(sequence: &str, frame: u32, o: &crate::report::TrackedObject) -> Self {
+        let mut p = Prediction::new(
+            sequence,
+            frame,
+            o.track_id,
+            o.category,
+            &o.camera_from_object,
+            o.extents_m,
+        );
+        p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
+        p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
+        p
+    }
+
     /// A prediction without the optional fields, from a pose and box extents.
     pub fn new(
         sequence: &str,

@@ -1,4 +1,4 @@
-//! Aggregation exactly as the paper's evaluation (ICAPS_REFERENCE §7.2), and the tables.
+//! Aggregation exactly as the paper's evaluation code, and the tables.
 //!
 //! 1. A *sequence* is one target: (scene, instance id). Every number is first computed per
 //!    sequence over the frames in which the target is visible (`visible_px > 0`).

@@ -1,4 +1,4 @@
-//! The Rao-Blackwellised particle filter (paper eq. 1–5, reference §3): particles over the
+//! The Rao-Blackwellised particle filter (paper eq. 1–5): particles over the
 //! object's image centre `(u, v)`, depth `z` and size `s`, each carrying a discrete posterior
 //! over the rotation grid.
 //!

@@ -1,5 +1,5 @@
 //! Systematic resampling (one uniform draw, `n` evenly spaced pointers into the cumulative
-//! weights), as the reference does every frame (§3.7).
+//! weights), as the iCaps code does every frame.
 
 /// Fill `parents` with the indices systematic resampling picks from `weights` (any positive
 /// scale) with the single offset `u0 ∈ [0, 1)`. Falls back to the identity when the weights sum

@@ -1,4 +1,4 @@
-//! The rotation estimate of the filter (paper eq. 5, reference §3.7): the Markley mean of the
+//! The rotation estimate of the filter (paper eq. 5): the Markley mean of the
 //! top-K bins of the particles' summed rotation posterior, placed egocentrically at the
 //! estimated translation, gated around a reference rotation and weighted by a Gaussian of the
 //! angle to it.

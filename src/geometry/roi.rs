@@ -4,7 +4,7 @@
 //! A hypothesis is the object centre's pixel `(u, v)`, its depth `z` (metres along the optical
 //! axis) and its size `s` (box diagonal, metres). Its crop covers a square of metric side
 //! `side_per_size · s` at depth `z`, centred on `(u, v)`, so its image window is
-//! `fx·side/z × fy·side/z` pixels (ICAPS_REFERENCE §3.4: `Su = 128·z0·(fu/500)·s/z`, i.e.
+//! `fx·side/z × fy·side/z` pixels (the iCaps code's RoI side: `Su = 128·z0·(fu/500)·s/z`, i.e.
 //! `side_per_size = 128·z0/500 = 0.896` for the paper's `z0 = 3.5 m`; `529.6·s/z` px at the NOCS
 //! `fx`).
 //!

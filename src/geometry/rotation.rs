@@ -67,7 +67,7 @@ pub fn so3_log(q: &UnitQuaternion<f32>) -> Vector3<f32> {
 /// of an object centred at `t` (camera frame).
 ///
 /// This is the reference's `Rc = I + [r]× + [r]×²/(1 + t̂_z)` with `r = [0,0,1] × t̂`
-/// (ICAPS_REFERENCE §3.7), written as the quaternion `normalise(1 + t̂_z, r)`, the shortest-arc
+/// (in the iCaps code), written as the quaternion `normalise(1 + t̂_z, r)`, the shortest-arc
 /// rotation between the two unit vectors. Two degenerate inputs are handled without NaN:
 /// `t = 0` gives the identity; a ray pointing straight back along `−z` gives the half turn
 /// about the camera x axis, one of the infinitely many rotations taking `+z` to `−z`. Just off
@@ -95,7 +95,7 @@ pub fn viewing_ray_rotation(t: &Vector3<f32>) -> UnitQuaternion<f32> {
 
 /// The egocentric (camera-frame) rotation of an object at `t` whose allocentric rotation (its
 /// rotation relative to the viewing ray, as the codebook stores it) is `r_allo`:
-/// `R_ego = Rc(t) · R_allo` (ICAPS_REFERENCE §3.7, `add_trans_qs_numba`).
+/// `R_ego = Rc(t) · R_allo` (the iCaps code's `add_trans_qs_numba`).
 pub fn egocentric_from_allocentric(
     r_allo: &UnitQuaternion<f32>,
     t: &Vector3<f32>,

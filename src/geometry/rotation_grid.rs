@@ -1,7 +1,7 @@
 //! The rotation grid of the codebook and of every particle's rotation posterior.
 //!
 //! The paper's grid is 37 × 72 × 72 Euler bins (191,808, 5°), which crowds the poles and costs
-//! a 77 MB posterior for 100 particles (reference §2, §3.1). Ours is a near-uniform sample of
+//! a 77 MB posterior for 100 particles (191,808 f32 bins each). Ours is a near-uniform sample of
 //! SO(3), a *super-Fibonacci spiral* (Alexa, CVPR 2022: sample `i` of `n` is a quaternion from
 //! two golden-ratio-like spirals on the 3-sphere), restricted to the views a table-top object
 //! shows a hand-held camera: the camera above the object's horizon by at least `min_elevation`

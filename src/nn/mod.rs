@@ -14,6 +14,26 @@ pub use net::Net;
 
 use std::path::PathBuf;
 
+/// What the tracker needs of a depth encoder: normalised crops in, codes out, into the
+/// caller's buffers. [`Encoder`] (tract) is the one we ship; a test can put a fake one in a
+/// tracker to exercise the filter, loss and re-initialisation without a network.
+pub trait CropEncoder: Send + std::fmt::Debug {
+    /// Crops the encoder prefers per call (a split of the work keeps to multiples of it).
+    fn chunk(&self) -> usize;
+
+    /// Values per crop (`crop_px²`).
+    fn crop_len(&self) -> usize;
+
+    /// Code length.
+    fn code_dim(&self) -> usize;
+
+    /// Encode `crops.len() / crop_len()` crops into `codes` (`code_dim()` each).
+    ///
+    /// # Errors
+    /// The buffers are not whole crops and codes, or the network fails.
+    fn encode(&mut self, crops: &[f32], codes: &mut [f32]) -> Result<(), ModelError>;
+}
+
 /// What can go wrong when loading or running a network.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {

@@ -108,6 +108,24 @@ impl Encoder {
     }
 }
 
+impl super::CropEncoder for Encoder {
+    fn chunk(&self) -> usize {
+        self.chunk
+    }
+
+    fn crop_len(&self) -> usize {
+        self.crop_len
+    }
+
+    fn code_dim(&self) -> usize {
+        self.code_dim
+    }
+
+    fn encode(&mut self, crops: &[f32], codes: &mut [f32]) -> Result<(), ModelError> {
+        Encoder::encode(self, crops, codes)
+    }
+}
+
 /// LatentNet: `points × 3` object-frame points (divided by the size) in, a shape latent out.
 #[derive(Debug)]
 pub struct LatentNet {

@@ -19,11 +19,13 @@
 pub mod exchange;
 pub mod telemetry;
 
+pub use crate::report::FrameProcessor;
 pub use exchange::{ExchangeStats, FrameExchange};
-pub use telemetry::{Stage, Telemetry, TelemetryReport};
+pub use telemetry::{FaultCounts, Stage, Telemetry, TelemetryReport};
 
 use crate::frame::DepthFrame;
-use crate::sink::{PoseReport, PoseSink, SinkError};
+use crate::report::{PoseReport, StageTimings};
+use crate::sink::{PoseSink, SinkError};
 use crate::source::{DepthSource, SourceError, SourceStatus};
 use crossbeam::utils::Backoff;
 use serde::{Deserialize, Serialize};
@@ -33,13 +35,6 @@ use std::time::{Duration, Instant};
 /// How long a thread with nothing to do sleeps before looking again (it is woken earlier when
 /// the other side hands something over).
 const IDLE_WAIT: Duration = Duration::from_millis(1);
-
-/// The tracker's side of the pipeline: one frame in, one report out.
-pub trait FrameProcessor {
-    /// Process one frame and report the tracked objects. Record the stages inside into
-    /// `telemetry` ([`Stage::Crop`] … [`Stage::Refine`]); the pipeline records the rest.
-    fn process(&mut self, frame: &DepthFrame, telemetry: &mut Telemetry) -> PoseReport;
-}
 
 /// What happens when the tracker is slower than the source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -307,6 +302,8 @@ fn track_loop<P: FrameProcessor + ?Sized>(
     capture: &Thread,
 ) -> Result<(), SinkError> {
     let backoff = Backoff::new();
+    // One report for the whole stream, reset for each frame (fixed capacity: no allocation).
+    let mut report = PoseReport::for_frame(&DepthFrame::new(1, 1));
     loop {
         // Read `closed` before taking: a close seen here follows the last publish, so an empty
         // take after it means the stream is done.
@@ -334,9 +331,11 @@ fn track_loop<P: FrameProcessor + ?Sized>(
                 taken_at.saturating_duration_since(published_at),
             );
         }
-        let mut report = processor.process(&frame, telemetry);
+        report.reset_for(&frame);
+        processor.process(&frame, &mut report);
         let track = telemetry.record_since(Stage::Track, taken_at);
         report.track_ms = (track.as_secs_f64() * 1e3) as f32;
+        record_objects(telemetry, &report);
         exchange.recycle(frame);
         capture.unpark();
         let publish_start = Instant::now();
@@ -347,6 +346,24 @@ fn track_loop<P: FrameProcessor + ?Sized>(
         telemetry.record_since(Stage::Total, taken_at);
         telemetry.set_dropped(exchange.stats().dropped);
     }
+}
+
+/// Record the stages inside each object's work (what the processor measured) and the frame's
+/// faults. Allocation-free.
+fn record_objects(telemetry: &mut Telemetry, report: &PoseReport) {
+    let ms = |v: f32| Duration::from_secs_f32(v.max(0.0) * 1e-3);
+    for o in &report.objects {
+        for stage in StageTimings::STAGES {
+            // Refinement runs on keyframes only: a frame without one is no sample of its cost.
+            if stage != Stage::Refine || o.refined {
+                telemetry.record(stage, ms(o.timings.get(stage)));
+            }
+        }
+        if o.skipped_refinement {
+            telemetry.record_skip(Stage::Refine);
+        }
+    }
+    telemetry.record_faults(&report.faults);
 }
 
 #[cfg(test)]
@@ -380,7 +397,7 @@ mod tests {
     }
 
     impl FrameProcessor for Sleepy {
-        fn process(&mut self, frame: &DepthFrame, telemetry: &mut Telemetry) -> PoseReport {
+        fn process(&mut self, frame: &DepthFrame, report: &mut PoseReport) {
             if let Some(n) = &self.newest_filled {
                 self.lag
                     .push(n.load(Ordering::SeqCst).saturating_sub(frame.index));
@@ -388,8 +405,11 @@ mod tests {
             self.seen.push(frame.index);
             let t = Instant::now();
             std::thread::sleep(self.load);
-            telemetry.record_since(Stage::Filter, t);
-            PoseReport::for_frame(frame)
+            // One object whose filter took the load (the other stages did not run).
+            let mut object = crate::report::tests::object(0, frame.index);
+            object.timings = StageTimings::default();
+            object.timings.add(Stage::Filter, t.elapsed());
+            report.push(object);
         }
     }
 
@@ -529,6 +549,9 @@ mod tests {
             vec![
                 Stage::Capture,
                 Stage::Queue,
+                Stage::Crop,
+                Stage::Encode,
+                Stage::Similarity,
                 Stage::Filter,
                 Stage::Track,
                 Stage::Publish,

@@ -9,6 +9,8 @@
 //! Real-time fails at the tail, so the report gives p50 and p99 (never a mean alone), the
 //! maximum, and how often a stage blew its budget.
 
+pub use crate::report::Stage;
+use crate::report::{FrameFaults, StepError};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::time::{Duration, Instant};
@@ -20,79 +22,6 @@ const OCTAVES: usize = 30;
 const BINS: usize = BINS_PER_OCTAVE * OCTAVES;
 /// Lower edge of bin 1, nanoseconds (bin 0 takes everything shorter).
 const FIRST_EDGE_NS: f64 = 128.0;
-
-/// A named step of the per-frame work. The pipeline records `Capture`, `Queue`, `Track`,
-/// `Publish` and `Total`; a [`crate::pipeline::FrameProcessor`] records the stages inside
-/// `Track`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// The source producing a frame (read, decode or render), without pacing waits.
-    Capture,
-    /// From publishing a frame to the tracker starting on it (latency in the exchange).
-    Queue,
-    /// Cutting and normalising the observation crops.
-    Crop,
-    /// Running the encoder on the crops.
-    Encode,
-    /// Codebook similarity and the rotation posterior.
-    Similarity,
-    /// The rest of the particle filter step (motion, weights, resampling, estimate).
-    Filter,
-    /// Shape and pose refinement (optional work, skipped when over budget).
-    Refine,
-    /// The whole [`crate::pipeline::FrameProcessor::process`] call.
-    Track,
-    /// Writing the frame's report to the sinks.
-    Publish,
-    /// From taking a frame out of the exchange to the end of publishing it.
-    Total,
-}
-
-impl Stage {
-    /// Number of stages.
-    pub const COUNT: usize = 10;
-
-    /// All stages, in data-flow order.
-    pub const ALL: [Stage; Stage::COUNT] = [
-        Stage::Capture,
-        Stage::Queue,
-        Stage::Crop,
-        Stage::Encode,
-        Stage::Similarity,
-        Stage::Filter,
-        Stage::Refine,
-        Stage::Track,
-        Stage::Publish,
-        Stage::Total,
-    ];
-
-    /// Lower-case name, as in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Capture => "capture",
-            Stage::Queue => "queue",
-            Stage::Crop => "crop",
-            Stage::Encode => "encode",
-            Stage::Similarity => "similarity",
-            Stage::Filter => "filter",
-            Stage::Refine => "refine",
-            Stage::Track => "track",
-            Stage::Publish => "publish",
-            Stage::Total => "total",
-        }
-    }
-
-    fn index(self) -> usize {
-        self as usize
-    }
-}
-
-impl fmt::Display for Stage {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// One stage's statistics.
 #[derive(Debug, Clone, PartialEq)]
@@ -154,6 +83,20 @@ fn bin_of(ns: u64) -> usize {
 pub struct Telemetry {
     stages: Box<[StageStats; Stage::COUNT]>,
     dropped: u64,
+    faults: FaultCounts,
+}
+
+/// Faults of a run that did not stop it, summed over the frames' [`FrameFaults`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultCounts {
+    /// Track steps that failed (the track reported nothing that frame).
+    pub step_errors: u64,
+    /// Estimates that did not fit a report.
+    pub overflow: u64,
+    /// The last failed step: its track id and why.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_step_error: Option<(u32, StepError)>,
 }
 
 impl Default for Telemetry {
@@ -168,17 +111,18 @@ impl Telemetry {
         Telemetry {
             stages: Box::new([const { StageStats::EMPTY }; Stage::COUNT]),
             dropped: 0,
+            faults: FaultCounts::default(),
         }
     }
 
     /// Set a stage's time budget: a recorded duration above it counts as an overrun.
     pub fn set_budget(&mut self, stage: Stage, budget: Duration) {
-        self.stages[stage.index()].budget_ns = Some(duration_ns(budget));
+        self.stages[stage as usize].budget_ns = Some(duration_ns(budget));
     }
 
     /// A stage's budget, if one is set.
     pub fn budget(&self, stage: Stage) -> Option<Duration> {
-        self.stages[stage.index()]
+        self.stages[stage as usize]
             .budget_ns
             .map(Duration::from_nanos)
     }
@@ -187,7 +131,7 @@ impl Telemetry {
     /// thread.
     pub fn record(&mut self, stage: Stage, duration: Duration) {
         let ns = duration_ns(duration);
-        let s = &mut self.stages[stage.index()];
+        let s = &mut self.stages[stage as usize];
         s.bins[bin_of(ns)] = s.bins[bin_of(ns)].saturating_add(1);
         s.count += 1;
         s.sum_ns = s.sum_ns.saturating_add(ns);
@@ -209,7 +153,21 @@ impl Telemetry {
     /// Count one skip of optional work (e.g. refinement left out to stay in budget).
     /// Allocation-free.
     pub fn record_skip(&mut self, stage: Stage) {
-        self.stages[stage.index()].skipped += 1;
+        self.stages[stage as usize].skipped += 1;
+    }
+
+    /// Add one frame's faults. Allocation-free.
+    pub fn record_faults(&mut self, faults: &FrameFaults) {
+        self.faults.step_errors += u64::from(faults.step_errors);
+        self.faults.overflow += u64::from(faults.overflow);
+        if faults.last_step_error.is_some() {
+            self.faults.last_step_error = faults.last_step_error;
+        }
+    }
+
+    /// The faults so far.
+    pub fn faults(&self) -> FaultCounts {
+        self.faults
     }
 
     /// Set the number of frames dropped so far (the exchange counts them).
@@ -232,21 +190,26 @@ impl Telemetry {
             s.skipped += o.skipped;
         }
         self.dropped += other.dropped;
+        self.faults.step_errors += other.faults.step_errors;
+        self.faults.overflow += other.faults.overflow;
+        if other.faults.last_step_error.is_some() {
+            self.faults.last_step_error = other.faults.last_step_error;
+        }
     }
 
     /// Times `stage` was recorded.
     pub fn count(&self, stage: Stage) -> u64 {
-        self.stages[stage.index()].count
+        self.stages[stage as usize].count
     }
 
     /// The `q`-quantile (`0 < q ≤ 1`) of `stage`'s durations (zero when none).
     pub fn quantile(&self, stage: Stage, q: f64) -> Duration {
-        Duration::from_nanos(self.stages[stage.index()].quantile_ns(q).round() as u64)
+        Duration::from_nanos(self.stages[stage as usize].quantile_ns(q).round() as u64)
     }
 
     /// The longest recorded duration of `stage` (zero when none).
     pub fn max(&self, stage: Stage) -> Duration {
-        Duration::from_nanos(self.stages[stage.index()].max_ns)
+        Duration::from_nanos(self.stages[stage as usize].max_ns)
     }
 
     /// The statistics so far, for printing or serialising (allocates; not for the hot path).
@@ -255,7 +218,7 @@ impl Telemetry {
         let stages = Stage::ALL
             .iter()
             .filter_map(|&stage| {
-                let s = &self.stages[stage.index()];
+                let s = &self.stages[stage as usize];
                 (s.count > 0 || s.skipped > 0).then(|| StageReport {
                     stage,
                     count: s.count,
@@ -274,8 +237,9 @@ impl Telemetry {
             })
             .collect();
         TelemetryReport {
-            frames: self.stages[Stage::Total.index()].count,
+            frames: self.stages[Stage::Total as usize].count,
             dropped: self.dropped,
+            faults: self.faults,
             stages,
         }
     }
@@ -311,6 +275,9 @@ pub struct TelemetryReport {
     pub frames: u64,
     /// Frames dropped by the exchange (latest frame wins).
     pub dropped: u64,
+    /// Faults that did not stop the run.
+    #[serde(default)]
+    pub faults: FaultCounts,
     /// The stages that ran or were skipped, in [`Stage::ALL`] order.
     pub stages: Vec<StageReport>,
 }
@@ -322,6 +289,18 @@ impl fmt::Display for TelemetryReport {
             "{} frames processed, {} dropped",
             self.frames, self.dropped
         )?;
+        let faults = &self.faults;
+        if faults.step_errors > 0 || faults.overflow > 0 {
+            write!(
+                f,
+                "faults: {} failed track steps, {} estimates over the report's capacity",
+                faults.step_errors, faults.overflow
+            )?;
+            if let Some((track, error)) = faults.last_step_error {
+                write!(f, " (last: track {track}, {error})")?;
+            }
+            writeln!(f)?;
+        }
         writeln!(
             f,
             "{:<11} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6} {:>7}",
@@ -356,7 +335,7 @@ mod tests {
     #[test]
     fn stage_order_matches_the_enum() {
         for (i, s) in Stage::ALL.iter().enumerate() {
-            assert_eq!(s.index(), i);
+            assert_eq!(*s as usize, i);
         }
     }
 
@@ -415,7 +394,20 @@ mod tests {
         t.record_skip(Stage::Refine);
         t.record_skip(Stage::Refine);
         t.set_dropped(7);
+        let mut faults = FrameFaults {
+            step_errors: 2,
+            ..FrameFaults::default()
+        };
+        faults.last_step_error = Some((4, StepError::Encoder));
+        t.record_faults(&faults);
+        t.record_faults(&FrameFaults {
+            overflow: 1,
+            ..FrameFaults::default()
+        });
         let r = t.report();
+        assert_eq!(r.faults.step_errors, 2);
+        assert_eq!(r.faults.overflow, 1);
+        assert_eq!(r.faults.last_step_error, Some((4, StepError::Encoder)));
         assert_eq!(r.frames, 5);
         assert_eq!(r.dropped, 7);
         let names: Vec<Stage> = r.stages.iter().map(|s| s.stage).collect();
@@ -426,6 +418,11 @@ mod tests {
         assert_eq!(r.stages[1].budget_ms, Some(33.0));
         let table = r.to_string();
         assert!(table.contains("5 frames processed, 7 dropped"), "{table}");
+        assert!(
+            table.contains("2 failed track steps, 1 estimates over")
+                && table.contains("last: track 4, the encoder failed"),
+            "{table}"
+        );
         assert!(table.lines().any(|l| l.starts_with("total")), "{table}");
         let json = serde_json::to_string(&r).unwrap();
         let back: TelemetryReport = serde_json::from_str(&json).unwrap();

@@ -38,7 +38,7 @@ fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), Obje
 /// the 3×3 cross (4-connectivity), pixels outside the image counting as outside, into `out`
 /// (1 = kept, 0 = not); `scratch` is caller-owned and the same size. Returns the number of
 /// pixels kept. Matches `scipy.ndimage.binary_erosion(mask, iterations=n)` as the reference uses
-/// it (ICAPS_REFERENCE.md §4.2: the cross, twice, border value 0).
+/// it (the 4-connected cross, twice, border value 0).
 ///
 /// Allocation-free; O(pixels × iterations); called once per refinement keyframe.
 ///

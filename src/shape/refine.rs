@@ -1,6 +1,6 @@
 //! SDF pose (and size) refinement (paper §III-D, eq. 10): Levenberg–Marquardt on the robust SDF
 //! residual of the camera points against a decoded shape, with the SDF's analytic input
-//! gradient, instead of the reference's 150 Adam steps (ICAPS_REFERENCE.md §6).
+//! gradient, instead of the 150 Adam steps of the iCaps code.
 //!
 //! # Residual and robust cost
 //! Each camera point `p_j` is moved into the canonical frame by the pose (eq. 6),
@@ -478,10 +478,10 @@ mod tests {
     use super::*;
     use crate::category::Category;
     use crate::geometry::{Intrinsics, rotation_angle_deg};
+    use crate::mesh::render::{DepthBuffer, Rasterizer};
     use crate::rng::Rng;
     use crate::shape::points::farthest_point_sampling;
     use crate::shape::sdf::FiniteDifferenceSdf;
-    use crate::world::render::{DepthBuffer, Rasterizer};
     use crate::world::shapes::{Shape, Split, instance};
     use nalgebra::UnitQuaternion;
 

@@ -12,10 +12,10 @@
 //! edges that join the pairs (two triangles). Each crossing point is linearly interpolated on its
 //! grid edge and shared by every triangle that uses the edge, so the mesh is closed wherever the
 //! surface stays inside the box. Triangles are turned to face from the negative (inside) corners
-//! to the positive ones: counter-clockwise seen from outside, as `world::mesh` expects.
+//! to the positive ones: counter-clockwise seen from outside, as `mesh` expects.
 
+use crate::mesh::Mesh;
 use crate::shape::sdf::Sdf;
-use crate::world::mesh::Mesh;
 use nalgebra::{Point3, Vector3};
 use std::collections::HashMap;
 

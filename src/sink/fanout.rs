@@ -52,7 +52,7 @@ impl PoseSink for FanOut {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
     use std::path::PathBuf;
     use std::sync::{Arc, Mutex};
 

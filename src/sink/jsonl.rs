@@ -68,16 +68,7 @@ impl PoseSink for JsonlSink {
             what: "the prediction format numbers frames with 32 bits",
         })?;
         for o in &out.objects {
-            let mut p = Prediction::new(
-                &self.sequence,
-                frame,
-                o.track_id,
-                o.category,
-                &o.camera_from_object,
-                o.extents_m,
-            );
-            p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
-            p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
+            let p = Prediction::of_object(&self.sequence, frame, o);
             serde_json::to_writer(&mut self.out, &p).map_err(|e| io(&self.path, e.into()))?;
             self.out.write_all(b"\n").map_err(|e| io(&self.path, e))?;
         }
@@ -93,7 +84,7 @@ impl PoseSink for JsonlSink {
 mod tests {
     use super::*;
     use crate::eval::prediction::read_predictions;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
 
     fn temp(name: &str) -> PathBuf {
         std::env::temp_dir().join(format!("icaps-jsonl-{}-{name}", std::process::id()))

@@ -41,7 +41,7 @@ impl PoseSink for MemorySink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
 
     #[test]
     fn keeps_reports_in_order() {

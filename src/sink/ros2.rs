@@ -22,7 +22,7 @@
 //!   `rmw_zenoh`'s defaults of `rmw_zenoh_cpp/src/detail/qos.cpp`).
 //! - **Attachment** of every sample: sequence number (`i64` LE), source timestamp (ns since the
 //!   UNIX epoch, `i64` LE), the GID length as one byte (16) and the 16-byte publisher GID
-//!   (`docs/design.md`, "Publishers").
+//!   (`rmw_zenoh` `docs/design.md`, "Publishers").
 //! - **Type hash** `RIHS01_…` of `geometry_msgs/msg/PoseStamped`: the SHA-256 of the type's
 //!   description as REP-2011 defines it, as `rosidl` generates it for ROS 2 Iron and later
 //!   (the same value is published by several independent ROS 2 client libraries).

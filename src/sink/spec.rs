@@ -164,7 +164,7 @@ impl SinkSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
 
     #[test]
     fn parses_every_kind_and_displays_back() {

@@ -97,7 +97,7 @@ impl PoseSink for TumSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
 
     #[test]
     fn one_file_per_track_with_tum_lines() {

@@ -25,18 +25,18 @@
 //! next frame is sent as usual. Only opening the socket and a report larger than the bound
 //! are errors.
 
-use super::{MAX_TRACKED, PoseReport, PoseSink, STATE_CAPACITY, SinkError};
+use super::{MAX_TRACKS, PoseReport, PoseSink, SinkError, TrackState};
 use crate::Category;
 use crate::frame::NAME_CAPACITY;
 use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
-/// Default bound on a datagram, bytes: room for a full report (every object slot filled,
-/// longest names; about 3.5 kB) with margin, well under UDP's 65,507-byte limit. A datagram
+/// Default bound on a datagram, bytes: room for a full report (all 16 object slots filled,
+/// longest names; about 5.3 kB) with margin, well under UDP's 65,507-byte limit. A datagram
 /// over the path MTU (1,472 bytes of payload on Ethernet) is fragmented by IP; set the bound
 /// to 1,472 with [`UdpSink::with_max_datagram`] to have oversize reports fail instead.
-pub const DEFAULT_MAX_DATAGRAM: usize = 8192;
+pub const DEFAULT_MAX_DATAGRAM: usize = 16_384;
 
 /// Largest payload of one IPv4 UDP datagram.
 pub const UDP_MAX_PAYLOAD: usize = 65_507;
@@ -47,8 +47,8 @@ pub const UDP_MAX_PAYLOAD: usize = 65_507;
 pub struct ObjectDatagram {
     pub track_id: u32,
     pub category: Category,
-    /// The tracker's name for the track's state (`tracking`, `lost`, …).
-    pub state: heapless::String<STATE_CAPACITY>,
+    /// The track's state (`waiting`, `tracking`, `lost`).
+    pub state: TrackState,
     /// In `[0, 1]`.
     pub confidence: f32,
     /// `camera_from_object` translation, metres, camera optical frame.
@@ -72,7 +72,7 @@ pub struct PoseDatagram {
     pub name: heapless::String<NAME_CAPACITY>,
     /// Capture time, seconds from the start of the stream.
     pub timestamp_s: f64,
-    pub objects: heapless::Vec<ObjectDatagram, MAX_TRACKED>,
+    pub objects: heapless::Vec<ObjectDatagram, MAX_TRACKS>,
 }
 
 impl PoseDatagram {
@@ -86,7 +86,7 @@ impl PoseDatagram {
             let _ = objects.push(ObjectDatagram {
                 track_id: o.track_id,
                 category: o.category,
-                state: o.state.clone(),
+                state: o.state,
                 confidence: o.confidence,
                 translation_m: [t.x, t.y, t.z],
                 rotation_xyzw: [q.i, q.j, q.k, q.w],
@@ -253,7 +253,7 @@ impl PoseSink for UdpSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
     use std::time::Duration;
 
     fn receiver() -> UdpSocket {
@@ -333,12 +333,11 @@ mod tests {
     fn oversize_reports_fail_clearly_and_a_full_report_fits_the_default() {
         let rx = receiver();
         let endpoint = rx.local_addr().unwrap().to_string();
-        let mut full = report(u64::MAX, &[u32::MAX; MAX_TRACKED]);
+        let mut full = report(u64::MAX, &[u32::MAX; MAX_TRACKS]);
         full.name.clear();
         full.name.push_str(&"n".repeat(NAME_CAPACITY)).unwrap();
         for o in &mut full.objects {
-            o.state.clear();
-            o.state.push_str(&"s".repeat(STATE_CAPACITY)).unwrap();
+            o.state = TrackState::Waiting;
             // Values whose shortest decimal is long.
             o.confidence = -1.234_567_9e-11;
             o.extents_m = [-1.234_567_9e-11; 3];

@@ -24,7 +24,7 @@
 //! ([`Stamp::Stream`]).
 
 use super::ros2::{self, Attachment, PoseStamped, Ros2Names, RosTime};
-use super::{MAX_TRACKED, PoseReport, PoseSink, SinkError};
+use super::{MAX_TRACKS, PoseReport, PoseSink, SinkError};
 use crate::Category;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
@@ -94,7 +94,7 @@ struct ObjectPose {
 struct Batch {
     timestamp_s: f64,
     frame_index: u64,
-    objects: heapless::Vec<ObjectPose, MAX_TRACKED>,
+    objects: heapless::Vec<ObjectPose, MAX_TRACKS>,
 }
 
 /// Counters shared with the publisher thread.
@@ -438,7 +438,7 @@ fn unix_now_s() -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
     use std::time::{Duration, Instant};
 
     fn free_port() -> u16 {

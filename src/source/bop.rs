@@ -807,7 +807,7 @@ mod tests {
         std::fs::remove_dir_all(ds.root()).ok();
     }
 
-    use crate::world::mesh::Mesh;
+    use crate::mesh::Mesh;
 
     fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
         let mut v: serde_json::Value =

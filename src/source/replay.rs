@@ -59,6 +59,14 @@ impl ReplaySource {
         ReplaySource::new(dataset, scene, pacing)
     }
 
+    /// Replay at most the first `frames` frames of the scene (all when `None`).
+    pub fn limit_frames(mut self, frames: Option<u32>) -> Self {
+        if let Some(n) = frames {
+            self.frames = self.frames.min(n);
+        }
+        self
+    }
+
     /// The scene being replayed.
     pub fn scene(&self) -> &str {
         &self.scene

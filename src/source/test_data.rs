@@ -4,8 +4,8 @@
 use crate::Category;
 use crate::dataset::DatasetWriter;
 use crate::geometry::Intrinsics;
+use crate::mesh::PlyFormat;
 use crate::world::detector::DetectorFaults;
-use crate::world::mesh::PlyFormat;
 use crate::world::noise::NoiseModel;
 use crate::world::scene::{SceneSpec, SweepSpec};
 use crate::world::shapes::{self, Split};

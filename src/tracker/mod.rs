@@ -7,6 +7,7 @@
 //! box, a confidence and what it skipped.
 
 pub mod init;
+pub mod kit;
 pub mod observe;
 pub mod processor;
 pub mod refine;
@@ -18,6 +19,7 @@ use crate::filter::crop::DepthView;
 use crate::filter::{Estimate, FilterParams, Rbpf};
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
+pub use crate::report::{StageTimings, StepError, TrackState};
 use crate::rng::Rng;
 use init::{InitParams, MaskScratch, draw_hypotheses, mask_statistics};
 use observe::Observer;
@@ -135,31 +137,6 @@ impl TrackerParams {
     }
 }
 
-/// Where a track is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrackState {
-    /// No detection has started it yet.
-    Waiting,
-    /// Following the object.
-    Tracking,
-    /// The object was lost; the next detection re-initialises.
-    Lost,
-}
-
-/// Milliseconds per stage of the last step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct StageTimes {
-    pub crop_ms: f32,
-    pub encode_ms: f32,
-    pub similarity_ms: f32,
-    /// Motion model, update, estimate and resampling.
-    pub filter_ms: f32,
-    /// Shape and pose refinement (0 on frames without).
-    pub refine_ms: f32,
-    pub total_ms: f32,
-}
-
 /// What one step reports.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackOutput {
@@ -172,7 +149,7 @@ pub struct TrackOutput {
     pub initialised: bool,
     /// The detection the track used this frame (index into the given slice).
     pub detection: Option<usize>,
-    pub times: StageTimes,
+    pub times: StageTimings,
     /// This frame was a keyframe and the shape and pose were refined.
     pub refined: bool,
     /// A keyframe's refinement was postponed because it would not fit the frame budget.
@@ -204,7 +181,7 @@ pub struct Tracker {
     state: TrackState,
     misses: u32,
     last: Option<Estimate>,
-    times: StageTimes,
+    times: StageTimings,
     /// The largest visible extent (box diagonal lower bound) the object's masks showed, m.
     size_floor_m: f32,
     shape: Option<ShapeStage>,
@@ -222,6 +199,10 @@ pub struct Tracker {
     /// slowly with the view, so the output between keyframes is the filter's corrected by it.
     /// With it, the size that keyframe measured.
     bias: Option<KeyframeBias>,
+    /// Times the track was started (the first start and every re-initialisation).
+    starts: u32,
+    /// The full error of the last failed step (the step itself returns a `Copy` kind).
+    last_error: Option<ModelError>,
 }
 
 /// Intersection over union of two `[x0, y0, x1, y1]` boxes.
@@ -242,7 +223,7 @@ impl Tracker {
         k: Intrinsics,
         params: TrackerParams,
         codebook: Codebook,
-        encoders: Vec<crate::nn::Encoder>,
+        encoders: Vec<Box<dyn crate::nn::CropEncoder>>,
         shape: Option<ShapeStage>,
     ) -> Tracker {
         let rows = params.filter.particles.max(params.init.hypotheses);
@@ -260,7 +241,7 @@ impl Tracker {
             state: TrackState::Waiting,
             misses: 0,
             last: None,
-            times: StageTimes::default(),
+            times: StageTimings::default(),
             size_floor_m: 0.0,
             shape,
             frames_since_refine: 0,
@@ -270,6 +251,8 @@ impl Tracker {
             refined_now: false,
             skipped_now: false,
             bias: None,
+            starts: 0,
+            last_error: None,
         }
     }
 
@@ -279,6 +262,17 @@ impl Tracker {
 
     pub fn category(&self) -> Category {
         self.category
+    }
+
+    /// Times the track was started so far: 1 after the first detection, one more for every
+    /// re-initialisation.
+    pub fn starts(&self) -> u32 {
+        self.starts
+    }
+
+    /// The full error behind the last [`StepError`], if a step failed.
+    pub fn last_error(&self) -> Option<&ModelError> {
+        self.last_error.as_ref()
     }
 
     pub fn codebook(&self) -> &Codebook {
@@ -324,12 +318,12 @@ impl Tracker {
     /// steps. Returns `false` (and stays as it was) when the mask has no valid depth.
     ///
     /// # Errors
-    /// The encoder fails.
+    /// The encoder or LatentNet fails ([`Tracker::last_error`] has the details).
     pub fn initialise(
         &mut self,
         depth: DepthView<'_>,
         detection: &ObjectMask<'_>,
-    ) -> Result<bool, ModelError> {
+    ) -> Result<bool, StepError> {
         let Some(stats) = mask_statistics(depth, self.k.fx, detection, &mut self.mask_scratch)
         else {
             return Ok(false);
@@ -359,6 +353,7 @@ impl Tracker {
             self.filter_step(depth, centre)?;
         }
         self.state = TrackState::Tracking;
+        self.starts += 1;
         self.misses = 0;
         // The first keyframe: the size (which the auto-encoder barely sees) and the shape.
         self.refined_pose = None;
@@ -368,12 +363,16 @@ impl Tracker {
         Ok(true)
     }
 
-    fn observe_hypotheses(&mut self, depth: DepthView<'_>, count: usize) -> Result<(), ModelError> {
+    fn observe_hypotheses(&mut self, depth: DepthView<'_>, count: usize) -> Result<(), StepError> {
         // The hypotheses live in the filter; copy-free: observe reads them, then writes the
         // similarity rows of the same filter.
         let (hyps, sim) = self.filter.hypotheses_and_similarity(count);
         self.observer
             .observe(depth, &self.k, hyps, &self.codebook, sim)
+            .map_err(|e| {
+                self.last_error = Some(e);
+                StepError::Encoder
+            })
     }
 
     /// One filter step on this frame: predict, observe, update, estimate, resample.
@@ -381,7 +380,7 @@ impl Tracker {
         &mut self,
         depth: DepthView<'_>,
         detection_centre: Option<(f32, f32)>,
-    ) -> Result<Option<Estimate>, ModelError> {
+    ) -> Result<Option<Estimate>, StepError> {
         let t0 = std::time::Instant::now();
         let grid = self.codebook.grid();
         self.filter.predict(grid, detection_centre, &mut self.rng);
@@ -401,13 +400,11 @@ impl Tracker {
         }
         let o = self.observer.times;
         let filter_ms = ((t1 - t0) + t2.elapsed()).as_secs_f32() * 1e3;
-        self.times = StageTimes {
-            crop_ms: o.crop_ms,
-            encode_ms: o.encode_ms,
-            similarity_ms: o.similarity_ms,
+        self.times = StageTimings {
             filter_ms,
             refine_ms: 0.0,
             total_ms: t0.elapsed().as_secs_f32() * 1e3,
+            ..o
         };
         Ok(e)
     }
@@ -417,12 +414,14 @@ impl Tracker {
     /// Allocation-free after warm-up outside tract; called once per frame on the tracker thread.
     ///
     /// # Errors
-    /// The encoder fails (the track keeps its state).
+    /// The encoder or LatentNet fails (the track keeps its state; [`Tracker::last_error`] has
+    /// the details).
     pub fn step(
         &mut self,
         depth: DepthView<'_>,
         detections: &[ObjectMask<'_>],
-    ) -> Result<TrackOutput, ModelError> {
+    ) -> Result<TrackOutput, StepError> {
+        let t0 = std::time::Instant::now();
         let mut initialised = false;
         let mut used = None;
         self.refined_now = false;
@@ -490,7 +489,28 @@ impl Tracker {
                 }
             }
         }
+        // The whole step, initialisation and refinement included.
+        self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
         Ok(self.output(initialised, used))
+    }
+
+    /// Start afresh from `detection` on this frame, whatever the track's state (the paper's
+    /// single-frame mode: every frame initialised from its detection). `None` when the mask has
+    /// no valid depth (the frame has no estimate then).
+    ///
+    /// # Errors
+    /// The encoder or LatentNet fails ([`Tracker::last_error`] has the details).
+    pub fn restart(
+        &mut self,
+        depth: DepthView<'_>,
+        detection: &ObjectMask<'_>,
+    ) -> Result<Option<TrackOutput>, StepError> {
+        let t0 = std::time::Instant::now();
+        self.refined_now = false;
+        self.skipped_now = false;
+        let started = self.initialise(depth, detection)?;
+        self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
+        Ok(started.then(|| self.output(true, Some(0))))
     }
 
     /// Refine the current estimate against `detection`'s points and feed the result back: the
@@ -501,13 +521,18 @@ impl Tracker {
         depth: DepthView<'_>,
         detection: &ObjectMask<'_>,
         search_size: bool,
-    ) -> Result<(), ModelError> {
+    ) -> Result<(), StepError> {
         let (Some(stage), Some(e)) = (self.shape.as_mut(), self.last) else {
             return Ok(());
         };
         let t0 = std::time::Instant::now();
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
-        let outcome = stage.refine(&self.k, depth.depth_mm, detection, &pose, search_size)?;
+        let outcome = stage
+            .refine(&self.k, depth.depth_mm, detection, &pose, search_size)
+            .map_err(|e| {
+                self.last_error = Some(e);
+                StepError::LatentNet
+            })?;
         let ms = t0.elapsed().as_secs_f32() * 1e3;
         self.times.refine_ms = ms;
         self.times.total_ms += ms;
@@ -539,14 +564,14 @@ impl Tracker {
     }
 
     /// The decoded surface of the current shape latent (canonical frame), for export.
-    pub fn surface(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+    pub fn surface(&mut self, resolution: usize) -> Option<crate::mesh::Mesh> {
         self.shape.as_mut()?.surface(resolution)
     }
 
     /// The track's shape for export: the decoded surface in the object frame, metres (the
     /// canonical surface times the estimated size). `None` before an accepted refinement,
     /// without a pose, or when the latent decodes to no surface. Allocates.
-    pub fn shape_mesh_m(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+    pub fn shape_mesh_m(&mut self, resolution: usize) -> Option<crate::mesh::Mesh> {
         let size_m = self.pose()?.size_m;
         let mut mesh = self
             .surface(resolution)

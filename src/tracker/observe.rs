@@ -7,32 +7,29 @@ use crate::filter::Hypothesis;
 use crate::filter::crop::{DepthView, crop_normalised};
 use crate::geometry::Intrinsics;
 use crate::geometry::roi::Roi;
-use crate::nn::{Encoder, ModelError};
-
-/// Milliseconds spent in each part of the last observation.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct ObserveTimes {
-    pub crop_ms: f32,
-    pub encode_ms: f32,
-    pub similarity_ms: f32,
-}
+use crate::nn::{CropEncoder, ModelError};
+use crate::report::StageTimings;
 
 /// Buffers and encoders for up to `max_rows` crops a frame.
 #[derive(Debug)]
 pub struct Observer {
-    encoders: Vec<Encoder>,
+    encoders: Vec<Box<dyn CropEncoder>>,
     crop_px: usize,
     side_per_size: f32,
     crops: Vec<f32>,
     codes: Vec<f32>,
-    /// Times of the last call.
-    pub times: ObserveTimes,
+    /// Times of the last call (crop, encode and similarity; the rest 0).
+    pub times: StageTimings,
 }
 
 impl Observer {
     /// An observer with `encoders` (one per thread that encodes; one is enough) for up to
     /// `max_rows` hypotheses a call.
-    pub fn new(encoders: Vec<Encoder>, side_per_size: f32, max_rows: usize) -> Observer {
+    pub fn new(
+        encoders: Vec<Box<dyn CropEncoder>>,
+        side_per_size: f32,
+        max_rows: usize,
+    ) -> Observer {
         let (crop_len, code_dim) = encoders
             .first()
             .map_or((0, 0), |e| (e.crop_len(), e.code_dim()));
@@ -41,7 +38,7 @@ impl Observer {
             side_per_size,
             crops: vec![0.0; max_rows * crop_len],
             codes: vec![0.0; max_rows * code_dim],
-            times: ObserveTimes::default(),
+            times: StageTimings::default(),
             encoders,
         }
     }
@@ -112,10 +109,11 @@ impl Observer {
         codebook.similarity(codes, n, similarity);
         let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f32() * 1e3;
         let t3 = std::time::Instant::now();
-        self.times = ObserveTimes {
+        self.times = StageTimings {
             crop_ms: ms(t0, t1),
             encode_ms: ms(t1, t2),
             similarity_ms: ms(t2, t3),
+            ..StageTimings::default()
         };
         Ok(())
     }

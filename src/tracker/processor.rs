@@ -1,20 +1,21 @@
-//! The tracker thread's work in the pipeline: every object tracked in a stream, as a
-//! [`FrameProcessor`]. A track starts either on the detection whose detector track hint is the
-//! one the user asked for ([`StartOn::Hint`]), or on any detection of its category that no
-//! other track has taken ([`StartOn::Unclaimed`]: a live camera, a recording without
-//! annotations); after that each track picks its own detection by box overlap.
+//! The frame processor every command runs: all objects tracked in a stream, as a
+//! [`FrameProcessor`]. `icaps track --dataset`, `icaps stream`, `icaps bench`, the demo and
+//! live cameras push their frames through [`StreamTracker::process`]; an offline source differs
+//! from a live one only in the pipeline's drop policy.
 //!
-//! The tracks are created up front (a fixed pool: no allocation while streaming); a lost track
-//! returns to the pool and restarts on the next unclaimed detection.
+//! A track starts either on the detection whose detector track hint is the one the user asked
+//! for ([`StartOn::Hint`]), or on any detection of its category that no other track has taken
+//! ([`StartOn::Unclaimed`]: a live camera, a recording without annotations); after that each
+//! track picks its own detection by box overlap. The tracks are created up front (a fixed pool
+//! of at most [`MAX_TRACKS`], as many as a report holds: no allocation while streaming); a lost
+//! track returns to the pool and restarts on the next unclaimed detection.
 
-use super::{ObjectMask, TrackState, Tracker};
+use super::{ObjectMask, TrackOutput, TrackState, Tracker};
 use crate::filter::crop::DepthView;
-use crate::frame::DepthFrame;
-use crate::pipeline::FrameProcessor;
-use crate::pipeline::telemetry::{Stage, Telemetry};
-use crate::sink::{PoseReport, StageTimings, TrackedObject};
-use crate::viz::stream::StreamViz;
-use std::time::Duration;
+use crate::frame::{DepthFrame, MAX_DETECTIONS};
+use crate::report::{FrameProcessor, PoseReport, StepError, TrackedObject};
+
+pub use crate::report::MAX_TRACKS;
 
 /// Which detection a waiting (or lost) track starts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -23,6 +24,17 @@ pub enum StartOn {
     Hint(u32),
     /// The first detection of the track's category that no running track uses this frame.
     Unclaimed,
+}
+
+/// How the tracks use the past.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// Track: each frame continues from the last.
+    #[default]
+    Track,
+    /// The paper's single-frame mode: every frame starts afresh from the track's own detection
+    /// (its [`StartOn::Hint`]); a track without a hint reports nothing.
+    SingleFrame,
 }
 
 /// One track of the stream: its tracker, its id in the outputs and how it starts.
@@ -35,34 +47,71 @@ pub struct Track {
     pub default_extents: [f32; 3],
 }
 
-/// All tracks of a stream, and optionally the overlay pictures.
-#[derive(Debug)]
-pub struct StreamTracker {
-    pub tracks: Vec<Track>,
-    /// Overlay pictures (`icaps track --viz`), drawn after each frame's tracking.
-    pub viz: Option<StreamViz>,
+/// More tracks were asked for than a stream runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{requested} tracks asked for; a stream runs 1 to {MAX_TRACKS}")]
+pub struct TooManyTracks {
+    pub requested: usize,
 }
 
-/// Grid resolution of the shapes drawn in the overlay pictures.
-const VIZ_SHAPE_RESOLUTION: usize = 24;
+/// All tracks of a stream.
+#[derive(Debug)]
+pub struct StreamTracker {
+    tracks: Box<[Track]>,
+    mode: Mode,
+}
 
 impl StreamTracker {
-    /// The stream's tracks (at most [`MAX_TRACKS`]; more are never stepped).
-    pub fn new(tracks: Vec<Track>) -> StreamTracker {
-        StreamTracker { tracks, viz: None }
+    /// The stream's tracks.
+    ///
+    /// # Errors
+    /// [`TooManyTracks`] for none or more than [`MAX_TRACKS`] (a report could not carry them).
+    pub fn new(tracks: Vec<Track>, mode: Mode) -> Result<StreamTracker, TooManyTracks> {
+        if tracks.is_empty() || tracks.len() > MAX_TRACKS {
+            return Err(TooManyTracks {
+                requested: tracks.len(),
+            });
+        }
+        Ok(StreamTracker {
+            tracks: tracks.into_boxed_slice(),
+            mode,
+        })
+    }
+
+    /// The tracks, in the order they were given.
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+
+    /// The tracks, to export their shapes after a run.
+    pub fn tracks_mut(&mut self) -> &mut [Track] {
+        &mut self.tracks
     }
 }
 
-/// Most tracks one stream runs.
-pub const MAX_TRACKS: usize = 16;
-
-fn ms(d: f32) -> Duration {
-    Duration::from_secs_f32(d.max(0.0) * 1e-3)
+/// Whether detection `d` may feed a track in `state` that starts on `start`.
+fn eligible(
+    d: &crate::frame::FrameDetection,
+    claimed: bool,
+    state: TrackState,
+    start: StartOn,
+) -> bool {
+    match (state, start) {
+        (TrackState::Tracking, _) => true,
+        // A picked object, once lost, restarts on the detection nearest its last estimate
+        // (the tracker associates).
+        (TrackState::Lost, StartOn::Hint(_)) => true,
+        (TrackState::Waiting, StartOn::Hint(h)) => d.track_hint == Some(h),
+        (_, StartOn::Unclaimed) => !claimed,
+    }
 }
 
 impl FrameProcessor for StreamTracker {
-    fn process(&mut self, frame: &DepthFrame, telemetry: &mut Telemetry) -> PoseReport {
-        let mut report = PoseReport::for_frame(frame);
+    /// Step every track on `frame` and report each estimate. A failed step is counted in the
+    /// report's faults and the other tracks go on.
+    ///
+    /// Allocation-free outside tract; called once per frame on the tracker thread.
+    fn process(&mut self, frame: &DepthFrame, report: &mut PoseReport) {
         let depth = DepthView {
             width: frame.width(),
             height: frame.height(),
@@ -70,34 +119,30 @@ impl FrameProcessor for StreamTracker {
         };
         // Running tracks go first and claim their detections; waiting ones may then start only
         // on what is left, so two tracks never follow one object.
-        let mut claimed = [false; crate::frame::MAX_DETECTIONS];
-        let running_first = |t: &Track| t.tracker.state() != TrackState::Tracking;
+        let mut claimed = [false; MAX_DETECTIONS];
         let mut order: heapless::Vec<usize, MAX_TRACKS> = heapless::Vec::new();
-        for (i, _) in self.tracks.iter().enumerate().take(MAX_TRACKS) {
+        for i in 0..self.tracks.len() {
+            // `new` keeps the tracks within the capacity.
             let _ = order.push(i);
         }
-        order.sort_unstable_by_key(|&i| running_first(&self.tracks[i]));
+        order.sort_unstable_by_key(|&i| self.tracks[i].tracker.state() != TrackState::Tracking);
         for &ti in &order {
             let track = &mut self.tracks[ti];
             let category = track.tracker.category();
             let state = track.tracker.state();
             // The mask list borrows the frame only for this call: a fixed-capacity stack list,
             // with the index of each entry in `frame.detections`.
-            let mut masks: heapless::Vec<ObjectMask<'_>, { crate::frame::MAX_DETECTIONS }> =
-                heapless::Vec::new();
-            let mut index: heapless::Vec<usize, { crate::frame::MAX_DETECTIONS }> =
-                heapless::Vec::new();
+            let mut masks: heapless::Vec<ObjectMask<'_>, MAX_DETECTIONS> = heapless::Vec::new();
+            let mut index: heapless::Vec<usize, MAX_DETECTIONS> = heapless::Vec::new();
             for (di, d) in frame.detections.iter().enumerate() {
-                let eligible = d.category == category
-                    && match (state, track.start) {
-                        (TrackState::Tracking, _) => true,
-                        // A picked object, once lost, restarts on the detection nearest its
-                        // last estimate (the tracker associates).
-                        (TrackState::Lost, StartOn::Hint(_)) => true,
-                        (TrackState::Waiting, StartOn::Hint(h)) => d.track_hint == Some(h),
-                        (_, StartOn::Unclaimed) => !claimed[di],
-                    };
-                if eligible {
+                let wanted = match self.mode {
+                    Mode::Track => eligible(d, claimed[di], state, track.start),
+                    Mode::SingleFrame => {
+                        matches!(track.start, StartOn::Hint(h) if d.track_hint == Some(h))
+                    }
+                };
+                if d.category == category && wanted {
+                    // Both lists have the frame's detection capacity: neither can overflow.
                     let _ = masks.push(ObjectMask {
                         bbox_px: d.box_px,
                         mask: frame.detection_mask(),
@@ -106,64 +151,233 @@ impl FrameProcessor for StreamTracker {
                     let _ = index.push(di);
                 }
             }
-            let Ok(out) = track.tracker.step(depth, &masks) else {
-                continue;
+            let stepped: Result<Option<TrackOutput>, StepError> = match self.mode {
+                Mode::Track => track.tracker.step(depth, &masks).map(Some),
+                Mode::SingleFrame => match masks.first() {
+                    Some(m) => track.tracker.restart(depth, m),
+                    None => Ok(None),
+                },
+            };
+            let out = match stepped {
+                Ok(Some(out)) => out,
+                Ok(None) => continue,
+                Err(e) => {
+                    report.step_failed(track.track_id, e);
+                    continue;
+                }
             };
             if let Some(&di) = out.detection.and_then(|i| index.get(i)) {
                 claimed[di] = true;
-            }
-            let t = out.times;
-            telemetry.record(Stage::Crop, ms(t.crop_ms));
-            telemetry.record(Stage::Encode, ms(t.encode_ms));
-            telemetry.record(Stage::Similarity, ms(t.similarity_ms));
-            telemetry.record(Stage::Filter, ms(t.filter_ms));
-            if out.refined {
-                telemetry.record(Stage::Refine, ms(t.refine_ms));
-                if let Some(viz) = &mut self.viz
-                    && let Some(mesh) = track.tracker.surface(VIZ_SHAPE_RESOLUTION)
-                {
-                    viz.set_shape(track.track_id, mesh);
-                }
-            }
-            if out.skipped_refinement {
-                telemetry.record_skip(Stage::Refine);
             }
             let Some(pose) = out.pose else { continue };
             let extents = out.extents.unwrap_or(track.default_extents);
             let mut latent = heapless::Vec::new();
             if let Some(z) = track.tracker.latent() {
-                for &v in z {
-                    let _ = latent.push(v);
-                }
+                // A latent longer than the report's capacity is cut (no shipped model has one).
+                let n = z.len().min(latent.capacity());
+                let _ = latent.extend_from_slice(&z[..n]);
             }
-            let mut state_name = heapless::String::new();
-            let _ = state_name.push_str(match out.state {
-                TrackState::Waiting => "waiting",
-                TrackState::Tracking => "tracking",
-                TrackState::Lost => "lost",
-            });
-            let _ = report.objects.push(TrackedObject {
+            report.push(TrackedObject {
                 track_id: track.track_id,
                 category,
                 camera_from_object: pose,
                 extents_m: extents.map(|e| e * pose.size_m),
                 confidence: out.confidence,
-                state: state_name,
+                state: out.state,
+                initialised: out.initialised,
+                starts: track.tracker.starts(),
+                refined: out.refined,
                 latent,
-                timings: StageTimings {
-                    crop_ms: t.crop_ms,
-                    encode_ms: t.encode_ms,
-                    similarity_ms: t.similarity_ms,
-                    filter_ms: t.filter_ms,
-                    refine_ms: t.refine_ms,
-                    total_ms: t.total_ms,
-                },
+                timings: out.times,
                 skipped_refinement: out.skipped_refinement,
             });
         }
-        if let Some(viz) = &mut self.viz {
-            viz.record(frame, &report);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Category;
+    use crate::codebook::{Codebook, CodebookHeader};
+    use crate::frame::FrameDetection;
+    use crate::geometry::Intrinsics;
+    use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
+    use crate::nn::{CropEncoder, ModelError};
+    use crate::report::StepError;
+    use crate::tracker::TrackerParams;
+    use std::path::PathBuf;
+
+    const CROP_PX: usize = 16;
+    const CODE_DIM: usize = 4;
+
+    /// An encoder without a network: a crop's code is its mean and the means of two halves
+    /// (enough for the filter to rank hypotheses), or it always fails.
+    #[derive(Debug)]
+    struct FakeEncoder {
+        fails: bool,
+    }
+
+    impl CropEncoder for FakeEncoder {
+        fn chunk(&self) -> usize {
+            4
         }
-        report
+        fn crop_len(&self) -> usize {
+            CROP_PX * CROP_PX
+        }
+        fn code_dim(&self) -> usize {
+            CODE_DIM
+        }
+        fn encode(&mut self, crops: &[f32], codes: &mut [f32]) -> Result<(), ModelError> {
+            if self.fails {
+                return Err(ModelError::Tract {
+                    path: PathBuf::from("fake"),
+                    message: "out of memory".into(),
+                });
+            }
+            let n = CROP_PX * CROP_PX;
+            for (crop, code) in crops.chunks(n).zip(codes.chunks_mut(CODE_DIM)) {
+                let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len().max(1) as f32;
+                code.copy_from_slice(&[
+                    1.0,
+                    mean(crop),
+                    mean(&crop[..n / 2]),
+                    mean(&crop[n / 2..]),
+                ]);
+            }
+            Ok(())
+        }
+    }
+
+    fn codebook() -> Codebook {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let codes = (0..grid.len() * CODE_DIM)
+            .map(|i| ((i * 7919) % 13) as f32 / 13.0 + 0.1)
+            .collect();
+        let header = CodebookHeader {
+            category: Category::Can,
+            encoder_sha256: "fake".into(),
+            grid: grid.spec,
+            count: grid.len(),
+            code_dim: CODE_DIM,
+            crop_px: CROP_PX,
+            z0: 0.7,
+            side_per_size: 0.9,
+        };
+        Codebook::from_codes(header, grid, codes).unwrap()
+    }
+
+    fn track(track_id: u32, fails: bool) -> Track {
+        let mut params = TrackerParams::shipped(Category::Can).unwrap();
+        params.filter.particles = 16;
+        params.init.hypotheses = 16;
+        params.init.steps = 1;
+        let encoder: Box<dyn CropEncoder> = Box::new(FakeEncoder { fails });
+        Track {
+            tracker: Tracker::new(
+                Category::Can,
+                Intrinsics::NOCS_REAL,
+                params,
+                codebook(),
+                vec![encoder],
+                None,
+            ),
+            track_id,
+            start: StartOn::Hint(7),
+            default_extents: [0.5, 0.7, 0.5],
+        }
+    }
+
+    /// A 640 × 480 frame with a can-sized patch of depth at 0.7 m and its detection (track
+    /// hint 7).
+    fn frame() -> DepthFrame {
+        let k = Intrinsics::NOCS_REAL;
+        let mut f = DepthFrame::new(k.width, k.height);
+        f.set_intrinsics(k).unwrap();
+        let (x0, y0, x1, y1) = (280usize, 200usize, 360usize, 300usize);
+        let width = f.width() as usize;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                f.depth_mm_mut()[y * width + x] = 700;
+                f.detection_mask_mut()[y * width + x] = 1;
+            }
+        }
+        f.push_detection(FrameDetection {
+            category: Category::Can,
+            box_px: [x0 as f32, y0 as f32, x1 as f32, y1 as f32],
+            score: 0.9,
+            mask_id: 1,
+            track_hint: Some(7),
+        })
+        .unwrap();
+        f
+    }
+
+    #[test]
+    fn a_failed_step_is_counted_and_the_other_tracks_go_on() {
+        let mut tracker = StreamTracker::new(vec![track(1, false), track(2, true)], Mode::Track)
+            .expect("two tracks");
+        let f = frame();
+        let mut report = PoseReport::for_frame(&f);
+        tracker.process(&f, &mut report);
+        assert_eq!(report.faults.step_errors, 1);
+        assert_eq!(report.faults.last_step_error, Some((2, StepError::Encoder)));
+        let ids: Vec<u32> = report.objects.iter().map(|o| o.track_id).collect();
+        assert_eq!(ids, vec![1]);
+        let o = &report.objects[0];
+        assert!(o.initialised && o.starts == 1 && o.state == TrackState::Tracking);
+        let failed = &tracker.tracks()[1].tracker;
+        assert_eq!(
+            failed.state(),
+            TrackState::Waiting,
+            "a failed start keeps the state"
+        );
+        assert!(
+            failed
+                .last_error()
+                .is_some_and(|e| e.to_string().contains("out of memory"))
+        );
+        // The next frame: the good track goes on tracking, the failed one fails again.
+        report.reset_for(&f);
+        tracker.process(&f, &mut report);
+        assert_eq!(report.faults.step_errors, 1);
+        assert!(!report.objects[0].initialised);
+    }
+
+    #[test]
+    fn every_track_a_stream_accepts_fits_its_report_and_more_are_refused() {
+        let tracks = (0..MAX_TRACKS as u32).map(|i| track(i, false)).collect();
+        let mut tracker = StreamTracker::new(tracks, Mode::Track).expect("a full pool");
+        let f = frame();
+        let mut report = PoseReport::for_frame(&f);
+        tracker.process(&f, &mut report);
+        assert_eq!(report.objects.len(), MAX_TRACKS);
+        assert!(report.faults.is_clear(), "{:?}", report.faults);
+        let too_many = (0..=MAX_TRACKS as u32).map(|i| track(i, false)).collect();
+        let err = StreamTracker::new(too_many, Mode::Track).unwrap_err();
+        assert_eq!(err.requested, MAX_TRACKS + 1);
+        assert!(err.to_string().contains("1 to 16"), "{err}");
+        assert!(StreamTracker::new(Vec::new(), Mode::Track).is_err());
+    }
+
+    #[test]
+    fn single_frame_mode_starts_every_frame_afresh_on_the_tracks_own_detection() {
+        let mut tracker =
+            StreamTracker::new(vec![track(1, false)], Mode::SingleFrame).expect("one track");
+        let f = frame();
+        let mut report = PoseReport::for_frame(&f);
+        for n in 1..=3 {
+            report.reset_for(&f);
+            tracker.process(&f, &mut report);
+            let o = &report.objects[0];
+            assert!(o.initialised);
+            assert_eq!(o.starts, n);
+        }
+        // A frame without the track's detection has no estimate in this mode.
+        let mut other = frame();
+        other.detections[0].track_hint = Some(8);
+        report.reset_for(&other);
+        tracker.process(&other, &mut report);
+        assert!(report.objects.is_empty());
     }
 }

@@ -329,7 +329,7 @@ impl ShapeStage {
 
     /// The decoded surface of the current latent at `resolution` (canonical frame), for PLY
     /// export and pictures. `None` before the first refinement. Allocates.
-    pub fn surface(&mut self, resolution: usize) -> Option<crate::world::mesh::Mesh> {
+    pub fn surface(&mut self, resolution: usize) -> Option<crate::mesh::Mesh> {
         if !self.has_latent {
             return None;
         }

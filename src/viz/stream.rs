@@ -10,9 +10,9 @@ use super::canvas::{Canvas, Rgb};
 use super::colormap::id_colour;
 use super::overlay::{depth_canvas, draw_box3d, draw_mask};
 use crate::frame::DepthFrame;
+use crate::mesh::Mesh;
+use crate::mesh::render::{DepthBuffer, Rasterizer};
 use crate::sink::PoseReport;
-use crate::world::mesh::Mesh;
-use crate::world::render::{DepthBuffer, Rasterizer};
 use std::path::{Path, PathBuf};
 
 /// Writes the overlay pictures of a stream into a folder.
@@ -177,7 +177,7 @@ fn outline(canvas: &mut Canvas, buffer: &DepthBuffer, id: u16, colour: Rgb) {
 mod tests {
     use super::*;
     use crate::geometry::{Intrinsics, ObjectPose};
-    use crate::sink::tests::report;
+    use crate::report::tests::report;
     use nalgebra::{UnitQuaternion, Vector3};
 
     #[test]
@@ -206,7 +206,7 @@ mod tests {
         assert!(boxed > 50, "the box is drawn: {boxed} pixels");
         // A 0.1 m cube inside a 0.2 m box: its outline at 0.8 m spans ~25 px a side, ~100 more
         // pixels of the colour.
-        viz.set_shape(0, crate::world::mesh::test_shapes::cuboid(0.25, 0.25, 0.25));
+        viz.set_shape(0, crate::mesh::test_shapes::cuboid(0.25, 0.25, 0.25));
         let outlined = count(&viz.draw(&frame, &r));
         assert!(outlined > boxed + 40, "{outlined} vs {boxed}");
         // Only every second frame is written.

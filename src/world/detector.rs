@@ -21,7 +21,7 @@
 //!
 //! Also here: [`erode`] and [`dilate`], binary morphology with the 4-connected cross, the same as
 //! `scipy.ndimage.binary_erosion`/`binary_dilation` with the default structure and border value 0
-//! (what the iCaps code applies to its masks, ICAPS_REFERENCE §4.2).
+//! (what the iCaps code applies to its masks).
 
 use crate::Category;
 use crate::dataset::annotation::MASK_BACKGROUND;

@@ -1,14 +1,12 @@
-//! The synthetic world: procedural category shapes, meshes from users, the depth rasteriser,
-//! the sensor noise model, a simulated 2D detector, table-top scenes with hand-held camera
-//! sweeps, and the named benchmark suites.
+//! The synthetic world: procedural category shapes, the sensor noise model, a simulated 2D
+//! detector, table-top scenes with hand-held camera sweeps, and the named benchmark suites.
+//! Meshes from users and the depth rasteriser it draws with are in [`crate::mesh`].
 //!
 //! The same code makes the training data, the codebook renders, the test sequences and the
 //! benchmark suites, so what the tracker is trained on and what it is measured on agree.
 
 pub mod detector;
-pub mod mesh;
 pub mod noise;
-pub mod render;
 pub mod scene;
 pub mod shapes;
 pub mod suite;

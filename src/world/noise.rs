@@ -155,7 +155,7 @@ pub struct GrazingDropout {
 
 /// Random holes: a Poisson number of filled ellipses per frame with uniformly random centres,
 /// orientation, and semi-axes drawn from Gamma(shape, scale) px. The iCaps training augmentation
-/// uses Poisson(10) ellipses with Gamma(5, 1) px radii on the object (ICAPS_REFERENCE §1.3).
+/// uses Poisson(10) ellipses with Gamma(5, 1) px radii on the object.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RandomHoles {

@@ -15,11 +15,11 @@ use crate::dataset::annotation::{
     Detection, FrameAnnotation, FrameData, MASK_BACKGROUND, ObjectAnnotation, SceneObject,
 };
 use crate::geometry::{Intrinsics, ObjectPose};
+use crate::mesh::Mesh;
+use crate::mesh::render::{DepthBuffer, Rasterizer};
 use crate::rng::Rng;
 use crate::world::detector::{Detector, DetectorFaults, DetectorTarget};
-use crate::world::mesh::Mesh;
 use crate::world::noise::{NoiseModel, NoiseScratch};
-use crate::world::render::{DepthBuffer, Rasterizer};
 use crate::world::shapes::{Distractor, Shape};
 use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
 use std::f32::consts::{FRAC_PI_2, TAU};

@@ -3,8 +3,8 @@
 //! [`Shape`](super::Shape): canonical (tight box centred, diagonal 1), closed mesh, agreeing SDF.
 
 use super::primitives::{Keys, Normalised, Revolution, Slab, Solid, ball_profile, circle_profile};
+use crate::mesh::Mesh;
 use crate::rng::Rng;
-use crate::world::mesh::Mesh;
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fmt;

@@ -101,8 +101,8 @@ pub use mug::MugParams;
 pub use splits::{Split, instance};
 
 use crate::category::Category;
+use crate::mesh::{Mesh, MeshError};
 use crate::rng::Rng;
-use crate::world::mesh::{Mesh, MeshError};
 use nalgebra::{Point3, Vector3};
 use primitives::{Normalised, Solid};
 use serde::{Deserialize, Serialize};

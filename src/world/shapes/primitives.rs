@@ -21,8 +21,8 @@
 //! Mesh vertices lie on the analytic surface; chords between them stay within
 //! [`MESH_TOLERANCE`] (relative to the solid's box diagonal) of it, which sets the segment counts.
 
+use crate::mesh::Mesh;
 use crate::rng::Rng;
-use crate::world::mesh::Mesh;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::f32::consts::{FRAC_PI_2, PI, TAU};
 

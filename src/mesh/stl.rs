@@ -175,7 +175,7 @@ fn parse_ascii(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::mesh::mem_path;
+    use crate::mesh::mem_path;
 
     fn read(bytes: &[u8]) -> Result<Mesh, MeshError> {
         parse_stl(bytes, &mem_path())

@@ -527,7 +527,7 @@ impl Collapser {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::mesh::test_shapes::{cuboid, uv_sphere};
+    use crate::mesh::test_shapes::{cuboid, uv_sphere};
 
     /// Signed volume (positive for outward orientation).
     fn volume(m: &Mesh) -> f64 {

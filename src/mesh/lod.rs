@@ -11,7 +11,7 @@
 //! [`LodMesh::select`] per crop.
 
 use crate::geometry::{Intrinsics, ObjectPose};
-use crate::world::render::NEAR_PLANE_M;
+use crate::mesh::render::NEAR_PLANE_M;
 
 use super::Mesh;
 use super::simplify::simplify_levels;
@@ -130,7 +130,7 @@ impl LodMesh {
     }
 
     /// The coarsest level whose error projects to at most [`LOD_MAX_ERROR_PX`] pixels for a
-    /// draw with intrinsics `k` at `pose` (camera_from_object, as [`crate::world::render::
+    /// draw with intrinsics `k` at `pose` (camera_from_object, as [`crate::mesh::render::
     /// Rasterizer::draw`] takes it); the full mesh when nothing coarser qualifies.
     /// Allocation-free; called once per crop.
     pub fn select(&self, k: &Intrinsics, pose: &ObjectPose) -> &Mesh {
@@ -141,7 +141,7 @@ impl LodMesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::mesh::test_shapes::{cuboid, torus};
+    use crate::mesh::test_shapes::{cuboid, torus};
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn crop_k(f: f32) -> Intrinsics {

@@ -35,7 +35,7 @@
 use nalgebra::{Point3, Vector3};
 
 use crate::geometry::{Intrinsics, ObjectPose};
-use crate::world::mesh::Mesh;
+use crate::mesh::Mesh;
 
 /// The near clipping plane, metres: surfaces closer to the camera than this are not drawn.
 /// Scene planes (the table) pass beside and behind the camera and are clipped here.
@@ -929,8 +929,8 @@ fn draw_clipped(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::test_shapes::{cuboid, torus, uv_sphere};
     use crate::rng::Rng;
-    use crate::world::mesh::test_shapes::{cuboid, torus, uv_sphere};
     use nalgebra::{Point3, UnitQuaternion};
 
     const K: Intrinsics = Intrinsics::NOCS_REAL;

@@ -507,8 +507,8 @@ pub(super) fn write_ply(mesh: &Mesh, mut w: impl Write, format: PlyFormat) -> st
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::mesh::mem_path;
-    use crate::world::mesh::test_shapes::cuboid;
+    use crate::mesh::mem_path;
+    use crate::mesh::test_shapes::cuboid;
 
     fn read(bytes: &[u8]) -> Result<Mesh, MeshError> {
         parse_ply(bytes, &mem_path())

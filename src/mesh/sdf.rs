@@ -302,8 +302,8 @@ fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::test_shapes::{cuboid, torus, uv_sphere};
     use crate::rng::Rng;
-    use crate::world::mesh::test_shapes::{cuboid, torus, uv_sphere};
 
     fn box_sdf(p: &Vector3<f32>, h: &Vector3<f32>) -> f32 {
         let q = p.abs() - h;

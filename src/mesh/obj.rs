@@ -106,7 +106,7 @@ pub(super) fn write_obj(mesh: &Mesh, mut w: impl Write) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::mesh::mem_path;
+    use crate::mesh::mem_path;
 
     fn read(text: &str) -> Result<Mesh, MeshError> {
         parse_obj(text.as_bytes(), &mem_path())

@@ -1,6 +1,8 @@
 //! Triangle meshes: the shared in-memory type, reading OBJ, PLY (ASCII and binary) and STL,
 //! writing PLY and OBJ, normalising into the NOCS canonical frame, a signed distance for
-//! closed meshes, and their simplification into levels of detail for crops.
+//! closed meshes, their simplification into levels of detail for crops, and the depth
+//! rasteriser ([`render`]). The tracker needs them (codebook renders, decoded shapes), the
+//! synthetic world builds on them.
 //!
 //! The readers take the whole input into memory and parse it from a byte slice; every malformed
 //! input, truncated or garbage, ends in [`MeshError::Malformed`] naming the file and the place
@@ -9,6 +11,7 @@
 mod lod;
 mod obj;
 mod ply;
+pub mod render;
 mod sdf;
 mod simplify;
 mod stl;

@@ -1,0 +1,180 @@
+//! Assembling trackers: a category's models and codebook loaded once ([`CategoryKit`]), and
+//! trackers made from it ([`CategoryKit::tracker`]). Every command and test that tracks builds
+//! its trackers here, so they all run the same networks, codebook and buffers.
+
+use super::Tracker;
+use super::TrackerParams;
+use super::refine::ShapeStage;
+use crate::Category;
+use crate::codebook::{self, Codebook, CodebookError, CodebookHeader};
+use crate::geometry::Intrinsics;
+use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
+use crate::nn::{CategoryModels, CropEncoder, ModelError, Precision};
+use crate::shape::sdf_mlp::SdfMlp;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Where a kit's models and codebooks come from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KitOptions {
+    /// Model root (`models/` of the crate by default); each category in `<root>/<category>`.
+    pub models: PathBuf,
+    pub precision: Precision,
+    /// Rotation grid refinement level of the codebook.
+    pub grid_level: u32,
+    /// Where codebooks are cached.
+    pub cache: PathBuf,
+}
+
+impl Default for KitOptions {
+    /// The shipped models, f32, grid level 2, the default cache folder.
+    fn default() -> Self {
+        KitOptions {
+            models: CategoryModels::shipped_root(),
+            precision: Precision::F32,
+            grid_level: 2,
+            cache: default_cache_dir(),
+        }
+    }
+}
+
+/// `$ICAPS_CACHE`, else `$XDG_CACHE_HOME/icaps`, else `~/.cache/icaps`, else `./.icaps-cache`.
+pub fn default_cache_dir() -> PathBuf {
+    if let Some(p) = std::env::var_os("ICAPS_CACHE") {
+        return PathBuf::from(p);
+    }
+    if let Some(p) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(p).join("icaps");
+    }
+    if let Some(h) = std::env::var_os("HOME") {
+        return PathBuf::from(h).join(".cache").join("icaps");
+    }
+    PathBuf::from(".icaps-cache")
+}
+
+/// A category's loaded networks and codebook, ready to make trackers.
+#[derive(Debug)]
+pub struct CategoryKit {
+    pub models: CategoryModels,
+    pub codebook: Codebook,
+    /// Seconds spent building the codebook (0 when it came from the cache).
+    pub codebook_build_s: f32,
+    /// Box side lengths of the canonical instance (diagonal 1): the 3D box until a shape is
+    /// decoded.
+    pub canonical_extents: [f32; 3],
+}
+
+impl CategoryKit {
+    /// Load a category's models and its codebook: from the cache when it matches the encoder
+    /// and grid, else built and cached. `progress(done, total)` is called while a codebook is
+    /// built (renders encoded so far, of all).
+    ///
+    /// # Errors
+    /// Model loading fails, or a codebook cannot be built or written.
+    pub fn load(
+        category: Category,
+        opts: &KitOptions,
+        mut progress: impl FnMut(usize, usize),
+    ) -> crate::Result<CategoryKit> {
+        let dir = CategoryModels::dir_of(&opts.models, category);
+        let mut models = CategoryModels::load(&dir, category, opts.precision)?;
+        let m = &models.manifest;
+        let header = CodebookHeader {
+            category,
+            encoder_sha256: models.encoder_sha256.clone(),
+            grid: GridSpec::level(opts.grid_level),
+            count: 0,
+            code_dim: m.code_dim,
+            crop_px: m.crop_px,
+            z0: m.normalisation.z0,
+            side_per_size: m.normalisation.side_per_size,
+        };
+        let path = opts.cache.join(format!(
+            "{}-{}-l{}.codebook",
+            category.name(),
+            &header.encoder_sha256[..12.min(header.encoder_sha256.len())],
+            opts.grid_level
+        ));
+        let canonical = crate::world::shapes::canonical(category);
+        let e = canonical.extents();
+        let canonical_extents = [e.x, e.y, e.z].map(|v| v / e.norm().max(1e-9));
+        match Codebook::load(&path, &header) {
+            Ok(codebook) => {
+                return Ok(CategoryKit {
+                    models,
+                    codebook,
+                    codebook_build_s: 0.0,
+                    canonical_extents,
+                });
+            }
+            Err(CodebookError::Io { .. }) | Err(CodebookError::Stale { .. }) => {}
+            Err(e) => eprintln!("{e}; rebuilding it"),
+        }
+        let start = Instant::now();
+        let grid = RotationGrid::new(header.grid);
+        let mut header = header;
+        header.count = grid.len();
+        let total = grid.len();
+        let codebook =
+            codebook::build(header, grid, &canonical.mesh, &mut models.encoder, |done| {
+                progress(done, total)
+            })?;
+        codebook.save(&path)?;
+        // Track with the codes as stored (int8), so a fresh build and a cached codebook give
+        // the same poses bit for bit.
+        let codebook = Codebook::load(&path, &codebook.header)?;
+        Ok(CategoryKit {
+            models,
+            codebook,
+            codebook_build_s: start.elapsed().as_secs_f32(),
+            canonical_extents,
+        })
+    }
+
+    /// The 3D box extents (metres) of an object of box diagonal `size_m` shaped like the
+    /// category's canonical instance.
+    pub fn extents_m(&self, size_m: f32) -> [f32; 3] {
+        self.canonical_extents.map(|e| e * size_m)
+    }
+
+    /// A tracker for camera `k` with `threads` encoder threads (1 or 2; other values are
+    /// clamped). Every buffer it uses is allocated here.
+    ///
+    /// # Errors
+    /// An encoder or LatentNet cannot be forked, or the SDF decoder's weights do not load.
+    pub fn tracker(
+        &self,
+        k: Intrinsics,
+        params: TrackerParams,
+        threads: usize,
+    ) -> crate::Result<Tracker> {
+        let mut encoders = Vec::with_capacity(threads.clamp(1, 2));
+        for _ in 0..threads.clamp(1, 2) {
+            encoders.push(Box::new(self.models.encoder.fork()?) as Box<dyn CropEncoder>);
+        }
+        let shape = if params.shape.refine_every_frames > 0 {
+            let path = &self.models.sdf_weights;
+            let mlp = SdfMlp::load(path).map_err(|e| ModelError::Manifest {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+            Some(ShapeStage::new(
+                params.shape,
+                &k,
+                self.models.latentnet.fork()?,
+                mlp,
+                self.models.manifest.category.is_y_symmetric(),
+            )?)
+        } else {
+            None
+        };
+        Ok(Tracker::new(
+            self.models.manifest.category,
+            k,
+            params,
+            self.codebook.clone(),
+            encoders,
+            shape,
+        ))
+    }
+}
