@@ -11,61 +11,24 @@
 //! `firmware_config/cameras/*.toml` ([`CameraConfig`]).
 
 use crate::Category;
-use crate::geometry::Intrinsics;
+use crate::filter::{FilterParams, RotationMeanParams};
 use crate::pipeline::{DropPolicy, PipelineConfig};
+pub use crate::settings::ConfigError;
+use crate::settings::{Checker, parse};
+use crate::shape::refine::RefineConfig;
+pub use crate::source::camera::CameraConfig;
+pub use crate::source::device::DeviceConfig;
+use crate::tracker::init::InitParams;
+use crate::tracker::refine::ShapeParams;
+use crate::tracker::{LostParams, TrackerParams};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fmt::Display;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
 /// The shipped tracker defaults, compiled in.
 pub(crate) const SHIPPED_TRACKER: &str = include_str!("../firmware_config/tracker.toml");
-
-/// Largest image side accepted for a camera, pixels.
-const MAX_SIDE_PX: u32 = 16_384;
-
-/// Why a configuration file was rejected. Every variant names the file.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    /// The file is not valid TOML, or a key is unknown, missing or of the wrong type.
-    #[error("{path}:{line}: key `{key}`: {message}")]
-    Parse {
-        path: PathBuf,
-        /// The key, with its table (`filter.particles`), as far as it can be told.
-        key: String,
-        /// 1-based line of the problem.
-        line: usize,
-        message: String,
-    },
-    /// A value is out of range or inconsistent with another key.
-    #[error("{path}: key `{key}`: {message}")]
-    Invalid {
-        path: PathBuf,
-        key: String,
-        message: String,
-    },
-}
-
-impl ConfigError {
-    /// The key the error is about (empty for I/O errors).
-    pub fn key(&self) -> &str {
-        match self {
-            ConfigError::Io { .. } => "",
-            ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => key,
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Stage 1: the file as written.
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -176,23 +139,11 @@ struct CategoryToml {
     size_max_mm: f32,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CameraToml {
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width_px: u32,
-    height_px: u32,
-    depth_unit_mm: f32,
-}
-
 // ---------------------------------------------------------------------------------------------
 // Stage 2: the validated configuration the code uses.
 
 /// The validated tracker configuration (SI units unless a name says otherwise). Each table
-/// maps onto the tracker's parameters ([`crate::tracker::TrackerParams::from_config`]).
+/// maps onto the tracker's parameters ([`TrackerParams::from_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Config {
     /// Seed of every random generator of the tracker (recorded in outputs for replay).
@@ -320,55 +271,6 @@ impl BudgetConfig {
     }
 }
 
-/// Live depth cameras (`[device]`): the rate asked for and what to do when frames stop coming.
-///
-/// A frame not delivered within `timeout_s` is lost (a transient error); after
-/// `timeouts_before_reconnect` such losses in a row, or at once when the device reports that it
-/// is gone (unplugged), the source closes it and tries to reopen it every `reconnect_interval_s`,
-/// up to `reconnect_attempts` times, then fails for good.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DeviceConfig {
-    /// Frame rate asked of the camera, frames per second.
-    pub fps: f32,
-    /// Longest wait for one frame, seconds.
-    pub timeout_s: f32,
-    /// Consecutive timeouts after which the device counts as lost.
-    pub timeouts_before_reconnect: u32,
-    /// Wait between two attempts to reopen a lost device, seconds.
-    pub reconnect_interval_s: f32,
-    /// Attempts to reopen a lost device before the source fails (0: fail at once).
-    pub reconnect_attempts: u32,
-    /// Driver buffers (V4L2 mmap buffers).
-    pub buffers: u32,
-}
-
-impl DeviceConfig {
-    /// The frame timeout as a duration.
-    pub fn timeout(&self) -> Duration {
-        Duration::from_secs_f32(self.timeout_s)
-    }
-
-    /// The wait between reconnection attempts as a duration.
-    pub fn reconnect_interval(&self) -> Duration {
-        Duration::from_secs_f32(self.reconnect_interval_s)
-    }
-}
-
-impl Default for DeviceConfig {
-    /// The shipped `[device]` values (30 fps, 1 s timeout, 3 timeouts, 20 attempts 0.5 s apart,
-    /// 4 buffers); a test checks that they are the file's.
-    fn default() -> Self {
-        DeviceConfig {
-            fps: 30.0,
-            timeout_s: 1.0,
-            timeouts_before_reconnect: 3,
-            reconnect_interval_s: 0.5,
-            reconnect_attempts: 20,
-            buffers: 4,
-        }
-    }
-}
-
 /// A category's size prior (`[category.<name>]`), box diagonal in metres.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CategoryPrior {
@@ -378,14 +280,6 @@ pub struct CategoryPrior {
     /// Sizes estimated outside `[size_min_m, size_max_m]` are clamped.
     pub size_min_m: f32,
     pub size_max_m: f32,
-}
-
-/// A depth camera (`firmware_config/cameras/*.toml`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct CameraConfig {
-    pub intrinsics: Intrinsics,
-    /// Metres per unit of the camera's raw depth values.
-    pub depth_unit_m: f32,
 }
 
 impl Config {
@@ -432,156 +326,6 @@ impl Config {
     /// Never for a validated config (every value is representable in TOML).
     pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
         toml::to_string(self)
-    }
-}
-
-impl CameraConfig {
-    /// Read and validate a camera file.
-    ///
-    /// # Errors
-    /// As [`Config::load`].
-    pub fn load(path: &Path) -> Result<CameraConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        CameraConfig::from_toml(&text, path)
-    }
-
-    /// Parse and validate camera text; `path` is what errors call the file.
-    ///
-    /// # Errors
-    /// As [`Config::load`], less the I/O.
-    pub fn from_toml(text: &str, path: &Path) -> Result<CameraConfig, ConfigError> {
-        let raw: CameraToml = parse(text, path)?;
-        let c = Checker { path };
-        let width = c.range("width_px", raw.width_px, 1, MAX_SIDE_PX)?;
-        let height = c.range("height_px", raw.height_px, 1, MAX_SIDE_PX)?;
-        let fx = c.positive("fx", raw.fx, 1e5)?;
-        let fy = c.positive("fy", raw.fy, 1e5)?;
-        let cx = c.range("cx", raw.cx, -0.5, width as f32 - 0.5)?;
-        let cy = c.range("cy", raw.cy, -0.5, height as f32 - 0.5)?;
-        let depth_unit_mm = c.positive("depth_unit_mm", raw.depth_unit_mm, 100.0)?;
-        Ok(CameraConfig {
-            intrinsics: Intrinsics {
-                fx,
-                fy,
-                cx,
-                cy,
-                width,
-                height,
-            },
-            depth_unit_m: depth_unit_mm / 1000.0,
-        })
-    }
-
-    /// The resolved camera as TOML (SI units), for `icaps config check`.
-    ///
-    /// # Errors
-    /// Never for a validated camera.
-    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
-        toml::to_string(self)
-    }
-}
-
-/// Deserialize `text`, turning serde's error into one that names the file, line and key.
-fn parse<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e: toml::de::Error| {
-        let offset = e.span().map_or(0, |s| s.start);
-        let (line, key) = key_at(text, offset, e.message());
-        ConfigError::Parse {
-            path: path.to_path_buf(),
-            key,
-            line,
-            message: e.message().trim().to_string(),
-        }
-    })
-}
-
-/// The 1-based line of byte `offset` in `text` and the dotted key there: the table of the last
-/// `[header]` at or before it, then the key of a `key = value` line or the field a "missing
-/// field" message names.
-fn key_at(text: &str, offset: usize, message: &str) -> (usize, String) {
-    let offset = offset.min(text.len());
-    let mut table = String::new();
-    let mut line_no = 1;
-    let mut key = None;
-    let mut start = 0;
-    for (i, line) in text.split_inclusive('\n').enumerate() {
-        let trimmed = line.trim();
-        if let Some(header) = trimmed.strip_prefix('[') {
-            let name = header.split(']').next().unwrap_or("");
-            table = name.trim_matches(['[', ' ']).to_string();
-        }
-        if offset < start + line.len() || start + line.len() == text.len() {
-            line_no = i + 1;
-            if !trimmed.starts_with('[')
-                && let Some((k, _)) = trimmed.split_once('=')
-            {
-                key = Some(k.trim().trim_matches('"').to_string());
-            }
-            break;
-        }
-        start += line.len();
-    }
-    let missing = message
-        .strip_prefix("missing field `")
-        .and_then(|m| m.split('`').next());
-    let leaf = missing.map(str::to_string).or(key);
-    let full = match (table.is_empty(), leaf) {
-        (true, Some(l)) => l,
-        (false, Some(l)) => format!("{table}.{l}"),
-        (true, None) => "(top level)".to_string(),
-        (false, None) => table,
-    };
-    (line_no, full)
-}
-
-/// Range checks whose errors name the file and the key.
-struct Checker<'a> {
-    path: &'a Path,
-}
-
-impl Checker<'_> {
-    fn invalid(&self, key: &str, message: String) -> ConfigError {
-        ConfigError::Invalid {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-            message,
-        }
-    }
-
-    /// `value` in `[lo, hi]` (NaN never is).
-    fn range<T: PartialOrd + Display + Copy>(
-        &self,
-        key: &str,
-        value: T,
-        lo: T,
-        hi: T,
-    ) -> Result<T, ConfigError> {
-        if value >= lo && value <= hi {
-            Ok(value)
-        } else {
-            Err(self.invalid(key, format!("must be in [{lo}, {hi}], got {value}")))
-        }
-    }
-
-    /// `value` in `(0, hi]`.
-    fn positive(&self, key: &str, value: f32, hi: f32) -> Result<f32, ConfigError> {
-        if value > 0.0 && value <= hi {
-            Ok(value)
-        } else {
-            Err(self.invalid(key, format!("must be in (0, {hi}], got {value}")))
-        }
-    }
-
-    /// `value` in `[0, 1)`.
-    fn below_one(&self, key: &str, value: f32) -> Result<f32, ConfigError> {
-        if (0.0..1.0).contains(&value) {
-            Ok(value)
-        } else {
-            Err(self.invalid(key, format!("must be in [0, 1), got {value}")))
-        }
     }
 }
 
@@ -793,10 +537,93 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     })
 }
 
+/// The tracker's parameters come from a configuration (kept here, so the tracker knows nothing
+/// of files).
+impl TrackerParams {
+    /// The parameters for `category` that `config` gives: its tables map one to one onto these
+    /// fields (`firmware_config/tracker.toml` documents each), the size limits and prior are the
+    /// category's `[category.<name>]` entry.
+    pub fn from_config(config: &Config, category: Category) -> TrackerParams {
+        let f = &config.filter;
+        let i = &config.init;
+        let s = &config.shape;
+        let prior = config.prior(category);
+        TrackerParams {
+            filter: FilterParams {
+                particles: f.particles,
+                uv_noise_px: f.uv_noise_px,
+                z_noise_m: f.z_noise_m,
+                size_noise_m: f.size_noise_m,
+                velocity_gain: f.velocity_gain,
+                rotation_diffusion: f.rotation_diffusion as usize,
+                likelihood_sigma: f.likelihood_sigma,
+                detection_prior_fraction: f.detection_prior_fraction,
+                detection_prior_uv_noise_px: f.detection_prior_uv_noise_px,
+                rotation_mean: RotationMeanParams {
+                    top_k: f.rotation_top_k,
+                    gate_rad: f.rotation_gate_rad,
+                    weight_sigma_rad: f.rotation_weight_sigma_rad,
+                    min_gated_mass: f.rotation_min_gated_mass,
+                },
+                posterior_floor: f.posterior_floor,
+                size_min_m: prior.size_min_m,
+                size_max_m: prior.size_max_m,
+            },
+            init: InitParams {
+                hypotheses: i.hypotheses,
+                steps: i.steps as usize,
+                modes: i.modes,
+                uv_noise_box_fraction: i.uv_noise_box_fraction,
+                depth_offset_sizes: (i.depth_offset_sizes[0], i.depth_offset_sizes[1]),
+                size_prior_m: prior.size_prior_m,
+                size_spread: i.size_spread,
+                likelihood_sigma: i.likelihood_sigma,
+            },
+            lost: LostParams {
+                min_similarity: config.lost.min_similarity,
+                frames_to_lose: config.lost.frames_to_lose,
+                min_box_iou: config.lost.min_box_iou,
+            },
+            shape: ShapeParams {
+                refine_every_frames: s.refine_every_frames,
+                rounds: s.rounds as usize,
+                use_latentnet: s.latentnet,
+                points: s.points,
+                mask_erosion_px: s.mask_erosion_px,
+                extents_resolution: s.extents_resolution,
+                refine: RefineConfig {
+                    iterations: s.lm_iterations as usize,
+                    refine_size: s.refine_size,
+                    ..Default::default()
+                },
+                max_shift_sizes: s.max_shift_sizes,
+                max_turn_deg: s.max_turn_rad.to_degrees(),
+                max_size_change: s.max_size_change,
+                min_inlier_fraction: s.min_inlier_fraction,
+            },
+            frame_budget_ms: config.budget.frame_s * 1000.0,
+            seed: config.seed,
+        }
+    }
+
+    /// The shipped defaults (`firmware_config/tracker.toml`, compiled in) for `category`, with
+    /// the frame budget off (offline use; a live stream sets it from its config).
+    ///
+    /// # Errors
+    /// Only if the shipped file is broken, which `config::tests` rules out.
+    pub fn shipped(category: Category) -> Result<TrackerParams, ConfigError> {
+        let mut p = TrackerParams::from_config(&Config::shipped()?, category);
+        p.frame_budget_ms = 0.0;
+        Ok(p)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Intrinsics;
     use crate::world::shapes::{self, Split};
+    use std::path::PathBuf;
 
     fn shipped_dir() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config")
@@ -1414,5 +1241,35 @@ mod tests {
             ok,
             "the shipped priors differ from the measurement:\n{measured}"
         );
+    }
+
+    #[test]
+    fn every_config_key_reaches_the_tracker() {
+        let shipped = TrackerParams::shipped(Category::Mug).unwrap();
+        assert_eq!(shipped.filter.particles, 100);
+        assert_eq!(
+            shipped.frame_budget_ms, 0.0,
+            "offline defaults carry no budget"
+        );
+        assert!((shipped.init.size_prior_m - 0.167).abs() < 1e-6);
+        assert!((shipped.filter.size_max_m - 0.240).abs() < 1e-6);
+        let text = SHIPPED_TRACKER
+            .replacen("particles = 100", "particles = 42", 1)
+            .replacen("lm_iterations = 8", "lm_iterations = 3", 1)
+            .replacen("max_turn_deg = 30.0", "max_turn_deg = 12.0", 1)
+            .replacen("modes = 6", "modes = 2", 1)
+            .replacen("frames_to_lose = 8", "frames_to_lose = 4", 1)
+            .replacen("frame_ms = 33.0", "frame_ms = 50.0", 1)
+            .replacen("seed = 1", "seed = 9", 1);
+        let config = Config::from_toml(&text, Path::new("edited.toml")).unwrap();
+        let p = TrackerParams::from_config(&config, Category::Bottle);
+        assert_eq!(p.filter.particles, 42);
+        assert_eq!(p.shape.refine.iterations, 3);
+        assert!((p.shape.max_turn_deg - 12.0).abs() < 1e-4);
+        assert_eq!(p.init.modes, 2);
+        assert_eq!(p.lost.frames_to_lose, 4);
+        assert!((p.frame_budget_ms - 50.0).abs() < 1e-3);
+        assert_eq!(p.seed, 9);
+        assert!((p.init.size_prior_m - 0.279).abs() < 1e-6);
     }
 }

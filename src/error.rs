@@ -11,16 +11,23 @@ pub enum Error {
     /// Writing or reading a dataset failed.
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),
+    /// A prediction file cannot be read or written.
+    #[error(transparent)]
+    Prediction(#[from] crate::dataset::prediction::PredictionError),
     /// Shape parameters are out of range.
+    #[cfg(feature = "world")]
     #[error(transparent)]
     Shape(#[from] crate::world::shapes::ShapeError),
     /// The sensor noise model's parameters are invalid.
+    #[cfg(feature = "world")]
     #[error(transparent)]
     Noise(#[from] crate::world::noise::NoiseError),
     /// The simulated detector's parameters or inputs are invalid.
+    #[cfg(feature = "world")]
     #[error(transparent)]
     Detector(#[from] crate::world::detector::DetectorError),
     /// Evaluating predictions failed.
+    #[cfg(feature = "world")]
     #[error(transparent)]
     Eval(#[from] crate::eval::EvalError),
     /// A network could not be loaded or run.

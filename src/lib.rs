@@ -30,10 +30,12 @@ pub mod app;
 pub mod category;
 pub mod codebook;
 pub mod config;
+#[cfg(feature = "world")]
 pub mod datagen;
 pub mod dataset;
 pub mod detect;
 pub mod error;
+#[cfg(feature = "world")]
 pub mod eval;
 pub mod filter;
 pub mod frame;
@@ -44,11 +46,13 @@ pub mod npy;
 pub mod pipeline;
 pub mod report;
 pub mod rng;
+pub mod settings;
 pub mod shape;
 pub mod sink;
 pub mod source;
 pub mod tracker;
 pub mod viz;
+#[cfg(feature = "world")]
 pub mod world;
 
 pub use category::Category;

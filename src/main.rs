@@ -23,12 +23,14 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the built-in demo: no dataset, no device needed.
+    #[cfg(feature = "world")]
     Demo {
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
     },
     /// Write a named synthetic benchmark suite (smoke, synth275) in the NOCS-REAL275 layout.
+    #[cfg(feature = "world")]
     Synth {
         /// Suite name: smoke or synth275.
         #[arg(long)]
@@ -44,6 +46,7 @@ enum Command {
         frames: Option<u32>,
     },
     /// Write a category's training data (auto-encoder pairs, SDF samples, partial clouds).
+    #[cfg(feature = "world")]
     Datagen {
         /// Category: bottle, bowl, camera, can, laptop, mug.
         #[arg(long)]
@@ -67,6 +70,7 @@ enum Command {
         seed: Option<u64>,
     },
     /// Score a prediction file against a dataset's ground truth (the paper's Tables I and II).
+    #[cfg(feature = "world")]
     Eval {
         /// Dataset root (ours or NOCS-REAL275 converted).
         #[arg(long)]
@@ -204,6 +208,7 @@ enum Command {
     },
     /// The timing-budget benchmark: every target of a dataset through the pipeline at each
     /// particle count; prints per-stage p50/p99, FPS, accuracy and peak memory.
+    #[cfg(feature = "world")]
     Bench {
         /// Dataset root (default: data/synth275, made by `icaps synth --suite synth275`).
         #[arg(long, default_value = "data/synth275")]
@@ -263,6 +268,7 @@ enum Command {
     },
     /// Measure the auto-encoder gate: rotation retrieval of held-out instances against the
     /// codebook, at the true translation and size.
+    #[cfg(feature = "world")]
     Gates {
         /// Categories (comma-separated; default all six).
         #[arg(long, value_delimiter = ',')]
@@ -401,6 +407,14 @@ enum ModelsCommand {
         #[arg(long)]
         category: Option<icaps::Category>,
     },
+    /// Write each category's canonical instance (the shape its codebook renders) into the
+    /// model folders as canonical.ply, for builds without the synthetic world.
+    #[cfg(feature = "world")]
+    Canonical {
+        /// Model root.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+    },
 }
 
 /// Print what a streaming run did: telemetry, frame counts, outputs.
@@ -434,7 +448,9 @@ fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
 
 fn run(cli: Cli) -> icaps::Result<()> {
     match cli.command {
+        #[cfg(feature = "world")]
         Command::Demo { out } => app::demo::run(&out),
+        #[cfg(feature = "world")]
         Command::Synth {
             suite,
             out,
@@ -462,6 +478,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             );
             Ok(())
         }
+        #[cfg(feature = "world")]
         Command::Datagen {
             category,
             out,
@@ -498,6 +515,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             );
             Ok(())
         }
+        #[cfg(feature = "world")]
         Command::Eval {
             dataset,
             pred,
@@ -692,6 +710,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             print_stream_report(&r, &out);
             Ok(())
         }
+        #[cfg(feature = "world")]
         Command::Bench {
             dataset,
             particles,
@@ -791,6 +810,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             );
             Ok(())
         }
+        #[cfg(feature = "world")]
         Command::Gates {
             categories,
             views,
@@ -865,6 +885,15 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     })?,
             };
             print!("{}", app::models::check(&dir, category)?);
+            Ok(())
+        }
+        #[cfg(feature = "world")]
+        Command::Models {
+            command: ModelsCommand::Canonical { models },
+        } => {
+            for path in app::models::write_canonical(&models)? {
+                println!("wrote {}", path.display());
+            }
             Ok(())
         }
         Command::Detect {

@@ -8,7 +8,7 @@
 use icaps::Category;
 use icaps::app::{export, stream, synth, track};
 use icaps::dataset::Dataset;
-use icaps::eval::prediction::read_predictions;
+use icaps::dataset::prediction::read_predictions;
 use icaps::geometry::rotation::symmetric_rotation_error_deg;
 use icaps::source::Pacing;
 use icaps::source::bop::{BopCategoryMap, BopDetections, BopSource, read_ground_truth};

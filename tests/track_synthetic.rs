@@ -6,7 +6,7 @@
 
 use icaps::Category;
 use icaps::app::{eval, stream, synth, track};
-use icaps::eval::prediction::{Prediction, read_predictions};
+use icaps::dataset::prediction::{Prediction, read_predictions};
 use std::path::PathBuf;
 
 fn temp_dir(tag: &str) -> PathBuf {

@@ -3,9 +3,9 @@
 use crate::Error;
 use crate::dataset::Dataset;
 use crate::dataset::annotation::FrameAnnotation;
+use crate::dataset::prediction::{Prediction, read_predictions};
 use crate::eval::EvalError;
 use crate::eval::chamfer::sample_surface;
-use crate::eval::prediction::{Prediction, read_predictions};
 use crate::eval::report::{GroundTruthFrame, Report, ShapeLookup, evaluate};
 use crate::mesh::Mesh;
 use crate::rng::Rng;

@@ -2,20 +2,26 @@
 //!
 //! `main.rs` only parses arguments and prints errors; every command lives here, one file each.
 
+#[cfg(feature = "world")]
 pub mod bench;
 pub mod config;
+#[cfg(feature = "world")]
 pub mod datagen;
+#[cfg(feature = "world")]
 pub mod demo;
 pub mod detect;
 pub mod devices;
+#[cfg(feature = "world")]
 pub mod eval;
 pub mod export;
+#[cfg(feature = "world")]
 pub mod gates;
 pub mod models;
 pub mod oracle;
 pub mod progress;
 pub mod record;
 pub mod stream;
+#[cfg(feature = "world")]
 pub mod synth;
 pub mod track;
 pub mod view;

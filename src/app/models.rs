@@ -58,3 +58,26 @@ fn format_report(dir: &Path, category: Category, results: &[GoldenResult]) -> St
     }
     s
 }
+
+/// Write every category's canonical instance (the shape its codebook renders) as
+/// `<root>/<category>/canonical.ply`, for builds without the synthetic world. Returns the files.
+///
+/// # Errors
+/// A folder or file cannot be written.
+#[cfg(feature = "world")]
+pub fn write_canonical(root: &Path) -> crate::Result<Vec<std::path::PathBuf>> {
+    let mut written = Vec::new();
+    for category in Category::ALL {
+        let dir = CategoryModels::dir_of(root, category);
+        std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        let path = dir.join(crate::tracker::kit::CANONICAL_FILE);
+        crate::world::shapes::canonical(category)
+            .mesh
+            .write_ply(&path)?;
+        written.push(path);
+    }
+    Ok(written)
+}

@@ -3,7 +3,7 @@
 //! numbers. It reads ground truth by design; it is an evaluation tool, never part of tracking.
 
 use crate::dataset::Dataset;
-use crate::eval::prediction::{Prediction, write_predictions};
+use crate::dataset::prediction::{Prediction, write_predictions};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 

@@ -9,7 +9,7 @@ use crate::Category;
 use crate::app::progress;
 use crate::config::{Config, ConfigError};
 use crate::dataset::Dataset;
-use crate::eval::prediction::{Prediction, write_predictions};
+use crate::dataset::prediction::{Prediction, write_predictions};
 use crate::nn::{CategoryModels, Precision};
 use crate::pipeline::{self, DropPolicy, PipelineConfig};
 use crate::report::{PoseReport, StageTimings};

@@ -2,7 +2,7 @@
 
 use crate::Error;
 use crate::dataset::Dataset;
-use crate::eval::prediction::{Prediction, read_predictions};
+use crate::dataset::prediction::{Prediction, read_predictions};
 use crate::viz::Canvas;
 use crate::viz::overlay::{
     GT_COLOUR, PRED_COLOUR, depth_canvas, draw_box3d, draw_detection, draw_mask,

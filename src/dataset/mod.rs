@@ -33,6 +33,7 @@ pub mod annotation;
 pub mod meta;
 mod nocs;
 pub(crate) mod png;
+pub mod prediction;
 mod reader;
 mod writer;
 

@@ -14,13 +14,12 @@
 pub mod box3d;
 pub mod chamfer;
 pub mod metrics;
-pub mod prediction;
 pub mod report;
 
+pub use crate::dataset::prediction::{self, Prediction, read_predictions, write_predictions};
 pub use box3d::{OrientedBox, legacy_iou, true_iou};
 pub use chamfer::{chamfer_distance, sample_surface};
 pub use metrics::{FrameScore, score_frame};
-pub use prediction::{Prediction, read_predictions, write_predictions};
 pub use report::{GroundTruthFrame, Report, ShapeLookup, evaluate};
 
 /// Why an evaluation could not be run.
@@ -32,14 +31,9 @@ pub enum EvalError {
         path: std::path::PathBuf,
         source: std::io::Error,
     },
-    /// A line of the prediction file is not a prediction (bad JSON, an unknown or missing
-    /// field, a value out of range, or a second line for the same sequence, frame and track).
-    #[error("{path}:{line}: {what}")]
-    BadPrediction {
-        path: std::path::PathBuf,
-        line: usize,
-        what: String,
-    },
+    /// The prediction file cannot be read.
+    #[error(transparent)]
+    Prediction(#[from] crate::dataset::prediction::PredictionError),
     /// The data handed to an evaluation function is inconsistent: a mesh triangle naming a
     /// missing vertex, a mesh without area, two ground-truth entries for one target and frame,
     /// a prediction whose category differs from its target's.

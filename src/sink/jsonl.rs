@@ -1,4 +1,4 @@
-//! Our prediction file (JSON lines, [`crate::eval::prediction`]): one line per tracked object
+//! Our prediction file (JSON lines, [`crate::dataset::prediction`]): one line per tracked object
 //! per frame, which `icaps eval` scores against a dataset's ground truth.
 //!
 //! `sequence` is the scene folder name (given at creation, since one run tracks one scene),
@@ -6,7 +6,7 @@
 //! the object's track id, and `time_ms` the object's total tracker time.
 
 use super::{PoseReport, PoseSink, SinkError};
-use crate::eval::prediction::Prediction;
+use crate::dataset::prediction::Prediction;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -83,7 +83,7 @@ impl PoseSink for JsonlSink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::prediction::read_predictions;
+    use crate::dataset::prediction::read_predictions;
     use crate::report::tests::report;
 
     fn temp(name: &str) -> PathBuf {

@@ -239,7 +239,7 @@ mod tests {
         assert_eq!(fan.len(), 2);
         fan.publish(&report(3, &[1, 2])).unwrap();
         fan.finish().unwrap();
-        let preds = crate::eval::prediction::read_predictions(&path).unwrap();
+        let preds = crate::dataset::prediction::read_predictions(&path).unwrap();
         assert_eq!(preds.len(), 2);
         assert_eq!(preds[0].key(), ("scene_1", 3, 1));
         let mut buf = [0u8; 4096];

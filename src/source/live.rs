@@ -19,9 +19,9 @@
 
 use super::depth_format::{ConvertError, ModeRequest, RawLayout, convert_to_mm};
 use super::{DepthSource, SourceError, SourceStatus};
-use crate::config::{CameraConfig, DeviceConfig};
 use crate::frame::{DepthFrame, NO_DETECTION};
 use crate::geometry::Intrinsics;
+use crate::source::{camera::CameraConfig, device::DeviceConfig};
 use std::fmt::{self, Write as _};
 use std::time::{Duration, Instant};
 

@@ -11,7 +11,9 @@
 //! with the depth, the detections and their masks. It never passes ground truth on.
 
 pub mod bop;
+pub mod camera;
 pub mod depth_format;
+pub mod device;
 pub mod live;
 #[cfg(feature = "openni")]
 pub mod openni;
@@ -19,8 +21,9 @@ pub mod raw;
 pub mod recorded;
 pub mod replay;
 pub mod spec;
+#[cfg(feature = "world")]
 pub mod synthetic;
-#[cfg(test)]
+#[cfg(all(test, feature = "world"))]
 pub(crate) mod test_data;
 pub mod tum;
 #[cfg(all(feature = "v4l", target_os = "linux"))]
@@ -31,6 +34,7 @@ pub use live::{DeviceProblem, LiveSource, open_live};
 pub use raw::RawSource;
 pub use replay::ReplaySource;
 pub use spec::{Playback, SourceOptions, SourceSpec};
+#[cfg(feature = "world")]
 pub use synthetic::SyntheticSource;
 pub use tum::TumSource;
 
@@ -67,11 +71,8 @@ pub enum SourceError {
     #[error(transparent)]
     Recording(DatasetError),
     /// The synthetic world could not render a frame (an invalid scene spec, or a bug).
-    #[error("synthetic world, frame {frame}: {source}")]
-    World {
-        frame: u64,
-        source: Box<crate::Error>,
-    },
+    #[error("synthetic world, frame {frame}: {why}")]
+    World { frame: u64, why: String },
     /// A live camera (V4L2, OpenNI2) failed; `device` is its path, URI or file. Transient when
     /// [`DeviceProblem::is_transient`] says so (a lost frame, a reconnection that worked).
     #[error("{device}: {problem}")]

@@ -17,7 +17,7 @@
 use super::SourceError;
 use super::depth_format::{ModeRequest, RawLayout};
 use super::live::{Capture, CaptureError, LiveSource, RawBuffer, StreamFormat};
-use crate::config::{CameraConfig, DeviceConfig};
+use crate::source::{camera::CameraConfig, device::DeviceConfig};
 use openni2_sys as oni;
 use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::path::Path;

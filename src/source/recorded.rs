@@ -141,7 +141,7 @@ pub(crate) fn rate_from_timestamps(timestamps_s: impl Iterator<Item = f64>) -> f
 }
 
 /// The text of a camera file in the `firmware_config/cameras/*.toml` format (what
-/// [`crate::config::CameraConfig::load`] reads), with `comment` as its first lines.
+/// [`crate::source::camera::CameraConfig::load`] reads), with `comment` as its first lines.
 pub fn camera_file_text(k: &Intrinsics, depth_unit_mm: f64, comment: &str) -> String {
     let mut text: String = comment.lines().map(|l| format!("# {l}\n")).collect();
     // `{:?}` prints the shortest representation that reads back to the same value, always with
@@ -171,7 +171,7 @@ pub fn write_camera_file(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::CameraConfig;
+    use crate::source::camera::CameraConfig;
 
     #[test]
     fn depth_scales_round_trip_every_millimetre_that_fits() {

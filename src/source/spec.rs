@@ -20,11 +20,10 @@ use super::bop::{BopCategoryMap, BopDetections, BopSource};
 use super::raw::{RawFormat, RawSource};
 use super::recorded::{DepthScale, FALLBACK_RATE_HZ};
 use super::tum::{TUM_UNITS_PER_M, TumSource};
-use super::{DepthSource, Pacing, ReplaySource, SyntheticSource};
+use super::{DepthSource, Pacing, ReplaySource};
 use crate::Error;
-use crate::config::CameraConfig;
 use crate::dataset::Dataset;
-use crate::world::suite::SuiteSpec;
+use crate::source::camera::CameraConfig;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
@@ -170,7 +169,7 @@ pub struct SourceOptions {
     pub synthetic_frames: Option<u32>,
     pub playback: Playback,
     /// Rate and failure policy of a live camera (`[device]` of the tracker config).
-    pub device: crate::config::DeviceConfig,
+    pub device: crate::source::device::DeviceConfig,
 }
 
 impl Default for SourceOptions {
@@ -182,7 +181,7 @@ impl Default for SourceOptions {
             bop_categories: None,
             synthetic_frames: None,
             playback: Playback::AsFastAsPossible,
-            device: crate::config::DeviceConfig::default(),
+            device: crate::source::device::DeviceConfig::default(),
         }
     }
 }
@@ -199,7 +198,15 @@ impl SourceSpec {
     pub fn open(&self, opts: &SourceOptions) -> crate::Result<Box<dyn DepthSource>> {
         let rate = opts.rate_hz.unwrap_or(FALLBACK_RATE_HZ);
         match self {
+            #[cfg(not(feature = "world"))]
+            SourceSpec::Synthetic { .. } => Err(Error::Usage(
+                "`synthetic` needs the synthetic world, which this build leaves out (build with \
+                 the default `world` feature)"
+                    .into(),
+            )),
+            #[cfg(feature = "world")]
             SourceSpec::Synthetic { seed } => {
+                use crate::world::suite::SuiteSpec;
                 let mut suite = SuiteSpec::named("synth275")
                     .ok_or_else(|| Error::Usage("the synth275 suite is missing".into()))?;
                 suite.scenes = 1;
@@ -215,7 +222,7 @@ impl SourceSpec {
                     .next()
                     .ok_or_else(|| Error::Usage("the synth275 suite has no scene".into()))?;
                 let pacing = opts.playback.pacing(scene.rate_hz);
-                Ok(Box::new(SyntheticSource::new(
+                Ok(Box::new(super::SyntheticSource::new(
                     &format!("synthetic_{}", suite.seed),
                     scene,
                     pacing,

@@ -38,7 +38,7 @@ impl SyntheticSource {
         let pacer = Pacer::new(pacing, spec.rate_hz);
         let generator = SceneGenerator::new(spec).map_err(|e| SourceError::World {
             frame: 0,
-            source: Box::new(e),
+            why: e.to_string(),
         })?;
         let n = intrinsics.pixel_count();
         Ok(SyntheticSource {
@@ -92,7 +92,7 @@ impl DepthSource for SyntheticSource {
                 .next_frame(&mut self.scratch)
                 .map_err(|e| SourceError::World {
                     frame: index,
-                    source: Box::new(e),
+                    why: e.to_string(),
                 })?;
         if !more {
             return Ok(SourceStatus::EndOfStream);

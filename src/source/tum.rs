@@ -387,7 +387,7 @@ mod tests {
     #[test]
     fn the_camera_file_written_beside_it_reads_back() {
         let (ds, dir) = export("tum_camera", 1);
-        let c = crate::config::CameraConfig::load(&dir.join("camera.toml")).unwrap();
+        let c = crate::source::camera::CameraConfig::load(&dir.join("camera.toml")).unwrap();
         assert_eq!(c.intrinsics, ds.intrinsics());
         assert!((c.depth_unit_m - 0.0002).abs() < 1e-9);
         std::fs::remove_dir_all(ds.root()).ok();

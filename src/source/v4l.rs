@@ -23,7 +23,7 @@ use super::depth_format::{
     RawLayout, negotiate,
 };
 use super::live::{Capture, CaptureError, LiveSource, RawBuffer, StreamFormat};
-use crate::config::{CameraConfig, DeviceConfig};
+use crate::source::{camera::CameraConfig, device::DeviceConfig};
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

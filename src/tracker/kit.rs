@@ -9,9 +9,10 @@ use crate::Category;
 use crate::codebook::{self, Codebook, CodebookError, CodebookHeader};
 use crate::geometry::Intrinsics;
 use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
+use crate::mesh::Mesh;
 use crate::nn::{CategoryModels, CropEncoder, ModelError, Precision};
 use crate::shape::sdf_mlp::SdfMlp;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Where a kit's models and codebooks come from.
@@ -50,6 +51,47 @@ pub fn default_cache_dir() -> PathBuf {
         return PathBuf::from(h).join(".cache").join("icaps");
     }
     PathBuf::from(".icaps-cache")
+}
+
+/// The file in a category's model folder that holds its canonical instance, the shape its
+/// codebook renders (binary PLY, NOCS canonical frame, box diagonal 1). `icaps models
+/// canonical` writes it from the procedural generator; a build without the synthetic world
+/// reads it.
+pub const CANONICAL_FILE: &str = "canonical.ply";
+
+/// The category's canonical instance and its box extents (diagonal 1): from the procedural
+/// generator where the build has the synthetic world, else from [`CANONICAL_FILE`] in the
+/// model folder `dir` (a test checks that the two agree).
+///
+/// # Errors
+/// Without the world: the file cannot be read or holds no triangles.
+fn canonical(category: Category, dir: &Path) -> crate::Result<(Mesh, [f32; 3])> {
+    #[cfg(feature = "world")]
+    {
+        let _ = dir;
+        let shape = crate::world::shapes::canonical(category);
+        let e = shape.extents();
+        Ok((shape.mesh, normalised([e.x, e.y, e.z])))
+    }
+    #[cfg(not(feature = "world"))]
+    {
+        let path = dir.join(CANONICAL_FILE);
+        let mesh = Mesh::read(&path)?;
+        let (lo, hi) = mesh.bounds().ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "{}: the {category} canonical instance has no vertices",
+                path.display()
+            ))
+        })?;
+        let e = hi - lo;
+        Ok((mesh, normalised([e.x, e.y, e.z])))
+    }
+}
+
+/// `e` scaled to a diagonal of 1.
+fn normalised(e: [f32; 3]) -> [f32; 3] {
+    let norm = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt().max(1e-9);
+    e.map(|v| v / norm)
 }
 
 /// A category's loaded networks and codebook, ready to make trackers.
@@ -95,9 +137,7 @@ impl CategoryKit {
             &header.encoder_sha256[..12.min(header.encoder_sha256.len())],
             opts.grid_level
         ));
-        let canonical = crate::world::shapes::canonical(category);
-        let e = canonical.extents();
-        let canonical_extents = [e.x, e.y, e.z].map(|v| v / e.norm().max(1e-9));
+        let (canonical_mesh, canonical_extents) = canonical(category, &dir)?;
         match Codebook::load(&path, &header) {
             Ok(codebook) => {
                 return Ok(CategoryKit {
@@ -116,7 +156,7 @@ impl CategoryKit {
         header.count = grid.len();
         let total = grid.len();
         let codebook =
-            codebook::build(header, grid, &canonical.mesh, &mut models.encoder, |done| {
+            codebook::build(header, grid, &canonical_mesh, &mut models.encoder, |done| {
                 progress(done, total)
             })?;
         codebook.save(&path)?;
@@ -176,5 +216,34 @@ impl CategoryKit {
             encoders,
             shape,
         ))
+    }
+}
+
+#[cfg(all(test, feature = "world"))]
+mod tests {
+    use super::*;
+
+    /// The canonical instances shipped beside the models are the generator's, so a build
+    /// without the synthetic world renders the same codebooks.
+    #[test]
+    fn the_shipped_canonical_instances_are_the_generators() {
+        for category in Category::ALL {
+            let dir = CategoryModels::dir_of(&CategoryModels::shipped_root(), category);
+            let path = dir.join(CANONICAL_FILE);
+            let shipped = Mesh::read(&path).unwrap_or_else(|e| panic!("{e}"));
+            let generated = crate::world::shapes::canonical(category);
+            assert_eq!(shipped.triangles, generated.mesh.triangles, "{category}");
+            assert_eq!(shipped.vertices, generated.mesh.vertices, "{category}");
+            let (lo, hi) = shipped.bounds().unwrap();
+            let e = hi - lo;
+            let from_file = normalised([e.x, e.y, e.z]);
+            let (_, from_generator) = canonical(category, &dir).unwrap();
+            for (a, b) in from_file.iter().zip(from_generator) {
+                assert!(
+                    (a - b).abs() < 5e-3,
+                    "{category}: {from_file:?} vs {from_generator:?}"
+                );
+            }
+        }
     }
 }

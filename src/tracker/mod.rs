@@ -14,7 +14,6 @@ pub mod refine;
 
 use crate::Category;
 use crate::codebook::Codebook;
-use crate::config::Config;
 use crate::filter::crop::DepthView;
 use crate::filter::{Estimate, FilterParams, Rbpf};
 use crate::geometry::{Intrinsics, ObjectPose};
@@ -56,85 +55,6 @@ pub struct TrackerParams {
     /// filter step is postponed to the next frame (and the output says so). 0: no budget.
     pub frame_budget_ms: f32,
     pub seed: u64,
-}
-
-impl TrackerParams {
-    /// The parameters for `category` that `config` gives: its tables map one to one onto these
-    /// fields (`firmware_config/tracker.toml` documents each), the size limits and prior are the
-    /// category's `[category.<name>]` entry.
-    pub fn from_config(config: &Config, category: Category) -> TrackerParams {
-        let f = &config.filter;
-        let i = &config.init;
-        let s = &config.shape;
-        let prior = config.prior(category);
-        TrackerParams {
-            filter: FilterParams {
-                particles: f.particles,
-                uv_noise_px: f.uv_noise_px,
-                z_noise_m: f.z_noise_m,
-                size_noise_m: f.size_noise_m,
-                velocity_gain: f.velocity_gain,
-                rotation_diffusion: f.rotation_diffusion as usize,
-                likelihood_sigma: f.likelihood_sigma,
-                detection_prior_fraction: f.detection_prior_fraction,
-                detection_prior_uv_noise_px: f.detection_prior_uv_noise_px,
-                rotation_mean: crate::filter::RotationMeanParams {
-                    top_k: f.rotation_top_k,
-                    gate_rad: f.rotation_gate_rad,
-                    weight_sigma_rad: f.rotation_weight_sigma_rad,
-                    min_gated_mass: f.rotation_min_gated_mass,
-                },
-                posterior_floor: f.posterior_floor,
-                size_min_m: prior.size_min_m,
-                size_max_m: prior.size_max_m,
-            },
-            init: InitParams {
-                hypotheses: i.hypotheses,
-                steps: i.steps as usize,
-                modes: i.modes,
-                uv_noise_box_fraction: i.uv_noise_box_fraction,
-                depth_offset_sizes: (i.depth_offset_sizes[0], i.depth_offset_sizes[1]),
-                size_prior_m: prior.size_prior_m,
-                size_spread: i.size_spread,
-                likelihood_sigma: i.likelihood_sigma,
-            },
-            lost: LostParams {
-                min_similarity: config.lost.min_similarity,
-                frames_to_lose: config.lost.frames_to_lose,
-                min_box_iou: config.lost.min_box_iou,
-            },
-            shape: ShapeParams {
-                refine_every_frames: s.refine_every_frames,
-                rounds: s.rounds as usize,
-                use_latentnet: s.latentnet,
-                points: s.points,
-                mask_erosion_px: s.mask_erosion_px,
-                extents_resolution: s.extents_resolution,
-                refine: crate::shape::refine::RefineConfig {
-                    iterations: s.lm_iterations as usize,
-                    refine_size: s.refine_size,
-                    ..Default::default()
-                },
-                max_shift_sizes: s.max_shift_sizes,
-                max_turn_deg: s.max_turn_rad.to_degrees(),
-                max_size_change: s.max_size_change,
-                min_inlier_fraction: s.min_inlier_fraction,
-            },
-            frame_budget_ms: config.budget.frame_s * 1000.0,
-            seed: config.seed,
-        }
-    }
-
-    /// The shipped defaults (`firmware_config/tracker.toml`, compiled in) for `category`, with
-    /// the frame budget off (offline use; a live stream sets it from its config).
-    ///
-    /// # Errors
-    /// Only if the shipped file is broken, which `config::tests` rules out.
-    pub fn shipped(category: Category) -> Result<TrackerParams, crate::config::ConfigError> {
-        let mut p = TrackerParams::from_config(&Config::shipped()?, category);
-        p.frame_budget_ms = 0.0;
-        Ok(p)
-    }
 }
 
 /// What one step reports.
@@ -622,41 +542,5 @@ impl Tracker {
             skipped_refinement: self.skipped_now,
             extents: self.extents,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::path::Path;
-
-    #[test]
-    fn every_config_key_reaches_the_tracker() {
-        let shipped = TrackerParams::shipped(Category::Mug).unwrap();
-        assert_eq!(shipped.filter.particles, 100);
-        assert_eq!(
-            shipped.frame_budget_ms, 0.0,
-            "offline defaults carry no budget"
-        );
-        assert!((shipped.init.size_prior_m - 0.167).abs() < 1e-6);
-        assert!((shipped.filter.size_max_m - 0.240).abs() < 1e-6);
-        let text = crate::config::SHIPPED_TRACKER
-            .replacen("particles = 100", "particles = 42", 1)
-            .replacen("lm_iterations = 8", "lm_iterations = 3", 1)
-            .replacen("max_turn_deg = 30.0", "max_turn_deg = 12.0", 1)
-            .replacen("modes = 6", "modes = 2", 1)
-            .replacen("frames_to_lose = 8", "frames_to_lose = 4", 1)
-            .replacen("frame_ms = 33.0", "frame_ms = 50.0", 1)
-            .replacen("seed = 1", "seed = 9", 1);
-        let config = Config::from_toml(&text, Path::new("edited.toml")).unwrap();
-        let p = TrackerParams::from_config(&config, Category::Bottle);
-        assert_eq!(p.filter.particles, 42);
-        assert_eq!(p.shape.refine.iterations, 3);
-        assert!((p.shape.max_turn_deg - 12.0).abs() < 1e-4);
-        assert_eq!(p.init.modes, 2);
-        assert_eq!(p.lost.frames_to_lose, 4);
-        assert!((p.frame_budget_ms - 50.0).abs() < 1e-3);
-        assert_eq!(p.seed, 9);
-        assert!((p.init.size_prior_m - 0.279).abs() < 1e-6);
     }
 }

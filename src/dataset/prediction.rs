@@ -14,7 +14,6 @@
 //! frame) are optional. Unknown fields are rejected, and so is a second line for the same
 //! `(sequence, frame, track_id)`.
 
-use super::EvalError;
 use crate::Category;
 use crate::geometry::ObjectPose;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -22,6 +21,25 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
+
+/// Why a prediction file could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum PredictionError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// A line is not a prediction (bad JSON, an unknown or missing field, a value out of
+    /// range, or a second line for the same sequence, frame and track).
+    #[error("{path}:{line}: {what}")]
+    Bad {
+        path: std::path::PathBuf,
+        line: usize,
+        what: String,
+    },
+}
 
 /// How far from 1 the norm of `rotation_wxyz` may be (printing with 4 decimals stays inside;
 /// a vector that is not a unit quaternion at all does not).
@@ -165,16 +183,16 @@ impl Prediction {
 /// Read a prediction file. Blank lines are skipped.
 ///
 /// # Errors
-/// [`EvalError::Io`] when the file cannot be read; [`EvalError::BadPrediction`], naming the file
+/// [`PredictionError::Io`] when the file cannot be read; [`PredictionError::Bad`], naming the file
 /// and the 1-based line, for a line that is not valid JSON, has an unknown or missing field or a
 /// value out of range (see [`Prediction::validate`]), or repeats an earlier line's
 /// `(sequence, frame, track_id)`.
-pub fn read_predictions(path: &Path) -> Result<Vec<Prediction>, EvalError> {
-    let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io {
+pub fn read_predictions(path: &Path) -> Result<Vec<Prediction>, PredictionError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PredictionError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let bad = |line: usize, what: String| EvalError::BadPrediction {
+    let bad = |line: usize, what: String| PredictionError::Bad {
         path: path.to_path_buf(),
         line,
         what,
@@ -206,9 +224,9 @@ pub fn read_predictions(path: &Path) -> Result<Vec<Prediction>, EvalError> {
 /// Write predictions as JSON lines (creating or truncating the file).
 ///
 /// # Errors
-/// [`EvalError::Io`] when the file cannot be created or written.
-pub fn write_predictions(path: &Path, predictions: &[Prediction]) -> Result<(), EvalError> {
-    let io = |source: std::io::Error| EvalError::Io {
+/// [`PredictionError::Io`] when the file cannot be created or written.
+pub fn write_predictions(path: &Path, predictions: &[Prediction]) -> Result<(), PredictionError> {
+    let io = |source: std::io::Error| PredictionError::Io {
         path: path.to_path_buf(),
         source,
     };
@@ -304,12 +322,12 @@ mod tests {
             let msg = err.to_string();
             assert!(msg.contains(&path.display().to_string()), "{msg}");
             assert!(msg.contains(needle), "case {i}: `{msg}` lacks `{needle}`");
-            assert!(matches!(err, EvalError::BadPrediction { .. }));
+            assert!(matches!(err, PredictionError::Bad { .. }));
         }
         let missing = temp_path("does_not_exist.jsonl");
         assert!(matches!(
             read_predictions(&missing),
-            Err(EvalError::Io { .. })
+            Err(PredictionError::Io { .. })
         ));
     }
 }
