@@ -53,6 +53,12 @@ pub enum CodebookError {
     /// The file is fine but was built for another encoder, grid or crop (rebuild it).
     #[error("{path}: stale codebook: {message}")]
     Stale { path: PathBuf, message: String },
+    /// The encoder's crop or code size is not the header's.
+    #[error("codebook: {0}")]
+    Mismatch(String),
+    /// The encoder failed while encoding the views.
+    #[error(transparent)]
+    Encoder(#[from] crate::nn::ModelError),
     /// Codes of the wrong length were given to `from_codes`.
     #[error("{count} rotations need {expected} code values, got {got}")]
     Size {
@@ -301,13 +307,13 @@ pub fn build(
     canonical: &crate::mesh::Mesh,
     encoder: &mut crate::nn::Encoder,
     mut progress: impl FnMut(usize),
-) -> crate::Result<Codebook> {
+) -> Result<Codebook, CodebookError> {
     use crate::geometry::{Intrinsics, ObjectPose};
     use crate::mesh::render::{DepthBuffer, Rasterizer};
     let px = header.crop_px;
     if encoder.crop_len() != px * px || encoder.code_dim() != header.code_dim {
-        return Err(crate::Error::Usage(format!(
-            "codebook: the encoder takes {} values and gives {} codes, the header says {px}² and {}",
+        return Err(CodebookError::Mismatch(format!(
+            "the encoder takes {} values and gives {} codes, the header says {px}² and {}",
             encoder.crop_len(),
             encoder.code_dim(),
             header.code_dim
@@ -359,7 +365,7 @@ pub fn build(
         encoder.encode(&crops[..views * px * px], out)?;
         progress(start + views);
     }
-    Ok(Codebook::from_codes(header, grid, codes)?)
+    Codebook::from_codes(header, grid, codes)
 }
 
 #[cfg(test)]

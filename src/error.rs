@@ -45,6 +45,19 @@ pub enum Error {
     /// A codebook file is missing, corrupt or stale.
     #[error(transparent)]
     Codebook(#[from] crate::codebook::CodebookError),
+    /// An `.npy` array file cannot be read or written.
+    #[error(transparent)]
+    Npy(#[from] crate::npy::NpyError),
+    /// Tracker assembly failed (models, codebook, canonical instance).
+    #[error(transparent)]
+    Kit(#[from] crate::tracker::kit::KitError),
+    /// A picture could not be written.
+    #[error(transparent)]
+    Viz(#[from] crate::viz::VizError),
+    /// The synthetic world could not build a scene or render a frame.
+    #[cfg(feature = "world")]
+    #[error(transparent)]
+    World(#[from] crate::world::WorldError),
     /// A file outside the stages above could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -58,3 +71,12 @@ pub enum Error {
 
 /// The crate's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl From<crate::pipeline::PipelineError> for Error {
+    fn from(e: crate::pipeline::PipelineError) -> Self {
+        match e {
+            crate::pipeline::PipelineError::Source(e) => Error::Source(e),
+            crate::pipeline::PipelineError::Sink(e) => Error::Sink(e),
+        }
+    }
+}

@@ -57,3 +57,178 @@ pub mod world;
 
 pub use category::Category;
 pub use error::{Error, Result};
+
+/// The layers of `docs/ARCHITECTURE.md`, checked on the source: every module uses only modules
+/// of its own layer or below, and no two modules use each other, directly or round a longer
+/// loop. Test code (from a file's first `#[cfg(test)]` on) is not counted.
+#[cfg(test)]
+mod layers {
+    use std::collections::{BTreeMap, BTreeSet};
+    use std::path::Path;
+
+    /// Bottom up.
+    const LAYERS: [(&str, &[&str]); 5] = [
+        (
+            "core",
+            &[
+                "category", "geometry", "frame", "report", "mesh", "rng", "npy", "settings",
+            ],
+        ),
+        ("track", &["filter", "codebook", "nn", "shape", "tracker"]),
+        (
+            "io",
+            &[
+                "dataset", "source", "pipeline", "sink", "detect", "viz", "config",
+            ],
+        ),
+        ("world", &["world", "eval"]),
+        ("cli", &["app", "datagen", "error"]),
+    ];
+
+    /// Uses of a higher layer that only the default (`world`) build compiles, each behind
+    /// `#[cfg(feature = "world")]`: the kit takes the canonical instance from the generator,
+    /// and the live synthetic world is a source.
+    const GATED: [(&str, &str); 2] = [
+        ("tracker/kit.rs", "world"),
+        ("source/synthetic.rs", "world"),
+    ];
+
+    /// Files that are test code as a whole (declared under `#[cfg(test)]`).
+    const TEST_ONLY: [&str; 1] = ["source/test_data.rs"];
+
+    fn layer_of(module: &str) -> usize {
+        LAYERS
+            .iter()
+            .position(|(_, ms)| ms.contains(&module))
+            .unwrap_or_else(|| panic!("module {module} is in no layer of docs/ARCHITECTURE.md"))
+    }
+
+    /// `(from, to) -> files` over every `.rs` file under `src/`.
+    fn uses() -> BTreeMap<(String, String), BTreeSet<String>> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let modules: BTreeSet<String> = LAYERS
+            .iter()
+            .flat_map(|(_, ms)| ms.iter().map(|m| m.to_string()))
+            .collect();
+        let mut edges: BTreeMap<(String, String), BTreeSet<String>> = BTreeMap::new();
+        let mut stack = vec![root.clone()];
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    stack.push(path);
+                    continue;
+                }
+                let rel = path
+                    .strip_prefix(&root)
+                    .unwrap()
+                    .to_string_lossy()
+                    .to_string();
+                let top = rel.split(['/', '.']).next().unwrap().to_string();
+                if top == "lib"
+                    || top == "main"
+                    || TEST_ONLY.contains(&rel.as_str())
+                    || path.extension().is_none_or(|e| e != "rs")
+                {
+                    continue;
+                }
+                let text = std::fs::read_to_string(&path).unwrap();
+                let code = text.split("#[cfg(test)]").next().unwrap();
+                for line in code.lines().filter(|l| !l.trim_start().starts_with("//")) {
+                    let mut rest = line;
+                    while let Some(i) = rest.find("crate::") {
+                        rest = &rest[i + 7..];
+                        let name: String = rest
+                            .chars()
+                            .take_while(|c| c.is_alphanumeric() || *c == '_')
+                            .collect();
+                        let target = match name.as_str() {
+                            "Error" | "Result" => "error".to_string(),
+                            "Category" => "category".to_string(),
+                            other => other.to_string(),
+                        };
+                        if target != top && modules.contains(&target) {
+                            edges
+                                .entry((top.clone(), target))
+                                .or_default()
+                                .insert(rel.clone());
+                        }
+                    }
+                    // `use crate::{a, b}` lists.
+                    if let Some(list) = line.trim().strip_prefix("use crate::{") {
+                        for name in list
+                            .split([',', '}', ':', ' '])
+                            .filter(|n| modules.contains(*n))
+                        {
+                            if name != top {
+                                edges
+                                    .entry((top.clone(), name.to_string()))
+                                    .or_default()
+                                    .insert(rel.clone());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        edges
+    }
+
+    #[test]
+    fn every_module_uses_only_its_layer_and_those_below() {
+        let mut wrong = Vec::new();
+        for ((from, to), files) in uses() {
+            if layer_of(&to) <= layer_of(&from) {
+                continue;
+            }
+            let gated = |f: &String| GATED.iter().any(|(file, m)| f == file && *m == to);
+            let ungated: Vec<&String> = files.iter().filter(|f| !gated(f)).collect();
+            if !ungated.is_empty() {
+                wrong.push(format!(
+                    "{from} ({}) uses {to} ({}): {ungated:?}",
+                    LAYERS[layer_of(&from)].0,
+                    LAYERS[layer_of(&to)].0
+                ));
+            }
+        }
+        assert!(wrong.is_empty(), "{wrong:#?}");
+    }
+
+    #[test]
+    fn no_two_modules_use_each_other_round_any_loop() {
+        let edges = uses();
+        let mut next: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+        for (from, to) in edges.keys() {
+            next.entry(from.as_str()).or_default().push(to.as_str());
+        }
+        // Depth-first search for a back edge; reports the loop it closes.
+        fn visit<'a>(
+            m: &'a str,
+            next: &BTreeMap<&'a str, Vec<&'a str>>,
+            path: &mut Vec<&'a str>,
+            done: &mut BTreeSet<&'a str>,
+        ) -> Option<Vec<&'a str>> {
+            if let Some(i) = path.iter().position(|p| *p == m) {
+                let mut cycle = path[i..].to_vec();
+                cycle.push(m);
+                return Some(cycle);
+            }
+            if !done.insert(m) {
+                return None;
+            }
+            path.push(m);
+            for &n in next.get(m).map_or(&[][..], Vec::as_slice) {
+                if let Some(c) = visit(n, next, path, done) {
+                    return Some(c);
+                }
+            }
+            path.pop();
+            None
+        }
+        let mut done = BTreeSet::new();
+        for &m in next.keys() {
+            let cycle = visit(m, &next, &mut Vec::new(), &mut done);
+            assert!(cycle.is_none(), "module loop {:?}", cycle.unwrap());
+        }
+    }
+}

@@ -332,13 +332,13 @@ enum Command {
     },
 }
 
-/// A depth source and the options beside it (see `icaps::source::spec`).
+/// A depth source and the options beside it (see `icaps::app::source_spec`).
 #[derive(Args)]
 struct SourceArgs {
     /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, or a camera:
     /// v4l:/dev/videoN, v4l:NAME, openni:, openni:URI, openni:FILE.oni (with --camera).
     #[arg(long)]
-    source: Option<icaps::source::SourceSpec>,
+    source: Option<icaps::app::source_spec::SourceSpec>,
     /// Camera file for tum:, raw: (default: camera.toml in the recording's folder) and cameras.
     #[arg(long)]
     camera: Option<PathBuf>,
@@ -370,7 +370,7 @@ impl SourceArgs {
             .source
             .as_ref()
             .ok_or_else(|| icaps::Error::Usage("--source SPEC is required".into()))?;
-        let source = spec.open(&icaps::source::SourceOptions {
+        let source = spec.open(&icaps::app::source_spec::SourceOptions {
             camera: self.camera.clone(),
             depth_unit_mm: self.depth_unit_mm,
             rate_hz: self.rate_hz,
@@ -378,9 +378,9 @@ impl SourceArgs {
             synthetic_frames: self.synthetic_frames,
             device,
             playback: if self.realtime {
-                icaps::source::Playback::Recorded { speed: 1.0 }
+                icaps::app::source_spec::Playback::Recorded { speed: 1.0 }
             } else {
-                icaps::source::Playback::AsFastAsPossible
+                icaps::app::source_spec::Playback::AsFastAsPossible
             },
         })?;
         Ok((source, spec.to_string()))

@@ -74,17 +74,37 @@ pub fn encode<T: NpyElement>(shape: &[usize], data: &[T]) -> Result<Vec<u8>, Str
     Ok(out)
 }
 
+/// Why an `.npy` file could not be written or read. Both variants name the file.
+#[derive(Debug, thiserror::Error)]
+pub enum NpyError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// The data does not match its shape, or the file is not a C-order array of the type.
+    #[error("{path}: {why}")]
+    Format {
+        path: std::path::PathBuf,
+        why: String,
+    },
+}
+
 /// Write `data` with `shape` to `path` as `.npy`.
 ///
 /// # Errors
 /// A shape mismatch or a file that cannot be written (the error names it).
-pub fn write<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> crate::Result<()> {
-    let bytes = encode(shape, data).map_err(crate::Error::Usage)?;
-    let mut f = std::fs::File::create(path).map_err(|source| crate::Error::Io {
+pub fn write<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Result<(), NpyError> {
+    let bytes = encode(shape, data).map_err(|why| NpyError::Format {
+        path: path.to_path_buf(),
+        why,
+    })?;
+    let mut f = std::fs::File::create(path).map_err(|source| NpyError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    f.write_all(&bytes).map_err(|source| crate::Error::Io {
+    f.write_all(&bytes).map_err(|source| NpyError::Io {
         path: path.to_path_buf(),
         source,
     })
@@ -160,12 +180,15 @@ pub fn decode_f32(bytes: &[u8]) -> Result<NpyF32, String> {
 ///
 /// # Errors
 /// The file cannot be read or is not a C-order `<f4` array; the error names the file.
-pub fn read_f32(path: &Path) -> crate::Result<NpyF32> {
-    let bytes = std::fs::read(path).map_err(|source| crate::Error::Io {
+pub fn read_f32(path: &Path) -> Result<NpyF32, NpyError> {
+    let bytes = std::fs::read(path).map_err(|source| NpyError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    decode_f32(&bytes).map_err(|e| crate::Error::Usage(format!("{}: {e}", path.display())))
+    decode_f32(&bytes).map_err(|e| NpyError::Format {
+        path: path.to_path_buf(),
+        why: e.to_string(),
+    })
 }
 
 #[cfg(test)]

@@ -4,11 +4,12 @@
 //! and on a replayed recording.
 
 use icaps::app::export::{self, ExportFormat};
+use icaps::app::source_spec::{SourceOptions, SourceSpec};
 use icaps::app::synth::{self, SynthOptions};
 use icaps::dataset::Dataset;
 use icaps::frame::DepthFrame;
+use icaps::source::SourceStatus;
 use icaps::source::bop::read_ground_truth;
-use icaps::source::{SourceOptions, SourceSpec, SourceStatus};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

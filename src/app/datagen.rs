@@ -113,7 +113,7 @@ fn write_ae(
     npy::write(&path("input"), &shape, &arrays.input)?;
     npy::write(&path("target"), &shape, &arrays.target)?;
     npy::write(&path("mask"), &shape, &arrays.mask)?;
-    npy::write(&path("rotation"), &[n, 4], &arrays.rotation)
+    Ok(npy::write(&path("rotation"), &[n, 4], &arrays.rotation)?)
 }
 
 fn write_sdf(
@@ -158,11 +158,11 @@ fn write_sdf(
         &[n, spec.sdf_samples],
         &vals,
     )?;
-    npy::write(
+    Ok(npy::write(
         &out.join(format!("{prefix}surface_points.npy")),
         &[n, spec.surface_samples, 3],
         &surf,
-    )
+    )?)
 }
 
 fn write_clouds(
@@ -200,11 +200,11 @@ fn write_clouds(
         &[ids.len(), spec.cloud_points, 3],
         &pts,
     )?;
-    npy::write(
+    Ok(npy::write(
         &out.join(format!("{prefix}pc_instance.npy")),
         &[ids.len()],
         &ids,
-    )
+    )?)
 }
 
 /// Write the training data of `spec` into `out`.

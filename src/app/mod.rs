@@ -20,6 +20,7 @@ pub mod models;
 pub mod oracle;
 pub mod progress;
 pub mod record;
+pub mod source_spec;
 pub mod stream;
 #[cfg(feature = "world")]
 pub mod synth;

@@ -1,4 +1,4 @@
-//! `icaps record`: pull frames from a source (a live one, or any [`crate::source::SourceSpec`])
+//! `icaps record`: pull frames from a source (a live one, or any [`crate::app::source_spec::SourceSpec`])
 //! and write them into our dataset layout, so a field recording can be replayed and evaluated.
 //!
 //! The recording is one scene `scene_1` with what the source gave: depth, detections and

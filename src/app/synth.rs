@@ -73,7 +73,7 @@ pub fn run(opts: &SynthOptions, out: &Path) -> crate::Result<DatasetInfo> {
         .enumerate()
         .map(|(j, scene)| {
             let name = format!("scene_{}", j + 1);
-            let record = suite::render_scene(&name, scene, |frame| {
+            let record = suite::render_scene(&name, scene, |frame| -> crate::Result<()> {
                 lock(&writer)?.write_frame(&name, frame)?;
                 bar.inc(1);
                 Ok(())

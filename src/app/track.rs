@@ -177,7 +177,7 @@ pub fn load_kit(category: Category, opts: &TrackOptions) -> crate::Result<Catego
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    kit
+    Ok(kit?)
 }
 
 /// What `icaps track` measured.

@@ -104,5 +104,5 @@ pub fn run(dataset: &Path, opts: &ViewOptions, out: &Path) -> crate::Result<()> 
             source,
         })?;
     }
-    canvas.save_png(out)
+    Ok(canvas.save_png(out)?)
 }

@@ -36,6 +36,17 @@ use std::time::{Duration, Instant};
 /// the other side hands something over).
 const IDLE_WAIT: Duration = Duration::from_millis(1);
 
+/// Why a [`run`] ended early.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The source failed for good (the frames before were processed and published).
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A sink could not write (both threads stopped).
+    #[error(transparent)]
+    Sink(#[from] SinkError),
+}
+
 /// What happens when the tracker is slower than the source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -116,8 +127,8 @@ struct CaptureOutcome {
 /// sink is finished (flushed) before returning, also after an error.
 ///
 /// # Errors
-/// [`crate::Error::Source`] when the source fails in a way that is not transient (the frames
-/// before it were processed and published); [`crate::Error::Sink`] when a sink fails (both
+/// [`PipelineError::Source`] when the source fails in a way that is not transient (the frames
+/// before it were processed and published); [`PipelineError::Sink`] when a sink fails (both
 /// threads stop at once).
 ///
 /// # Panics
@@ -127,7 +138,7 @@ pub fn run<S, P>(
     processor: &mut P,
     sinks: &mut [&mut dyn PoseSink],
     config: &PipelineConfig,
-) -> crate::Result<PipelineSummary>
+) -> Result<PipelineSummary, PipelineError>
 where
     S: DepthSource + ?Sized,
     P: FrameProcessor + ?Sized,
@@ -667,7 +678,7 @@ mod tests {
             &config(DropPolicy::Block),
         )
         .unwrap_err();
-        assert!(matches!(err, crate::Error::Source(_)), "{err}");
+        assert!(matches!(err, PipelineError::Source(_)), "{err}");
         assert!(err.to_string().contains("lost.json"), "{err}");
         assert_eq!(proc.seen, vec![0, 1, 2, 3]);
         assert_eq!(sink.reports().len(), 4);
@@ -692,7 +703,7 @@ mod tests {
             &config(DropPolicy::Block),
         )
         .unwrap_err();
-        assert!(matches!(err, crate::Error::Sink(_)), "{err}");
+        assert!(matches!(err, PipelineError::Sink(_)), "{err}");
         assert!(err.to_string().contains("disk full"), "{err}");
         assert_eq!(proc.seen, vec![0, 1, 2, 3]);
         assert!(failing.finished && memory.is_finished());

@@ -4,8 +4,8 @@
 //! ([`synthetic::SyntheticSource`]), recordings in other layouts: TUM RGB-D
 //! ([`tum::TumSource`]), a BOP scene ([`bop::BopSource`]) and raw 16-bit dumps
 //! ([`raw::RawSource`]), and live depth cameras ([`live::LiveSource`] over a V4L2 or OpenNI2
-//! driver, features `v4l` and `openni`). [`spec::SourceSpec`] opens any of them from a
-//! command-line string such as `tum:DIR` or `v4l:/dev/video2`.
+//! driver, features `v4l` and `openni`). The command line opens any of them from a string
+//! such as `tum:DIR` or `v4l:/dev/video2` ([`crate::app::source_spec::SourceSpec`]).
 //!
 //! A source fills a caller-owned, preallocated [`DepthFrame`] (one copy from its own buffers)
 //! with the depth, the detections and their masks. It never passes ground truth on.
@@ -20,7 +20,6 @@ pub mod openni;
 pub mod raw;
 pub mod recorded;
 pub mod replay;
-pub mod spec;
 #[cfg(feature = "world")]
 pub mod synthetic;
 #[cfg(all(test, feature = "world"))]
@@ -33,7 +32,6 @@ pub use bop::BopSource;
 pub use live::{DeviceProblem, LiveSource, open_live};
 pub use raw::RawSource;
 pub use replay::ReplaySource;
-pub use spec::{Playback, SourceOptions, SourceSpec};
 #[cfg(feature = "world")]
 pub use synthetic::SyntheticSource;
 pub use tum::TumSource;

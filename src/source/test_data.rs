@@ -58,7 +58,7 @@ pub(crate) fn dataset(tag: &str, frames: u32) -> PathBuf {
             target.mesh.write_ply_to(w, PlyFormat::BinaryLittleEndian)
         })
         .unwrap();
-    let scene = suite::render_scene("scene_1", spec, |frame| {
+    let scene = suite::render_scene("scene_1", spec, |frame| -> crate::Result<()> {
         writer.write_frame("scene_1", frame)?;
         Ok(())
     })

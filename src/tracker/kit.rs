@@ -15,6 +15,23 @@ use crate::shape::sdf_mlp::SdfMlp;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Why a kit or a tracker could not be assembled.
+#[derive(Debug, thiserror::Error)]
+pub enum KitError {
+    /// A network or its manifest does not load.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A codebook cannot be built, read or written.
+    #[error(transparent)]
+    Codebook(#[from] CodebookError),
+    /// The canonical instance cannot be read.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// The canonical instance file holds no vertices.
+    #[error("{path}: the {category} canonical instance has no vertices")]
+    EmptyCanonical { path: PathBuf, category: Category },
+}
+
 /// Where a kit's models and codebooks come from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KitOptions {
@@ -65,7 +82,7 @@ pub const CANONICAL_FILE: &str = "canonical.ply";
 ///
 /// # Errors
 /// Without the world: the file cannot be read or holds no triangles.
-fn canonical(category: Category, dir: &Path) -> crate::Result<(Mesh, [f32; 3])> {
+fn canonical(category: Category, dir: &Path) -> Result<(Mesh, [f32; 3]), KitError> {
     #[cfg(feature = "world")]
     {
         let _ = dir;
@@ -77,12 +94,9 @@ fn canonical(category: Category, dir: &Path) -> crate::Result<(Mesh, [f32; 3])> 
     {
         let path = dir.join(CANONICAL_FILE);
         let mesh = Mesh::read(&path)?;
-        let (lo, hi) = mesh.bounds().ok_or_else(|| {
-            crate::Error::Usage(format!(
-                "{}: the {category} canonical instance has no vertices",
-                path.display()
-            ))
-        })?;
+        let (lo, hi) = mesh
+            .bounds()
+            .ok_or(KitError::EmptyCanonical { path, category })?;
         let e = hi - lo;
         Ok((mesh, normalised([e.x, e.y, e.z])))
     }
@@ -117,7 +131,7 @@ impl CategoryKit {
         category: Category,
         opts: &KitOptions,
         mut progress: impl FnMut(usize, usize),
-    ) -> crate::Result<CategoryKit> {
+    ) -> Result<CategoryKit, KitError> {
         let dir = CategoryModels::dir_of(&opts.models, category);
         let mut models = CategoryModels::load(&dir, category, opts.precision)?;
         let m = &models.manifest;
@@ -187,7 +201,7 @@ impl CategoryKit {
         k: Intrinsics,
         params: TrackerParams,
         threads: usize,
-    ) -> crate::Result<Tracker> {
+    ) -> Result<Tracker, KitError> {
         let mut encoders = Vec::with_capacity(threads.clamp(1, 2));
         for _ in 0..threads.clamp(1, 2) {
             encoders.push(Box::new(self.models.encoder.fork()?) as Box<dyn CropEncoder>);

@@ -13,11 +13,12 @@ use crate::report::StageTimings;
 /// Buffers and encoders for up to `max_rows` crops a frame.
 #[derive(Debug)]
 pub struct Observer {
-    encoders: Vec<Box<dyn CropEncoder>>,
+    encoders: Box<[Box<dyn CropEncoder>]>,
     crop_px: usize,
     side_per_size: f32,
-    crops: Vec<f32>,
-    codes: Vec<f32>,
+    /// `max_rows` crops and codes, sized once in `new`.
+    crops: Box<[f32]>,
+    codes: Box<[f32]>,
     /// Times of the last call (crop, encode and similarity; the rest 0).
     pub times: StageTimings,
 }
@@ -36,10 +37,10 @@ impl Observer {
         Observer {
             crop_px: (crop_len as f64).sqrt().round() as usize,
             side_per_size,
-            crops: vec![0.0; max_rows * crop_len],
-            codes: vec![0.0; max_rows * code_dim],
+            crops: vec![0.0; max_rows * crop_len].into_boxed_slice(),
+            codes: vec![0.0; max_rows * code_dim].into_boxed_slice(),
             times: StageTimings::default(),
-            encoders,
+            encoders: encoders.into_boxed_slice(),
         }
     }
 
@@ -89,7 +90,7 @@ impl Observer {
         let d = self.code_dim();
         let crops = &self.crops[..n * len];
         let codes = &mut self.codes[..n * d];
-        match self.encoders.as_mut_slice() {
+        match &mut self.encoders[..] {
             [a, b, ..] if n >= 2 * a.chunk() => {
                 // Split on a chunk boundary so neither half pads more than the whole would.
                 let half = n.div_ceil(2).div_ceil(a.chunk()) * a.chunk();

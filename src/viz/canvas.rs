@@ -112,7 +112,7 @@ impl Canvas {
     ///
     /// # Errors
     /// The file cannot be created or encoded.
-    pub fn save_png(&self, path: &Path) -> crate::Result<()> {
+    pub fn save_png(&self, path: &Path) -> Result<(), super::VizError> {
         let bytes: Vec<u8> = self.pixels.iter().flatten().copied().collect();
         image::save_buffer(
             path,
@@ -121,9 +121,9 @@ impl Canvas {
             self.height,
             image::ColorType::Rgb8,
         )
-        .map_err(|e| crate::Error::Io {
+        .map_err(|e| super::VizError {
             path: path.to_path_buf(),
-            source: std::io::Error::other(e.to_string()),
+            why: e.to_string(),
         })
     }
 }

@@ -11,3 +11,11 @@ pub mod overlay;
 pub mod stream;
 
 pub use canvas::Canvas;
+
+/// A picture or its folder could not be written; names the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {why}")]
+pub struct VizError {
+    pub path: std::path::PathBuf,
+    pub why: String,
+}

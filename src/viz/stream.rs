@@ -26,7 +26,7 @@ pub struct StreamViz {
     shapes: Vec<(u32, Mesh)>,
     written: u64,
     /// The first write that failed (the stream goes on; the caller reports it at the end).
-    error: Option<crate::Error>,
+    error: Option<super::VizError>,
 }
 
 impl StreamViz {
@@ -34,10 +34,15 @@ impl StreamViz {
     ///
     /// # Errors
     /// The folder cannot be created.
-    pub fn new(dir: &Path, every: u64, width: u32, height: u32) -> crate::Result<StreamViz> {
-        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Io {
+    pub fn new(
+        dir: &Path,
+        every: u64,
+        width: u32,
+        height: u32,
+    ) -> Result<StreamViz, super::VizError> {
+        std::fs::create_dir_all(dir).map_err(|e| super::VizError {
             path: dir.to_path_buf(),
-            source,
+            why: e.to_string(),
         })?;
         Ok(StreamViz {
             dir: dir.to_path_buf(),
@@ -139,7 +144,7 @@ impl StreamViz {
     ///
     /// # Errors
     /// A picture could not be written.
-    pub fn finish(&mut self) -> crate::Result<u64> {
+    pub fn finish(&mut self) -> Result<u64, super::VizError> {
         match self.error.take() {
             Some(e) => Err(e),
             None => Ok(self.written),

@@ -10,3 +10,17 @@ pub mod noise;
 pub mod scene;
 pub mod shapes;
 pub mod suite;
+
+/// Why the synthetic world could not build a scene or render a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    /// Shape parameters are out of range.
+    #[error(transparent)]
+    Shape(#[from] shapes::ShapeError),
+    /// The sensor noise model's parameters are invalid.
+    #[error(transparent)]
+    Noise(#[from] noise::NoiseError),
+    /// The simulated detector's parameters or inputs are invalid.
+    #[error(transparent)]
+    Detector(#[from] detector::DetectorError),
+}

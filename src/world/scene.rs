@@ -125,7 +125,7 @@ impl SceneGenerator {
     ///
     /// # Errors
     /// The noise model or the detector faults are invalid.
-    pub fn new(spec: SceneSpec) -> crate::Result<Self> {
+    pub fn new(spec: SceneSpec) -> Result<Self, super::WorldError> {
         spec.noise.validate()?;
         let detector = Detector::new(spec.faults)?;
         let mut rng = Rng::derive(spec.seed, &[0x5CE4E]);
@@ -174,7 +174,7 @@ impl SceneGenerator {
     ///
     /// # Errors
     /// Only on internal size mismatches of the noise model or the detector (a bug).
-    pub fn next_frame(&mut self, out: &mut FrameData) -> crate::Result<bool> {
+    pub fn next_frame(&mut self, out: &mut FrameData) -> Result<bool, super::WorldError> {
         let Some(&(timestamp_s, waypoint)) = self.path.get(self.next) else {
             return Ok(false);
         };

@@ -134,11 +134,11 @@ pub fn model_info(shape: &Shape, split: &str) -> ModelInfo {
 ///
 /// # Errors
 /// Whatever `sink` returns, or an invalid noise/detector configuration.
-pub fn render_scene(
+pub fn render_scene<E: From<super::WorldError>>(
     name: &str,
     spec: SceneSpec,
-    mut sink: impl FnMut(&FrameData) -> crate::Result<()>,
-) -> crate::Result<SceneInfo> {
+    mut sink: impl FnMut(&FrameData) -> Result<(), E>,
+) -> Result<SceneInfo, E> {
     let mut generator = SceneGenerator::new(spec)?;
     let mut frame = FrameData::empty();
     while generator.next_frame(&mut frame)? {

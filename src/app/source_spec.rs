@@ -5,25 +5,25 @@
 //! |----------------------|--------------------------------------------------------------------|
 //! | `synthetic[:SEED]`   | the live synthetic world: the first scene of the `synth275` suite   |
 //! |                      | (3 targets, clutter, noise) with that seed (default 275)            |
-//! | `dataset:DIR[#SCENE]`| a dataset in our layout ([`super::ReplaySource`]); SCENE may be     |
+//! | `dataset:DIR[#SCENE]`| a dataset in our layout ([`crate::source::ReplaySource`]); SCENE may be     |
 //! |                      | left out when there is only one                                     |
-//! | `tum:DIR`            | a TUM RGB-D style folder ([`super::TumSource`])                     |
+//! | `tum:DIR`            | a TUM RGB-D style folder ([`crate::source::TumSource`])                     |
 //! | `bop:DIR[#SCENE]`    | a BOP scene: DIR itself, or DIR/SCENE (`3` means `000003`)          |
-//! | `raw:FILE`           | a raw little-endian u16 dump ([`super::RawSource`])                 |
+//! | `raw:FILE`           | a raw little-endian u16 dump ([`crate::source::RawSource`])                 |
 //!
 //! `tum:` and `raw:` need a camera: [`SourceOptions::camera`], or else a `camera.toml` in the
 //! recording's folder (what `icaps export` writes). The depth unit is TUM's 0.2 mm (5000 per
 //! metre) for `tum:`, the camera file's for `raw:`, BOP's per-frame `depth_scale` for `bop:`;
 //! [`SourceOptions::depth_unit_mm`] overrides the first two.
 
-use super::bop::{BopCategoryMap, BopDetections, BopSource};
-use super::raw::{RawFormat, RawSource};
-use super::recorded::{DepthScale, FALLBACK_RATE_HZ};
-use super::tum::{TUM_UNITS_PER_M, TumSource};
-use super::{DepthSource, Pacing, ReplaySource};
 use crate::Error;
 use crate::dataset::Dataset;
+use crate::source::bop::{BopCategoryMap, BopDetections, BopSource};
 use crate::source::camera::CameraConfig;
+use crate::source::raw::{RawFormat, RawSource};
+use crate::source::recorded::{DepthScale, FALLBACK_RATE_HZ};
+use crate::source::tum::{TUM_UNITS_PER_M, TumSource};
+use crate::source::{DepthSource, Pacing, ReplaySource};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
@@ -222,7 +222,7 @@ impl SourceSpec {
                     .next()
                     .ok_or_else(|| Error::Usage("the synth275 suite has no scene".into()))?;
                 let pacing = opts.playback.pacing(scene.rate_hz);
-                Ok(Box::new(super::SyntheticSource::new(
+                Ok(Box::new(crate::source::SyntheticSource::new(
                     &format!("synthetic_{}", suite.seed),
                     scene,
                     pacing,
