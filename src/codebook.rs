@@ -24,6 +24,11 @@ const MAGIC: &[u8; 8] = b"ICAPSCB\0";
 /// The codebook file format this code reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// Version of how [`build`] renders and normalises the views. The cache names it beside the
+/// encoder's hash and the grid, so a codebook built by an older renderer is never reused (the
+/// file format may be unchanged while the codes are not). Bump it with any change to the views.
+pub const RENDER_VERSION: u32 = 2;
+
 /// What a codebook was built from; a cached file is reused only if all of it matches.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CodebookHeader {

@@ -146,10 +146,11 @@ impl CategoryKit {
             side_per_size: m.normalisation.side_per_size,
         };
         let path = opts.cache.join(format!(
-            "{}-{}-l{}.codebook",
+            "{}-{}-l{}-r{}.codebook",
             category.name(),
             &header.encoder_sha256[..12.min(header.encoder_sha256.len())],
-            opts.grid_level
+            opts.grid_level,
+            codebook::RENDER_VERSION
         ));
         let (canonical_mesh, canonical_extents) = canonical(category, &dir)?;
         match Codebook::load(&path, &header) {
