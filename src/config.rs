@@ -239,7 +239,7 @@ pub struct ShapeConfig {
     pub lm_iterations: u32,
     /// Whether refinement also adjusts the size.
     pub refine_size: bool,
-    /// Sanity limits on a refined pose (see [`crate::tracker::ShapeParams`]).
+    /// Sanity limits on a refined pose (see [`crate::tracker::refine::ShapeParams`]).
     pub max_shift_sizes: f32,
     pub max_turn_rad: f32,
     pub max_size_change: f32,

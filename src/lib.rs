@@ -4,22 +4,27 @@
 //! Estimation") for robot onboard computers: depth only, no GPU, fixed memory, a hard per-frame
 //! time budget.
 //!
-//! The crate follows the data flow (see the README):
+//! The crate is in layers, each using only itself and the ones below (`docs/ARCHITECTURE.md`;
+//! the `layers` test below checks it):
 //!
-//! - [`geometry`]: intrinsics, projection, poses, SO(3) helpers, the errors the metrics use. Pure.
-//! - [`world`]: the synthetic world (procedural category shapes, mesh I/O, the depth rasteriser,
-//!   sensor noise, table-top scenes and hand-held camera sweeps) that makes training data, test
-//!   sequences and the benchmark suites.
-//! - [`dataset`]: our sequences on disk in the NOCS-REAL275 layout, and a reader for the real one.
-//! - [`eval`]: the paper's yardstick (5°5cm, IoU25, rotation and translation error, Chamfer).
-//! - [`detect`]: detection without an external detector: the tabletop detector (support plane,
-//!   clusters on it, proposed boxes and masks) and a source adapter that adds its detections.
-//! - [`viz`]: pictures of frames, masks and boxes.
-//! - [`frame`], [`source`], [`pipeline`], [`sink`]: the real-time plumbing. A [`source`] fills
-//!   preallocated [`frame::DepthFrame`]s on a capture thread, the [`pipeline::FrameExchange`]
-//!   hands them lock-free to the tracker thread (latest frame wins), and the reports go to the
-//!   [`sink`]s, with per-stage [`pipeline::Telemetry`].
-//! - [`config`]: `firmware_config/*.toml`, validated into SI values.
+//! - **core**: [`geometry`] (intrinsics, projection, poses, SO(3), the rotation grid),
+//!   [`frame`] (the preallocated [`frame::DepthFrame`] and its detections), [`report`] (what
+//!   the tracker says each frame: [`report::PoseReport`], [`report::TrackState`],
+//!   [`report::StageTimings`], [`report::FrameProcessor`]), [`mesh`] (meshes, their I/O, the
+//!   depth rasteriser), [`category`], [`rng`], [`npy`], [`settings`] (TOML checks).
+//! - **track**: [`filter`] (the Rao-Blackwellised particle filter, paper §III-B), [`codebook`],
+//!   [`nn`] (tract models checked against their manifests), [`shape`] (LatentNet points, SDF
+//!   refinement, surfaces; paper §III-C) and [`tracker`]: one object's tracker, the frame
+//!   processor every command runs ([`tracker::processor::StreamTracker`]) and the kit that
+//!   assembles trackers ([`tracker::kit`]).
+//! - **io**: [`source`] (depth sources: cameras, recordings, dataset replay), [`pipeline`]
+//!   (capture thread → lock-free exchange → tracker thread, telemetry), [`sink`] (where poses
+//!   go), [`dataset`] (our NOCS-layout sequences and the prediction file), [`detect`] (the
+//!   tabletop detector), [`viz`] (pictures), [`config`] (`firmware_config/`).
+//! - **world** (feature `world`, on by default; a robot's build leaves it out): the synthetic
+//!   world (procedural shapes, sensor noise, scenes, simulated detector, suites) and [`eval`]
+//!   (the paper's yardstick: 5°5cm, IoU25, rotation and translation error, Chamfer).
+//! - **cli**: [`app`] (the commands), `datagen` (training data), [`error`].
 //!
 //! Conventions used everywhere: camera frame OpenCV (x right, y down, z forward); depth files
 //! u16 millimetres with 0 = no data, f32 metres in memory; object frame NOCS canonical (box

@@ -131,16 +131,9 @@ impl StageTimings {
     /// Milliseconds of `stage`; the stages outside an object's work (capture, queue, publish,
     /// the frame totals) read `total_ms`.
     pub fn get(&self, stage: Stage) -> f32 {
-        match stage {
-            Stage::Crop => self.crop_ms,
-            Stage::Encode => self.encode_ms,
-            Stage::Similarity => self.similarity_ms,
-            Stage::Filter => self.filter_ms,
-            Stage::Refine => self.refine_ms,
-            Stage::Capture | Stage::Queue | Stage::Track | Stage::Publish | Stage::Total => {
-                self.total_ms
-            }
-        }
+        // A copy (six floats) lets `slot` name the field once for both directions.
+        let mut copy = *self;
+        *copy.slot(stage)
     }
 
     /// Add `duration` to `stage`'s time (stages outside an object's work go to `total_ms`).

@@ -6,7 +6,7 @@
 //! `XXXX_det_mask.png`. The ground truth (`XXXX_mask.png`, the objects' poses) is never copied
 //! into a frame.
 
-use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, copy_observation};
+use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, deliver};
 use crate::dataset::{Dataset, FrameData};
 use crate::frame::DepthFrame;
 use crate::geometry::Intrinsics;
@@ -116,18 +116,15 @@ impl DepthSource for ReplaySource {
                 frame: index as u64,
                 source,
             })?;
-        let does_not_fit = |source| SourceError::DoesNotFit {
-            frame: index as u64,
-            source,
-        };
-        frame
-            .set_intrinsics(self.dataset.intrinsics())
-            .map_err(does_not_fit)?;
-        copy_observation(&self.scratch, frame).map_err(does_not_fit)?;
-        frame.set_name(format_args!("{}/{index:04}", self.scene));
-        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-        self.pacer.wait_until_due(frame.timestamp_s);
-        Ok(SourceStatus::Frame)
+        deliver(
+            &self.scratch,
+            self.dataset.intrinsics(),
+            &self.scene,
+            index as u64,
+            start,
+            &mut self.pacer,
+            frame,
+        )
     }
 }
 

@@ -5,7 +5,7 @@
 //! The generator also makes the ground truth; this source drops it (`instance_mask`, the
 //! objects' poses) and passes on only what a sensor and a detector would give.
 
-use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, copy_observation};
+use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, deliver};
 use crate::dataset::{FrameAnnotation, FrameData};
 use crate::frame::DepthFrame;
 use crate::geometry::Intrinsics;
@@ -98,18 +98,15 @@ impl DepthSource for SyntheticSource {
             return Ok(SourceStatus::EndOfStream);
         }
         self.rendered += 1;
-        let does_not_fit = |source| SourceError::DoesNotFit {
-            frame: index,
-            source,
-        };
-        frame
-            .set_intrinsics(self.intrinsics)
-            .map_err(does_not_fit)?;
-        copy_observation(&self.scratch, frame).map_err(does_not_fit)?;
-        frame.set_name(format_args!("{}/{index:04}", self.name));
-        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-        self.pacer.wait_until_due(frame.timestamp_s);
-        Ok(SourceStatus::Frame)
+        deliver(
+            &self.scratch,
+            self.intrinsics,
+            &self.name,
+            index,
+            start,
+            &mut self.pacer,
+            frame,
+        )
     }
 }
 
