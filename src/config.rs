@@ -14,7 +14,7 @@ use crate::Category;
 use crate::filter::{FilterParams, RotationMeanParams};
 use crate::pipeline::{DropPolicy, PipelineConfig};
 pub use crate::settings::ConfigError;
-use crate::settings::{Checker, parse};
+use crate::settings::{Checker, parse, read};
 use crate::shape::refine::RefineConfig;
 pub use crate::source::camera::CameraConfig;
 pub use crate::source::device::DeviceConfig;
@@ -290,11 +290,7 @@ impl Config {
     /// or an unknown, missing or mistyped key; [`ConfigError::Invalid`] for a value out of
     /// range or inconsistent with another. Every error names the file and the key.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Config::from_toml(&text, path)
+        Config::from_toml(&read(path)?, path)
     }
 
     /// Parse and validate configuration text; `path` is what errors call the file.

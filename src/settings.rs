@@ -46,6 +46,17 @@ impl ConfigError {
 // ---------------------------------------------------------------------------------------------
 // Stage 1: the file as written.
 
+/// The text of the file at `path`.
+///
+/// # Errors
+/// [`ConfigError::Io`] naming the file.
+pub(crate) fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// Deserialize `text`, turning serde's error into one that names the file, line and key.
 pub(crate) fn parse<T: serde::de::DeserializeOwned>(
     text: &str,

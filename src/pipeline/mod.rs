@@ -555,20 +555,12 @@ mod tests {
         assert_eq!(names[11], "scene_1/0011");
         assert!(sink.reports().iter().all(|r| r.track_ms >= 5.0));
         let stages: Vec<Stage> = summary.telemetry.stages.iter().map(|s| s.stage).collect();
-        assert_eq!(
-            stages,
-            vec![
-                Stage::Capture,
-                Stage::Queue,
-                Stage::Crop,
-                Stage::Encode,
-                Stage::Similarity,
-                Stage::Filter,
-                Stage::Track,
-                Stage::Publish,
-                Stage::Total
-            ]
-        );
+        // Every stage but refinement, which ran on no frame.
+        let expected: Vec<Stage> = Stage::ALL
+            .into_iter()
+            .filter(|&s| s != Stage::Refine)
+            .collect();
+        assert_eq!(stages, expected);
         assert!(summary.telemetry.stages.iter().all(|s| s.count == 12));
     }
 

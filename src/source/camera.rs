@@ -2,7 +2,7 @@
 //! unit of its raw depth values.
 
 use crate::geometry::Intrinsics;
-use crate::settings::{Checker, ConfigError, parse};
+use crate::settings::{Checker, ConfigError, parse, read};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -35,11 +35,7 @@ impl CameraConfig {
     /// # Errors
     /// As [`crate::config::Config::load`].
     pub fn load(path: &Path) -> Result<CameraConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        CameraConfig::from_toml(&text, path)
+        CameraConfig::from_toml(&read(path)?, path)
     }
 
     /// Parse and validate camera text; `path` is what errors call the file.

@@ -348,10 +348,6 @@ impl<C: Capture> DepthSource for LiveSource<C> {
         self.camera.intrinsics
     }
 
-    fn size(&self) -> (u32, u32) {
-        (self.camera.intrinsics.width, self.camera.intrinsics.height)
-    }
-
     /// Wait for the next frame (at most `timeout_ms`), convert it to millimetres into `frame`
     /// (the one copy out of the driver's buffer), with no detections. Allocation-free while the
     /// device works; errors allocate their message.

@@ -99,8 +99,11 @@ pub trait DepthSource: Send {
     /// The camera of every frame.
     fn intrinsics(&self) -> Intrinsics;
 
-    /// Frame size `(width, height)`, pixels (the intrinsics' image size).
-    fn size(&self) -> (u32, u32);
+    /// Frame size `(width, height)`, pixels: the intrinsics' image size.
+    fn size(&self) -> (u32, u32) {
+        let k = self.intrinsics();
+        (k.width, k.height)
+    }
 
     /// How many frames the stream will yield, where that is known (a recording), for progress
     /// bars; `None` for a live or open-ended stream.
@@ -186,6 +189,31 @@ impl Pacer {
     }
 
     /// Sleep until the frame recorded at `timestamp_s` is due (the first frame is due at once).
+    /// Finish a frame a replay or the synthetic world produced into `data`: copy the
+    /// intrinsics `k` and the observation into `frame`, name it `<stream>/<index>`, stamp the
+    /// time since `start`, and wait until it is due.
+    ///
+    /// # Errors
+    /// [`SourceError::DoesNotFit`] when the frame cannot hold the data.
+    pub(crate) fn deliver(
+        &mut self,
+        data: &FrameData,
+        (k, stream, index): (Intrinsics, &str, u64),
+        start: std::time::Instant,
+        frame: &mut DepthFrame,
+    ) -> Result<SourceStatus, SourceError> {
+        let does_not_fit = |source| SourceError::DoesNotFit {
+            frame: index,
+            source,
+        };
+        frame.set_intrinsics(k).map_err(does_not_fit)?;
+        copy_observation(data, frame).map_err(does_not_fit)?;
+        frame.set_name(format_args!("{stream}/{index:04}"));
+        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
+        self.wait_until_due(frame.timestamp_s);
+        Ok(SourceStatus::Frame)
+    }
+
     pub(crate) fn wait_until_due(&mut self, timestamp_s: f64) {
         let Some(scale) = self.time_scale else {
             return;
@@ -201,33 +229,6 @@ impl Pacer {
 /// Copy a dataset frame's depth, detections and detection mask into `frame`: the one copy from
 /// the source's buffers. The ground truth (`instance_mask`, `annotation.objects`) stays behind.
 /// Allocation-free.
-/// Finish a frame a replay or the synthetic world produced into `data`: copy the intrinsics
-/// and the observation into `frame`, name it `<stream>/<index>`, stamp the time since `start`,
-/// and wait until it is due.
-///
-/// # Errors
-/// [`SourceError::DoesNotFit`] when the frame cannot hold the data.
-pub(crate) fn deliver(
-    data: &FrameData,
-    k: Intrinsics,
-    stream: &str,
-    index: u64,
-    start: std::time::Instant,
-    pacer: &mut Pacer,
-    frame: &mut DepthFrame,
-) -> Result<SourceStatus, SourceError> {
-    let does_not_fit = |source| SourceError::DoesNotFit {
-        frame: index,
-        source,
-    };
-    frame.set_intrinsics(k).map_err(does_not_fit)?;
-    copy_observation(data, frame).map_err(does_not_fit)?;
-    frame.set_name(format_args!("{stream}/{index:04}"));
-    frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-    pacer.wait_until_due(frame.timestamp_s);
-    Ok(SourceStatus::Frame)
-}
-
 pub(crate) fn copy_observation(data: &FrameData, frame: &mut DepthFrame) -> Result<(), FrameError> {
     frame.copy_depth(&data.depth_mm)?;
     frame.copy_detection_mask(&data.detection_mask)?;

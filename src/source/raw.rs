@@ -108,10 +108,6 @@ impl DepthSource for RawSource {
         self.format.intrinsics
     }
 
-    fn size(&self) -> (u32, u32) {
-        (self.format.intrinsics.width, self.format.intrinsics.height)
-    }
-
     fn nominal_rate_hz(&self) -> Option<f32> {
         Some(self.format.rate_hz)
     }

@@ -6,7 +6,7 @@
 //! `XXXX_det_mask.png`. The ground truth (`XXXX_mask.png`, the objects' poses) is never copied
 //! into a frame.
 
-use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, deliver};
+use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::{Dataset, FrameData};
 use crate::frame::DepthFrame;
 use crate::geometry::Intrinsics;
@@ -88,11 +88,6 @@ impl DepthSource for ReplaySource {
         self.dataset.intrinsics()
     }
 
-    fn size(&self) -> (u32, u32) {
-        let k = self.dataset.intrinsics();
-        (k.width, k.height)
-    }
-
     fn nominal_rate_hz(&self) -> Option<f32> {
         Some(self.dataset.info().rate_hz)
     }
@@ -116,15 +111,8 @@ impl DepthSource for ReplaySource {
                 frame: index as u64,
                 source,
             })?;
-        deliver(
-            &self.scratch,
-            self.dataset.intrinsics(),
-            &self.scene,
-            index as u64,
-            start,
-            &mut self.pacer,
-            frame,
-        )
+        let stamp = (self.dataset.intrinsics(), self.scene.as_str(), index as u64);
+        self.pacer.deliver(&self.scratch, stamp, start, frame)
     }
 }
 

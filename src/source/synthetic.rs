@@ -5,7 +5,7 @@
 //! The generator also makes the ground truth; this source drops it (`instance_mask`, the
 //! objects' poses) and passes on only what a sensor and a detector would give.
 
-use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus, deliver};
+use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::{FrameAnnotation, FrameData};
 use crate::frame::DepthFrame;
 use crate::geometry::Intrinsics;
@@ -70,10 +70,6 @@ impl DepthSource for SyntheticSource {
         self.intrinsics
     }
 
-    fn size(&self) -> (u32, u32) {
-        (self.intrinsics.width, self.intrinsics.height)
-    }
-
     fn nominal_rate_hz(&self) -> Option<f32> {
         Some(self.rate_hz)
     }
@@ -98,15 +94,8 @@ impl DepthSource for SyntheticSource {
             return Ok(SourceStatus::EndOfStream);
         }
         self.rendered += 1;
-        deliver(
-            &self.scratch,
-            self.intrinsics,
-            &self.name,
-            index,
-            start,
-            &mut self.pacer,
-            frame,
-        )
+        let stamp = (self.intrinsics, self.name.as_str(), index);
+        self.pacer.deliver(&self.scratch, stamp, start, frame)
     }
 }
 

@@ -169,10 +169,6 @@ impl DepthSource for TumSource {
         self.intrinsics
     }
 
-    fn size(&self) -> (u32, u32) {
-        (self.intrinsics.width, self.intrinsics.height)
-    }
-
     fn nominal_rate_hz(&self) -> Option<f32> {
         Some(self.rate_hz)
     }
