@@ -126,9 +126,7 @@ impl TrackOptions {
         }
         params
     }
-}
 
-impl TrackOptions {
     /// Where these options take the models and codebooks from.
     pub fn kit(&self) -> KitOptions {
         KitOptions {
@@ -296,9 +294,8 @@ impl PoseSink for DatasetSink<'_> {
             what: "the prediction format numbers frames with 32 bits",
         })?;
         for o in &report.objects {
-            let mut p = Prediction::of_object(self.scene, frame, o);
-            p.latent = None;
-            self.preds.push(p);
+            // The latent goes only into the sequence's last line (`export_shape`).
+            self.preds.push(Prediction::of_object(self.scene, frame, o));
             let ms = o.timings.total_ms;
             match (self.mode, o.initialised) {
                 (Mode::SingleFrame, _) => self.log.inits.push(ms),

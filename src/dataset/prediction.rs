@@ -76,8 +76,8 @@ pub struct Prediction {
 }
 
 impl Prediction {
-    /// The prediction of one object of a frame's report: its pose, box, latent (when it has
-    /// one) and tracker time (when measured).
+    /// The prediction of one object of a frame's report: its pose, box and tracker time (when
+    /// measured); no latent (a caller that wants it per line adds it).
     pub fn of_object(sequence: &str, frame: u32, o: &crate::report::TrackedObject) -> Self {
         let mut p = Prediction::new(
             sequence,
@@ -87,7 +87,6 @@ impl Prediction {
             &o.camera_from_object,
             o.extents_m,
         );
-        p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
         p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
         p
     }

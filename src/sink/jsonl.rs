@@ -68,7 +68,8 @@ impl PoseSink for JsonlSink {
             what: "the prediction format numbers frames with 32 bits",
         })?;
         for o in &out.objects {
-            let p = Prediction::of_object(&self.sequence, frame, o);
+            let mut p = Prediction::of_object(&self.sequence, frame, o);
+            p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
             serde_json::to_writer(&mut self.out, &p).map_err(|e| io(&self.path, e.into()))?;
             self.out.write_all(b"\n").map_err(|e| io(&self.path, e))?;
         }
