@@ -81,12 +81,7 @@ pub fn run(dataset: &Path, opts: &StreamOptions) -> crate::Result<StreamReport> 
         .clone();
     let rate = ds.info().rate_hz;
     let tracker_config = opts.track.load_config()?;
-    let targets: Vec<_> = scene
-        .objects
-        .iter()
-        .filter(|o| o.target)
-        .map(|o| (o.instance_id as u32, o.category))
-        .collect();
+    let targets = dataset_track::targets(&scene, &opts.track);
     let tracks = dataset_track::scene_tracks(
         &targets,
         k,

@@ -319,7 +319,7 @@ impl PoseSink for DatasetSink<'_> {
 type SceneRun = (String, u32, Vec<(u32, Category)>);
 
 /// One scene's target objects (of the asked categories): `(instance id, category)`.
-fn targets(scene: &crate::dataset::SceneInfo, opts: &TrackOptions) -> Vec<(u32, Category)> {
+pub fn targets(scene: &crate::dataset::SceneInfo, opts: &TrackOptions) -> Vec<(u32, Category)> {
     scene
         .objects
         .iter()
