@@ -75,8 +75,8 @@ fn setup() -> Setup {
         surface.vertices.len()
     );
     let mut d2 = vec![0.0; surface.vertices.len()];
-    let mut idx = Vec::new();
-    farthest_point_sampling(&surface.vertices, 500, &mut d2, &mut idx);
+    let mut idx = vec![0; 500];
+    farthest_point_sampling(&surface.vertices, &mut d2, &mut idx);
     let truth = ObjectPose::new(
         UnitQuaternion::from_euler_angles(2.6, 0.5, -0.3),
         Vector3::new(0.05, -0.02, 0.8),

@@ -15,7 +15,7 @@ use icaps::app::track::TrackOptions;
 use icaps::dataset::annotation::FrameData;
 use icaps::filter::crop::DepthView;
 use icaps::tracker::kit::CategoryKit;
-use icaps::tracker::{ObjectMask, StageTimings, TrackerParams};
+use icaps::tracker::{StageTimings, TrackerParams};
 use icaps::world::scene::SceneGenerator;
 use icaps::world::suite::SuiteSpec;
 use std::hint::black_box;
@@ -40,18 +40,6 @@ fn frames(n: usize) -> Vec<FrameData> {
     out
 }
 
-fn masks(f: &FrameData) -> Vec<ObjectMask<'_>> {
-    f.annotation
-        .detections
-        .iter()
-        .map(|d| ObjectMask {
-            bbox_px: d.bbox_px,
-            mask: &f.detection_mask,
-            id: d.det_id,
-        })
-        .collect()
-}
-
 fn view(f: &FrameData) -> DepthView<'_> {
     DepthView {
         width: f.width,
@@ -73,7 +61,11 @@ fn bench_step(c: &mut Criterion) {
         params.filter.particles = n;
         let mut tracker = kit.tracker(k, params, 1).expect("tracker");
         tracker
-            .step(view(&frames[0]), &masks(&frames[0]))
+            .step(
+                view(&frames[0]),
+                &frames[0].detection_mask,
+                &frames[0].annotation.detections,
+            )
             .expect("init");
         let mut i = 1;
         group.bench_with_input(BenchmarkId::new("one_thread", n), &n, |b, _| {
@@ -81,7 +73,11 @@ fn bench_step(c: &mut Criterion) {
                 cpu_timed(iters, || {
                     let f = &frames[1 + i % (frames.len() - 1)];
                     i += 1;
-                    black_box(tracker.step(view(f), &masks(f)).expect("step"));
+                    black_box(
+                        tracker
+                            .step(view(f), &f.detection_mask, &f.annotation.detections)
+                            .expect("step"),
+                    );
                 })
             })
         });
@@ -93,12 +89,21 @@ fn bench_step(c: &mut Criterion) {
         params.filter.particles = n;
         let mut tracker = kit.tracker(k, params, 2).expect("tracker");
         tracker
-            .step(view(&frames[0]), &masks(&frames[0]))
+            .step(
+                view(&frames[0]),
+                &frames[0].detection_mask,
+                &frames[0].annotation.detections,
+            )
             .expect("init");
         let mut times: Vec<StageTimings> = Vec::new();
         for r in 0..200 {
             let f = &frames[1 + r % (frames.len() - 1)];
-            times.push(tracker.step(view(f), &masks(f)).expect("step").times);
+            times.push(
+                tracker
+                    .step(view(f), &f.detection_mask, &f.annotation.detections)
+                    .expect("step")
+                    .times,
+            );
         }
         let q = |g: fn(&StageTimings) -> f32, p: f32| {
             let mut v: Vec<f32> = times.iter().map(g).collect();

@@ -3,15 +3,17 @@
 //! Two stages:
 //! 1. a serde mirror of the file (`#[serde(deny_unknown_fields)]`, units in the key names:
 //!    `_mm`, `_deg`, `_ms`, `_px`), so a typo in a key is rejected with the key's name;
-//! 2. validation of every range and cross-field rule into [`Config`], whose fields are SI
-//!    (metres, radians, seconds) except counts and pixels.
+//! 2. validation of every range and cross-field rule straight into the parameter structs of the
+//!    modules that use them ([`FilterParams`], [`InitParams`], [`ShapeParams`], [`LostParams`],
+//!    [`PipelineConfig`], [`DeviceConfig`]), gathered in [`Config`]; SI (metres, radians,
+//!    seconds) except counts, pixels and a name that says otherwise.
 //!
 //! Every error names the file and the key (`filter.particles`), and for parse errors the line.
 //! The shipped defaults are `firmware_config/tracker.toml` ([`Config::shipped`]); cameras are
 //! `firmware_config/cameras/*.toml` ([`CameraConfig`]).
 
 use crate::Category;
-use crate::filter::{FilterParams, RotationMeanParams};
+use crate::filter::{FilterParams, RotationMeanParams, SizePrior};
 use crate::pipeline::{DropPolicy, PipelineConfig};
 pub use crate::settings::ConfigError;
 use crate::settings::{Checker, parse, read};
@@ -142,17 +144,22 @@ struct CategoryToml {
 // ---------------------------------------------------------------------------------------------
 // Stage 2: the validated configuration the code uses.
 
-/// The validated tracker configuration (SI units unless a name says otherwise). Each table
-/// maps onto the tracker's parameters ([`TrackerParams::from_config`]).
+/// The validated tracker configuration (SI units unless a name says otherwise). Each table is
+/// resolved straight into the parameters of the module that uses it; a category's tracker takes
+/// them with its size prior ([`TrackerParams::from_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Config {
     /// Seed of every random generator of the tracker (recorded in outputs for replay).
     pub seed: u64,
-    pub filter: FilterConfig,
-    pub init: InitConfig,
+    /// The Rao-Blackwellised particle filter (`[filter]`, paper eq. 1–5).
+    pub filter: FilterParams,
+    /// Initialisation from a detection and its mask (`[init]`, paper §III-B.4).
+    pub init: InitParams,
     pub codebook: CodebookConfig,
-    pub shape: ShapeConfig,
-    pub lost: LostConfig,
+    /// Shape estimation and pose refinement on keyframes (`[shape]`, paper eq. 6–10).
+    pub shape: ShapeParams,
+    /// When a track counts as lost (`[lost]`).
+    pub lost: LostParams,
     pub budget: BudgetConfig,
     pub pipeline: PipelineConfig,
     pub device: DeviceConfig,
@@ -160,101 +167,11 @@ pub struct Config {
     pub categories: Vec<CategoryPrior>,
 }
 
-/// The Rao-Blackwellised particle filter (`[filter]`, paper eq. 1–5).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FilterConfig {
-    /// Particles tracked per object.
-    pub particles: usize,
-    /// σ of the per-frame random walk of the image-plane centre, pixels.
-    pub uv_noise_px: f32,
-    /// σ of the per-frame random walk of the depth, metres.
-    pub z_noise_m: f32,
-    /// σ of the per-frame random walk of the size, metres.
-    pub size_noise_m: f32,
-    /// Gain α on the last frame's motion (eq. 2).
-    pub velocity_gain: f32,
-    /// Passes of the neighbour blur over each rotation posterior per frame.
-    pub rotation_diffusion: u32,
-    /// σ of the likelihood Gaussian on `C / max C` (eq. 4).
-    pub likelihood_sigma: f32,
-    /// Share of particles redrawn around the detection each frame.
-    pub detection_prior_fraction: f32,
-    /// Half-width of the uniform noise of those particles' centres, pixels.
-    pub detection_prior_uv_noise_px: f32,
-    /// Rotations of the summed posterior that enter the rotation mean.
-    pub rotation_top_k: usize,
-    /// Gate around the previous rotation estimate, radians.
-    pub rotation_gate_rad: f32,
-    /// σ of the weighting around the previous estimate, radians.
-    pub rotation_weight_sigma_rad: f32,
-    /// Below this share of the top-K mass inside the gate, the mean re-anchors at the mode.
-    pub rotation_min_gated_mass: f32,
-    /// Floor of the rotation prior before the update.
-    pub posterior_floor: f32,
-}
-
-/// Initialisation from a detection and its mask (`[init]`, paper §III-B.4).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct InitConfig {
-    /// Hypotheses scored per initialisation step.
-    pub hypotheses: usize,
-    /// Filter steps run on the first frame.
-    pub steps: u32,
-    /// Distinct hypotheses the particles start from.
-    pub modes: usize,
-    /// Half-width of the centre noise, as a fraction of the detection box side.
-    pub uv_noise_box_fraction: f32,
-    /// The centre lies behind the median masked depth by `U(near, far)` object sizes.
-    pub depth_offset_sizes: [f32; 2],
-    /// Sizes drawn in `[1, 1 + size_spread]` times the mask's visible extent.
-    pub size_spread: f32,
-    /// σ of the likelihood at initialisation.
-    pub likelihood_sigma: f32,
-}
-
 /// The rotation codebook (`[codebook]`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CodebookConfig {
     /// Refinement level of the SO(3) rotation grid.
     pub grid_level: u32,
-}
-
-/// Shape estimation and pose refinement on keyframes (`[shape]`, paper eq. 6–10).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ShapeConfig {
-    /// Refine every this many frames (0: never).
-    pub refine_every_frames: u32,
-    /// Rounds of (LatentNet → pose refinement) per keyframe.
-    pub rounds: u32,
-    /// Whether LatentNet predicts the shape latent; off, the decoder's prior mean (latent 0)
-    /// is used (the paper's "w/o LatentNet" ablation, Table III).
-    pub latentnet: bool,
-    /// Object points the refinement uses.
-    pub points: usize,
-    /// Erosions of the detection mask before back-projection, pixels.
-    pub mask_erosion_px: u32,
-    /// Grid resolution of the surface the 3D box extents are measured on.
-    pub extents_resolution: usize,
-    /// Levenberg–Marquardt iterations per round.
-    pub lm_iterations: u32,
-    /// Whether refinement also adjusts the size.
-    pub refine_size: bool,
-    /// Sanity limits on a refined pose (see [`crate::tracker::refine::ShapeParams`]).
-    pub max_shift_sizes: f32,
-    pub max_turn_rad: f32,
-    pub max_size_change: f32,
-    pub min_inlier_fraction: f32,
-}
-
-/// When a track counts as lost (`[lost]`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LostConfig {
-    /// Best code similarity below which a frame counts as a miss.
-    pub min_similarity: f32,
-    /// Consecutive misses after which the track is lost.
-    pub frames_to_lose: u32,
-    /// A detection overlapping the predicted box less than this (IoU) is not the object's.
-    pub min_box_iou: f32,
 }
 
 /// The time budget (`[budget]`).
@@ -271,15 +188,11 @@ impl BudgetConfig {
     }
 }
 
-/// A category's size prior (`[category.<name>]`), box diagonal in metres.
+/// A category's size prior (`[category.<name>]`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CategoryPrior {
     pub category: Category,
-    /// The size a new track starts from.
-    pub size_prior_m: f32,
-    /// Sizes estimated outside `[size_min_m, size_max_m]` are clamped.
-    pub size_min_m: f32,
-    pub size_max_m: f32,
+    pub size: SizePrior,
 }
 
 impl Config {
@@ -311,9 +224,9 @@ impl Config {
     }
 
     /// The size prior of `category`.
-    pub fn prior(&self, category: Category) -> &CategoryPrior {
+    pub fn prior(&self, category: Category) -> SizePrior {
         // `categories` holds all six in `Category::ALL` order (validation guarantees it).
-        &self.categories[category.index()]
+        self.categories[category.index()].size
     }
 
     /// The resolved configuration as TOML (SI units), for `icaps config check`.
@@ -343,13 +256,14 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             ),
         ));
     }
-    let filter = FilterConfig {
+    let filter = FilterParams {
         particles,
         uv_noise_px: c.range("filter.uv_noise_px", f.uv_noise_px, 0.0, 1000.0)?,
         z_noise_m: c.range("filter.z_noise_mm", f.z_noise_mm, 0.0, 1000.0)? / 1000.0,
         size_noise_m: c.range("filter.size_noise_mm", f.size_noise_mm, 0.0, 1000.0)? / 1000.0,
         velocity_gain: c.range("filter.velocity_gain", f.velocity_gain, 0.0, 1.0)?,
-        rotation_diffusion: c.range("filter.rotation_diffusion", f.rotation_diffusion, 0, 10)?,
+        rotation_diffusion: c.range("filter.rotation_diffusion", f.rotation_diffusion, 0, 10)?
+            as usize,
         likelihood_sigma: c.positive("filter.likelihood_sigma", f.likelihood_sigma, 10.0)?,
         detection_prior_fraction: c.range(
             "filter.detection_prior_fraction",
@@ -363,15 +277,17 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             0.0,
             1000.0,
         )?,
-        rotation_top_k: c.range("filter.rotation_top_k", f.rotation_top_k, 1, 100_000)?,
-        rotation_gate_rad: gate_deg.to_radians(),
-        rotation_weight_sigma_rad: sigma_deg.to_radians(),
-        rotation_min_gated_mass: c.range(
-            "filter.rotation_min_gated_mass",
-            f.rotation_min_gated_mass,
-            0.0,
-            1.0,
-        )?,
+        rotation_mean: RotationMeanParams {
+            top_k: c.range("filter.rotation_top_k", f.rotation_top_k, 1, 100_000)?,
+            gate_rad: gate_deg.to_radians(),
+            weight_sigma_rad: sigma_deg.to_radians(),
+            min_gated_mass: c.range(
+                "filter.rotation_min_gated_mass",
+                f.rotation_min_gated_mass,
+                0.0,
+                1.0,
+            )?,
+        },
         posterior_floor: c.below_one("filter.posterior_floor", f.posterior_floor)?,
     };
 
@@ -395,9 +311,9 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             format!("must be [near, far] with near < far, got [{near}, {far}]"),
         ));
     }
-    let init = InitConfig {
+    let init = InitParams {
         hypotheses,
-        steps: c.range("init.steps", i.steps, 1, 50)?,
+        steps: c.range("init.steps", i.steps, 1, 50)? as usize,
         modes: c.range("init.modes", i.modes, 1, 64)?,
         uv_noise_box_fraction: c.range(
             "init.uv_noise_box_fraction",
@@ -405,7 +321,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             0.0,
             1.0,
         )?,
-        depth_offset_sizes: [near, far],
+        depth_offset_sizes: (near, far),
         size_spread: c.range("init.size_spread", i.size_spread, 0.0, 4.0)?,
         likelihood_sigma: c.positive("init.likelihood_sigma", i.likelihood_sigma, 10.0)?,
     };
@@ -415,24 +331,25 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     };
 
     let s = &raw.shape;
-    let shape = ShapeConfig {
+    let shape = ShapeParams {
         refine_every_frames: c.range(
             "shape.refine_every_frames",
             s.refine_every_frames,
             0,
             10_000,
         )?,
-        rounds: c.range("shape.rounds", s.rounds, 1, 20)?,
-        latentnet: s.latentnet,
+        rounds: c.range("shape.rounds", s.rounds, 1, 20)? as usize,
+        use_latentnet: s.latentnet,
         points: c.range("shape.points", s.points, 8, 100_000)?,
         mask_erosion_px: c.range("shape.mask_erosion_px", s.mask_erosion_px, 0, 50)?,
         extents_resolution: c.range("shape.extents_resolution", s.extents_resolution, 4, 128)?,
-        lm_iterations: c.range("shape.lm_iterations", s.lm_iterations, 1, 100)?,
-        refine_size: s.refine_size,
+        refine: RefineConfig {
+            iterations: c.range("shape.lm_iterations", s.lm_iterations, 1, 100)? as usize,
+            refine_size: s.refine_size,
+            ..RefineConfig::default()
+        },
         max_shift_sizes: c.positive("shape.max_shift_sizes", s.max_shift_sizes, 10.0)?,
-        max_turn_rad: c
-            .positive("shape.max_turn_deg", s.max_turn_deg, 180.0)?
-            .to_radians(),
+        max_turn_deg: c.positive("shape.max_turn_deg", s.max_turn_deg, 180.0)?,
         max_size_change: c.range("shape.max_size_change", s.max_size_change, 1.0, 10.0)?,
         min_inlier_fraction: c.range(
             "shape.min_inlier_fraction",
@@ -443,7 +360,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     };
 
     let l = &raw.lost;
-    let lost = LostConfig {
+    let lost = LostParams {
         min_similarity: c.range("lost.min_similarity", l.min_similarity, -1.0, 1.0)?,
         frames_to_lose: c.range("lost.frames_to_lose", l.frames_to_lose, 1, 10_000)?,
         min_box_iou: c.range("lost.min_box_iou", l.min_box_iou, 0.0, 1.0)?,
@@ -502,9 +419,11 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         let prior = c.range(&key("size_prior_mm"), p.size_prior_mm, min, max)?;
         priors[category.index()] = Some(CategoryPrior {
             category,
-            size_prior_m: prior / 1000.0,
-            size_min_m: min / 1000.0,
-            size_max_m: max / 1000.0,
+            size: SizePrior {
+                prior_m: prior / 1000.0,
+                min_m: min / 1000.0,
+                max_m: max / 1000.0,
+            },
         });
     }
     let mut categories = Vec::with_capacity(Category::ALL.len());
@@ -536,67 +455,15 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
 /// The tracker's parameters come from a configuration (kept here, so the tracker knows nothing
 /// of files).
 impl TrackerParams {
-    /// The parameters for `category` that `config` gives: its tables map one to one onto these
-    /// fields (`firmware_config/tracker.toml` documents each), the size limits and prior are the
-    /// category's `[category.<name>]` entry.
+    /// The parameters for `category` that `config` gives: its tables as resolved, with the
+    /// category's `[category.<name>]` size prior.
     pub fn from_config(config: &Config, category: Category) -> TrackerParams {
-        let f = &config.filter;
-        let i = &config.init;
-        let s = &config.shape;
-        let prior = config.prior(category);
         TrackerParams {
-            filter: FilterParams {
-                particles: f.particles,
-                uv_noise_px: f.uv_noise_px,
-                z_noise_m: f.z_noise_m,
-                size_noise_m: f.size_noise_m,
-                velocity_gain: f.velocity_gain,
-                rotation_diffusion: f.rotation_diffusion as usize,
-                likelihood_sigma: f.likelihood_sigma,
-                detection_prior_fraction: f.detection_prior_fraction,
-                detection_prior_uv_noise_px: f.detection_prior_uv_noise_px,
-                rotation_mean: RotationMeanParams {
-                    top_k: f.rotation_top_k,
-                    gate_rad: f.rotation_gate_rad,
-                    weight_sigma_rad: f.rotation_weight_sigma_rad,
-                    min_gated_mass: f.rotation_min_gated_mass,
-                },
-                posterior_floor: f.posterior_floor,
-                size_min_m: prior.size_min_m,
-                size_max_m: prior.size_max_m,
-            },
-            init: InitParams {
-                hypotheses: i.hypotheses,
-                steps: i.steps as usize,
-                modes: i.modes,
-                uv_noise_box_fraction: i.uv_noise_box_fraction,
-                depth_offset_sizes: (i.depth_offset_sizes[0], i.depth_offset_sizes[1]),
-                size_prior_m: prior.size_prior_m,
-                size_spread: i.size_spread,
-                likelihood_sigma: i.likelihood_sigma,
-            },
-            lost: LostParams {
-                min_similarity: config.lost.min_similarity,
-                frames_to_lose: config.lost.frames_to_lose,
-                min_box_iou: config.lost.min_box_iou,
-            },
-            shape: ShapeParams {
-                refine_every_frames: s.refine_every_frames,
-                rounds: s.rounds as usize,
-                use_latentnet: s.latentnet,
-                points: s.points,
-                mask_erosion_px: s.mask_erosion_px,
-                extents_resolution: s.extents_resolution,
-                refine: RefineConfig {
-                    iterations: s.lm_iterations as usize,
-                    refine_size: s.refine_size,
-                    ..Default::default()
-                },
-                max_shift_sizes: s.max_shift_sizes,
-                max_turn_deg: s.max_turn_rad.to_degrees(),
-                max_size_change: s.max_size_change,
-                min_inlier_fraction: s.min_inlier_fraction,
-            },
+            filter: config.filter,
+            init: config.init,
+            lost: config.lost,
+            shape: config.shape,
+            size: config.prior(category),
             frame_budget_ms: config.budget.frame_s * 1000.0,
             seed: config.seed,
         }
@@ -634,11 +501,11 @@ mod tests {
         assert_eq!(tracker.device, DeviceConfig::default());
         assert_eq!(tracker.device.timeout(), Duration::from_secs(1));
         assert!((tracker.filter.z_noise_m - 0.010).abs() < 1e-7);
-        assert!((tracker.filter.rotation_gate_rad - 25f32.to_radians()).abs() < 1e-7);
-        assert_eq!(tracker.init.depth_offset_sizes, [0.05, 0.45]);
+        assert!((tracker.filter.rotation_mean.gate_rad - 25f32.to_radians()).abs() < 1e-7);
+        assert_eq!(tracker.init.depth_offset_sizes, (0.05, 0.45));
         assert!((tracker.budget.frame_s - 0.033).abs() < 1e-7);
-        for c in Category::ALL {
-            assert_eq!(tracker.prior(c).category, c);
+        for (prior, c) in tracker.categories.iter().zip(Category::ALL) {
+            assert_eq!(prior.category, c);
         }
         let mut cameras = Vec::new();
         for entry in std::fs::read_dir(shipped_dir().join("cameras")).unwrap() {
@@ -692,7 +559,8 @@ mod tests {
         let text = Config::shipped().unwrap().to_toml().unwrap();
         for needle in [
             "z_noise_m = 0.01",
-            "max_turn_rad = 0.5235",
+            "max_turn_deg = 30",
+            "gate_rad = 0.436",
             "drop_policy = \"latest_wins\"",
             "[[categories]]",
         ] {
@@ -1229,9 +1097,9 @@ mod tests {
                 mean.round()
             );
             let p = config.prior(c);
-            ok &= (p.size_prior_m * 1000.0 - mean.round()).abs() < 0.01
-                && (p.size_min_m * 1000.0 - lo).abs() < 0.01
-                && (p.size_max_m * 1000.0 - hi).abs() < 0.01;
+            ok &= (p.prior_m * 1000.0 - mean.round()).abs() < 0.01
+                && (p.min_m * 1000.0 - lo).abs() < 0.01
+                && (p.max_m * 1000.0 - hi).abs() < 0.01;
         }
         assert!(
             ok,
@@ -1247,8 +1115,8 @@ mod tests {
             shipped.frame_budget_ms, 0.0,
             "offline defaults carry no budget"
         );
-        assert!((shipped.init.size_prior_m - 0.167).abs() < 1e-6);
-        assert!((shipped.filter.size_max_m - 0.240).abs() < 1e-6);
+        assert!((shipped.size.prior_m - 0.167).abs() < 1e-6);
+        assert!((shipped.size.max_m - 0.240).abs() < 1e-6);
         let text = SHIPPED_TRACKER
             .replacen("particles = 100", "particles = 42", 1)
             .replacen("lm_iterations = 8", "lm_iterations = 3", 1)
@@ -1266,6 +1134,6 @@ mod tests {
         assert_eq!(p.lost.frames_to_lose, 4);
         assert!((p.frame_budget_ms - 50.0).abs() < 1e-3);
         assert_eq!(p.seed, 9);
-        assert!((p.init.size_prior_m - 0.279).abs() < 1e-6);
+        assert!((p.size.prior_m - 0.279).abs() < 1e-6);
     }
 }

@@ -9,6 +9,7 @@
 
 use crate::Category;
 use crate::geometry::Intrinsics;
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::time::Instant;
 
@@ -22,19 +23,27 @@ pub const NO_DETECTION: u8 = 255;
 /// Bytes of a frame's name.
 pub const NAME_CAPACITY: usize = 64;
 
-/// One 2D detection with its mask, as a detector and segmenter give it to the tracker.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One 2D detection with its mask, as a detector and segmenter give it to the tracker: the one
+/// detection type of the project, on a frame, in a dataset's `annotations.json` (under the
+/// names in brackets) and in the tracker.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FrameDetection {
+    /// The value of this detection's pixels in [`DepthFrame::detection_mask`] (1..=254)
+    /// (`det_id`).
+    #[serde(rename = "det_id")]
+    pub mask_id: u8,
+    /// The detector's own track id for this detection, if it has a 2D tracker (`track_id`): a
+    /// hint for association, never ground truth. The simulated detector gives the instance it
+    /// saw, a real one numbers its own tracks.
+    #[serde(rename = "track_id", default, skip_serializing_if = "Option::is_none")]
+    pub track_hint: Option<u32>,
     pub category: Category,
-    /// `[x0, y0, x1, y1]` in pixels (x to the right, y down), inclusive-exclusive.
+    /// `[x0, y0, x1, y1]` in pixels (x to the right, y down), inclusive-exclusive (`bbox_px`).
+    #[serde(rename = "bbox_px")]
     pub box_px: [f32; 4],
     /// Detector confidence in `[0, 1]`.
     pub score: f32,
-    /// The value of this detection's pixels in [`DepthFrame::detection_mask`] (1..=254).
-    pub mask_id: u8,
-    /// The detector's own track id for this detection, if it has a 2D tracker (a hint for
-    /// association, never ground truth).
-    pub track_hint: Option<u32>,
 }
 
 /// Which of a frame's buffers a [`FrameError`] is about.

@@ -84,6 +84,10 @@ enum Command {
         /// Only the first this many frames of every sequence (for runs that tracked fewer).
         #[arg(long)]
         max_frames: Option<u32>,
+        /// Also write the failure report: every frame failing IoU25 or 5°5cm, classified, per
+        /// category and per track (Markdown here, JSON beside it as `.json`).
+        #[arg(long, value_name = "OUT.md")]
+        failures: Option<PathBuf>,
     },
     /// Write the ground truth as a prediction file, optionally perturbed by known offsets (to
     /// check the yardstick; never part of tracking).
@@ -521,11 +525,19 @@ fn run(cli: Cli) -> icaps::Result<()> {
             pred,
             json,
             max_frames,
+            failures,
         } => {
             let json = json.unwrap_or_else(|| pred.with_extension("eval.json"));
             let report = app::eval::run(&dataset, &pred, &json, max_frames)?;
             println!("{report}");
             println!("JSON report: {}", json.display());
+            if let Some(out) = failures {
+                println!(
+                    "{}",
+                    app::eval::failures(&dataset, &pred, &out, max_frames)?
+                );
+                println!("Failure report: {}", out.display());
+            }
             Ok(())
         }
         Command::Oracle {

@@ -4,9 +4,10 @@
 use icaps::Category;
 use icaps::dataset::annotation::{FORMAT_VERSION, MASK_BACKGROUND, SceneObject};
 use icaps::dataset::{
-    Dataset, DatasetError, DatasetInfo, DatasetWriter, Detection, FrameAnnotation, FrameData,
-    ModelInfo, NocsReal, ObjectAnnotation, SceneInfo,
+    Dataset, DatasetError, DatasetInfo, DatasetWriter, FrameAnnotation, FrameData, ModelInfo,
+    NocsReal, ObjectAnnotation, SceneInfo,
 };
+use icaps::frame::FrameDetection;
 use icaps::geometry::{Intrinsics, ObjectPose};
 use image::{ImageBuffer, Luma, Rgb};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -141,11 +142,11 @@ fn frame(scene: u32, f: u32) -> FrameData {
             visible_fraction: 0.25 * f32::from(id) + 0.1,
         })
         .collect();
-    let detections = vec![Detection {
-        det_id: 1,
-        track_id: 1,
+    let detections = vec![FrameDetection {
+        mask_id: 1,
+        track_hint: Some(1),
         category: Category::Mug,
-        bbox_px: [8.0, 4.0, 20.25, 24.0],
+        box_px: [8.0, 4.0, 20.25, 24.0],
         score: 0.937,
     }];
     FrameData {
@@ -592,11 +593,11 @@ fn fake_real275(root: &Path) -> (Vec<u16>, Vec<u8>) {
             visible_px: 0,
             visible_fraction: -1.0,
         }],
-        detections: vec![Detection {
-            det_id: 1,
-            track_id: 0,
+        detections: vec![FrameDetection {
+            mask_id: 1,
+            track_hint: None,
             category: Category::Mug,
-            bbox_px: [300.0, 200.0, 340.0, 300.0],
+            box_px: [300.0, 200.0, 340.0, 300.0],
             score: 0.99,
         }],
     };
@@ -631,7 +632,7 @@ fn the_real275_reader_reads_a_fake_real_test_tree() {
     // visible_px is counted in the mask: 40 × 100 px of instance 3.
     assert_eq!(f0.annotation.objects[0].visible_px, 4000);
     assert_eq!(
-        f0.annotation.detections[0].bbox_px,
+        f0.annotation.detections[0].box_px,
         [300.0, 200.0, 340.0, 300.0]
     );
     assert_eq!(f0.detection_mask.iter().filter(|&&d| d == 1).count(), 4000);
@@ -699,10 +700,7 @@ fn the_converter_output_is_our_schema() {
     assert!((bottle.pose.size_m - 0.25).abs() < 1e-6);
     let diagonal = bottle.extents_m.iter().map(|e| e * e).sum::<f32>().sqrt();
     assert!((diagonal - bottle.pose.size_m).abs() < 1e-6);
-    assert_eq!(
-        frames[0].detections[0].bbox_px,
-        [398.0, 302.0, 468.0, 381.0]
-    );
+    assert_eq!(frames[0].detections[0].box_px, [398.0, 302.0, 468.0, 381.0]);
 
     // Next to a fake real_test tree, frames 0 and 1 of scene_1.
     let root = temp_dir("converted");

@@ -15,16 +15,16 @@ use icaps::filter::{Hypothesis, Rbpf};
 use icaps::geometry::Intrinsics;
 use icaps::geometry::rotation_grid::{GridSpec, RotationGrid};
 use icaps::rng::Rng;
+use icaps::tracker::TrackerParams;
 use icaps::tracker::kit::CategoryKit;
-use icaps::tracker::{ObjectMask, TrackerParams};
 use icaps::world::scene::SceneGenerator;
 use icaps::world::suite::SuiteSpec;
 
 #[test]
 fn the_particle_filter_never_allocates_after_construction() {
     let grid = RotationGrid::new(GridSpec::level(2));
-    let params = TrackerParams::shipped(Category::Mug).unwrap().filter;
-    let mut f = Rbpf::new(params, grid.len(), 300);
+    let params = TrackerParams::shipped(Category::Mug).unwrap();
+    let mut f = Rbpf::new(params.filter, params.size, grid.len(), 300);
     let mut rng = Rng::new(9);
     let truth = Hypothesis {
         u: 320.0,
@@ -86,23 +86,19 @@ fn a_tracking_step_allocates_the_same_every_frame() {
     let mut per_step = Vec::new();
     for step in 0..40 {
         let f = &frames[step % frames.len()];
-        let m: Vec<ObjectMask<'_>> = f
-            .annotation
-            .detections
-            .iter()
-            .map(|d| ObjectMask {
-                bbox_px: d.bbox_px,
-                mask: &f.detection_mask,
-                id: d.det_id,
-            })
-            .collect();
         let depth = DepthView {
             width: f.width,
             height: f.height,
             depth_mm: &f.depth_mm,
         };
         let mut out = None;
-        let n = count_allocations(|| out = Some(tracker.step(depth, &m).expect("step")));
+        let n = count_allocations(|| {
+            out = Some(
+                tracker
+                    .step(depth, &f.detection_mask, &f.annotation.detections)
+                    .expect("step"),
+            )
+        });
         let out = out.expect("stepped");
         assert!(out.pose.is_some());
         if step >= 5 {

@@ -2,10 +2,12 @@
 
 use crate::Error;
 use crate::dataset::Dataset;
+use crate::dataset::ObjectAnnotation;
 use crate::dataset::annotation::FrameAnnotation;
 use crate::dataset::prediction::{Prediction, read_predictions};
 use crate::eval::EvalError;
 use crate::eval::chamfer::sample_surface;
+use crate::eval::failures::{FailureInput, failure_report};
 use crate::eval::report::{GroundTruthFrame, Report, ShapeLookup, evaluate};
 use crate::mesh::Mesh;
 use crate::rng::Rng;
@@ -90,6 +92,58 @@ pub fn evaluate_first_frames(
     evaluate_scenes(dataset, pred, max_frames, None)
 }
 
+/// The ground truth an evaluation reads: every scene's annotations and target instance ids.
+struct Truth {
+    scenes: Vec<(String, Vec<FrameAnnotation>, Vec<u8>)>,
+    intrinsics: crate::geometry::Intrinsics,
+}
+
+impl Truth {
+    fn read(ds: &Dataset, scenes: Option<&[String]>) -> crate::Result<Truth> {
+        let mut per_scene = Vec::new();
+        for scene in ds
+            .info()
+            .scenes
+            .iter()
+            .filter(|s| scenes.is_none_or(|names| names.contains(&s.name)))
+        {
+            let targets: Vec<u8> = scene
+                .objects
+                .iter()
+                .filter(|o| o.target)
+                .map(|o| o.instance_id)
+                .collect();
+            per_scene.push((
+                scene.name.clone(),
+                ds.annotations(&scene.name)?.to_vec(),
+                targets,
+            ));
+        }
+        Ok(Truth {
+            scenes: per_scene,
+            intrinsics: ds.intrinsics(),
+        })
+    }
+
+    /// Every target of every frame below `limit`, with the frame's annotation.
+    fn targets(
+        &self,
+        limit: u32,
+    ) -> impl Iterator<Item = (&str, &FrameAnnotation, &ObjectAnnotation)> + '_ {
+        self.scenes.iter().flat_map(move |(name, frames, targets)| {
+            frames
+                .iter()
+                .filter(move |f| f.frame < limit)
+                .flat_map(move |f| {
+                    f.objects
+                        .iter()
+                        .filter(|o| targets.contains(&o.instance_id))
+                        .map(move |o| (name.as_str(), f, o))
+                })
+        })
+    }
+}
+
 /// As [`evaluate_first_frames`], on the named scenes only (all when `None`).
 ///
 /// # Errors
@@ -103,41 +157,13 @@ pub fn evaluate_scenes(
     let limit = max_frames.unwrap_or(u32::MAX);
     let ds = Dataset::open(dataset)?;
     let predictions = read_predictions(pred)?;
-    let mut per_scene: Vec<(String, Vec<FrameAnnotation>, Vec<u8>)> = Vec::new();
-    for scene in ds
-        .info()
-        .scenes
-        .iter()
-        .filter(|s| scenes.is_none_or(|names| names.contains(&s.name)))
-    {
-        let targets: Vec<u8> = scene
-            .objects
-            .iter()
-            .filter(|o| o.target)
-            .map(|o| o.instance_id)
-            .collect();
-        per_scene.push((
-            scene.name.clone(),
-            ds.annotations(&scene.name)?.to_vec(),
-            targets,
-        ));
-    }
-    let gt: Vec<GroundTruthFrame<'_>> = per_scene
-        .iter()
-        .flat_map(|(name, frames, targets)| {
-            frames
-                .iter()
-                .filter(|f| f.frame < limit)
-                .flat_map(move |f| {
-                    f.objects
-                        .iter()
-                        .filter(|o| targets.contains(&o.instance_id))
-                        .map(move |object| GroundTruthFrame {
-                            sequence: name,
-                            frame: f.frame,
-                            object,
-                        })
-                })
+    let truth = Truth::read(&ds, scenes)?;
+    let gt: Vec<GroundTruthFrame<'_>> = truth
+        .targets(limit)
+        .map(|(sequence, f, object)| GroundTruthFrame {
+            sequence,
+            frame: f.frame,
+            object,
         })
         .collect();
     let shapes = FileShapes {
@@ -145,4 +171,48 @@ pub fn evaluate_scenes(
         pred_dir: pred.parent().map(Path::to_path_buf).unwrap_or_default(),
     };
     Ok(evaluate(&gt, &predictions, Some(&shapes))?)
+}
+
+/// The failure report of `pred` against the dataset at `dataset` (first `max_frames` frames of
+/// every sequence): written as Markdown to `out` and as JSON beside it (`.json`). Returns the
+/// Markdown. The target's detection is the one whose track hint is the target's instance
+/// (the simulated detector's; evaluation only).
+///
+/// # Errors
+/// The dataset or the predictions cannot be read, or a file cannot be written.
+pub fn failures(
+    dataset: &Path,
+    pred: &Path,
+    out: &Path,
+    max_frames: Option<u32>,
+) -> crate::Result<String> {
+    let ds = Dataset::open(dataset)?;
+    let predictions = read_predictions(pred)?;
+    let truth = Truth::read(&ds, None)?;
+    let k = truth.intrinsics;
+    let inputs: Vec<FailureInput<'_>> = truth
+        .targets(max_frames.unwrap_or(u32::MAX))
+        .map(|(sequence, f, object)| FailureInput {
+            sequence,
+            frame: f.frame,
+            object,
+            detection_box_px: f
+                .detections
+                .iter()
+                .find(|d| d.track_hint == Some(u32::from(object.instance_id)))
+                .map(|d| d.box_px),
+            intrinsics: &k,
+        })
+        .collect();
+    let report = failure_report(&inputs, &predictions);
+    let markdown = report.to_markdown();
+    let json = serde_json::to_string_pretty(&report)
+        .map_err(|e| Error::Usage(format!("cannot serialise the failure report: {e}")))?;
+    for (path, text) in [
+        (out.to_path_buf(), &markdown),
+        (out.with_extension("json"), &json),
+    ] {
+        std::fs::write(&path, text).map_err(|source| Error::Io { path, source })?;
+    }
+    Ok(markdown)
 }

@@ -11,7 +11,7 @@
 use crate::Error;
 use crate::app::progress;
 use crate::dataset::annotation::{DatasetInfo, FORMAT_VERSION, MASK_BACKGROUND, SceneInfo};
-use crate::dataset::{DatasetWriter, Detection, FrameAnnotation, FrameData};
+use crate::dataset::{DatasetWriter, FrameAnnotation, FrameData};
 use crate::frame::DepthFrame;
 use crate::source::recorded::FALLBACK_RATE_HZ;
 use crate::source::{DepthSource, SourceStatus};
@@ -101,14 +101,7 @@ pub fn run(
         data.annotation.detections.clear();
         data.annotation
             .detections
-            .extend(frame.detections.iter().map(|d| Detection {
-                det_id: d.mask_id,
-                // 0: no 2D track (the layout's track ids are one byte).
-                track_id: d.track_hint.and_then(|t| u8::try_from(t).ok()).unwrap_or(0),
-                category: d.category,
-                bbox_px: d.box_px,
-                score: d.score,
-            }));
+            .extend_from_slice(&frame.detections);
         writer.write_frame(RECORDED_SCENE, &data)?;
         frames += 1;
         bar.inc(1);
@@ -236,7 +229,7 @@ mod tests {
             assert!(
                 f.detections
                     .iter()
-                    .all(|d| d.category == crate::Category::Mug && d.track_id == 1)
+                    .all(|d| d.category == crate::Category::Mug && d.track_hint == Some(1))
             );
         }
         std::fs::remove_dir_all(&root).ok();

@@ -106,7 +106,8 @@ impl CloudMaker {
             s * (1.0 + rng.normal(0.0, 0.05)).clamp(0.8, 1.2),
         );
         self.dist2.resize(self.points.len(), 0.0);
-        farthest_point_sampling(&self.points, n, &mut self.dist2, &mut self.picked);
+        self.picked.resize(n, 0);
+        farthest_point_sampling(&self.points, &mut self.dist2, &mut self.picked);
         Ok(Some(
             self.picked
                 .iter()

@@ -5,6 +5,7 @@
 //! `scene_N/<instance_id>`, as in the REAL275 tracking split.
 
 use crate::Category;
+use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use serde::{Deserialize, Serialize};
 
@@ -33,22 +34,6 @@ pub struct ObjectAnnotation {
     pub visible_fraction: f32,
 }
 
-/// One 2D detection: what a detector and segmenter give the tracker.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Detection {
-    /// The detection's value in `XXXX_det_mask.png` (1..=254); its mask is those pixels.
-    pub det_id: u8,
-    /// The instance the detector's own 2D tracker associates this detection with (the
-    /// simulated detector keeps the true instance's id; a real one numbers its own tracks).
-    pub track_id: u8,
-    pub category: Category,
-    /// `[x0, y0, x1, y1]` in pixels (x to the right, y down), inclusive-exclusive.
-    pub bbox_px: [f32; 4],
-    /// Detector confidence in `[0, 1]`.
-    pub score: f32,
-}
-
 /// Everything annotated for one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -60,7 +45,7 @@ pub struct FrameAnnotation {
     /// `camera_from_world`, for the record (the tracker never reads it).
     pub camera_from_world: ObjectPose,
     pub objects: Vec<ObjectAnnotation>,
-    pub detections: Vec<Detection>,
+    pub detections: Vec<FrameDetection>,
 }
 
 impl FrameAnnotation {

@@ -38,8 +38,7 @@ mod reader;
 mod writer;
 
 pub use annotation::{
-    DatasetInfo, Detection, FrameAnnotation, FrameData, ModelInfo, ObjectAnnotation, SceneInfo,
-    SceneObject,
+    DatasetInfo, FrameAnnotation, FrameData, ModelInfo, ObjectAnnotation, SceneInfo, SceneObject,
 };
 pub use meta::MetaLine;
 pub use nocs::{NOCS_RATE_HZ, NocsReal, NocsScene};

@@ -159,10 +159,10 @@ pub(crate) fn check_scene_annotations(
         }
         let mut ids = HashSet::new();
         for d in &a.detections {
-            if !(1..=254).contains(&d.det_id) || !ids.insert(d.det_id) {
+            if !(1..=254).contains(&d.mask_id) || !ids.insert(d.mask_id) {
                 return bad(format!(
                     "detection id {} repeated or outside 1..=254",
-                    d.det_id
+                    d.mask_id
                 ));
             }
         }

@@ -9,10 +9,12 @@
 //! - [`chamfer`]: the Chamfer distance and surface sampling;
 //! - [`prediction`]: the JSON-lines prediction file a tracker writes;
 //! - [`metrics`]: the per-frame scores and thresholds;
-//! - [`report`]: per-sequence, per-category and overall aggregation, and the Markdown tables.
+//! - [`report`]: per-sequence, per-category and overall aggregation, and the Markdown tables;
+//! - [`failures`]: the failing frames of each track, classified by their likely cause.
 
 pub mod box3d;
 pub mod chamfer;
+pub mod failures;
 pub mod metrics;
 pub mod report;
 

@@ -15,9 +15,10 @@ use crate::geometry::roi::translation_from_uvz;
 use crate::geometry::rotation_grid::RotationGrid;
 use crate::rng::Rng;
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::Serialize;
 
 /// The filter's parameters in SI units (`config` converts the TOML into these).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FilterParams {
     /// Particles during tracking.
     pub particles: usize,
@@ -41,9 +42,16 @@ pub struct FilterParams {
     pub rotation_mean: RotationMeanParams,
     /// Floor of the rotation prior before the update (a heavy tail that allows re-capture).
     pub posterior_floor: f32,
-    /// Size limits, metres.
-    pub size_min_m: f32,
-    pub size_max_m: f32,
+}
+
+/// A category's sizes (box diagonal, metres): where a new track starts when its mask shows no
+/// extent, and the limits every size estimate is clamped to (`[category.<name>]` in the
+/// configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SizePrior {
+    pub prior_m: f32,
+    pub min_m: f32,
+    pub max_m: f32,
 }
 
 /// One `(u, v, z, s)` hypothesis: image centre (pixels), depth and size (metres).
@@ -76,6 +84,8 @@ pub struct Estimate {
 #[derive(Debug, Clone)]
 pub struct Rbpf {
     params: FilterParams,
+    /// The category's size limits `(min, max)`, metres.
+    size_limits: (f32, f32),
     bins: usize,
     n: usize,
     // Live particles (structure of arrays) and the spare set resampling writes into. Boxed
@@ -108,7 +118,7 @@ const NONE: u32 = u32::MAX;
 impl Rbpf {
     /// A filter for `params.particles` particles (and at most `max_hypotheses` rows of
     /// similarities at initialisation) over a grid of `bins` rotations.
-    pub fn new(params: FilterParams, bins: usize, max_hypotheses: usize) -> Rbpf {
+    pub fn new(params: FilterParams, size: SizePrior, bins: usize, max_hypotheses: usize) -> Rbpf {
         let n = params.particles.max(1);
         let rows = n.max(max_hypotheses);
         let zero = Hypothesis {
@@ -119,6 +129,7 @@ impl Rbpf {
         };
         Rbpf {
             params,
+            size_limits: (size.min_m, size.max_m),
             bins,
             n,
             hyp: vec![zero; rows].into_boxed_slice(),
@@ -136,7 +147,7 @@ impl Rbpf {
             last_mean: None,
             velocity: [0.0; 3],
             rotation_reference: None,
-            size_window: (params.size_min_m, params.size_max_m),
+            size_window: (size.min_m, size.max_m),
         }
     }
 
@@ -144,8 +155,9 @@ impl Rbpf {
     /// The auto-encoder's likelihood barely tells sizes apart (its training jitters the RoI's
     /// scale), so the tracker bounds the size by geometry: below by the extent the mask shows.
     pub fn set_size_window(&mut self, lo: f32, hi: f32) {
-        let lo = lo.clamp(self.params.size_min_m, self.params.size_max_m);
-        self.size_window = (lo, hi.clamp(lo, self.params.size_max_m));
+        let (min, max) = self.size_limits;
+        let lo = lo.clamp(min, max);
+        self.size_window = (lo, hi.clamp(lo, max));
     }
 
     pub fn params(&self) -> &FilterParams {
@@ -439,8 +451,8 @@ impl Rbpf {
     /// Keep every particle's size in `[lo, hi]` metres (within the configured limits), e.g.
     /// above what the object's mask shows it spans. Allocation-free.
     pub fn clamp_sizes(&mut self, lo: f32, hi: f32) {
-        let lo = lo.max(self.params.size_min_m);
-        let hi = hi.min(self.params.size_max_m).max(lo);
+        let lo = lo.max(self.size_limits.0);
+        let hi = hi.min(self.size_limits.1).max(lo);
         for h in &mut self.hyp[..self.n] {
             h.s = h.s.clamp(lo, hi);
         }
@@ -448,7 +460,7 @@ impl Rbpf {
 
     /// Set every particle's size to `s` metres (after refinement measured it).
     pub fn set_sizes(&mut self, s: f32) {
-        let s = s.clamp(self.params.size_min_m, self.params.size_max_m);
+        let s = s.clamp(self.size_limits.0, self.size_limits.1);
         for h in &mut self.hyp[..self.n] {
             h.s = s;
         }
@@ -559,10 +571,14 @@ mod tests {
                 min_gated_mass: 0.1,
             },
             posterior_floor: 1e-6,
-            size_min_m: 0.05,
-            size_max_m: 0.6,
         }
     }
+
+    pub(crate) const SIZE: SizePrior = SizePrior {
+        prior_m: 0.2,
+        min_m: 0.05,
+        max_m: 0.6,
+    };
 
     /// A synthetic observation model: the similarity of a particle with code `r` is high when
     /// the particle is near the true `(u, v, z)` and `r` is near the true rotation bin.
@@ -602,7 +618,7 @@ mod tests {
             s: 0.2,
         };
         let bin = 123;
-        let mut f = Rbpf::new(params(60), grid.len(), 200);
+        let mut f = Rbpf::new(params(60), SIZE, grid.len(), 200);
         let mut rng = Rng::new(5);
         // Initialisation: 200 hypotheses scattered around the truth.
         let count = 200;
@@ -640,7 +656,7 @@ mod tests {
     #[test]
     fn posteriors_stay_normalised_and_buffers_are_never_reallocated() {
         let grid = RotationGrid::new(GridSpec::level(0));
-        let mut f = Rbpf::new(params(20), grid.len(), 20);
+        let mut f = Rbpf::new(params(20), SIZE, grid.len(), 20);
         let mut rng = Rng::new(1);
         let addresses = f.buffer_addresses();
         let truth = Hypothesis {

@@ -13,7 +13,7 @@ use crate::geometry::rotation_grid::RotationGrid;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Parameters of the rotation mean.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RotationMeanParams {
     /// Bins of the summed posterior that enter the mean.
     pub top_k: usize,

@@ -83,20 +83,22 @@ pub fn erode_mask(
 /// depth into camera-frame points (metres; eq. 7: `D(u, v) K⁻¹ (u, v, 1)ᵀ`, integer pixel
 /// coordinates), appending to `out`.
 ///
-/// Allocation-free when `out` has capacity for the mask's pixels; called once per keyframe.
+/// Writes from the start of `out` (one point per pixel) and returns the count. Allocation-free;
+/// called once per keyframe.
 ///
 /// # Errors
-/// [`ObjectPointsError::BufferSize`] when `depth_mm` or `mask` is not `k.width · k.height` long.
+/// [`ObjectPointsError::BufferSize`] when `depth_mm`, `mask` or `out` is not
+/// `k.width · k.height` long.
 pub fn backproject_mask(
     k: &Intrinsics,
     depth_mm: &[u16],
     mask: &[u8],
-    out: &mut Vec<Point3<f32>>,
-) -> Result<(), ObjectPointsError> {
+    out: &mut [Point3<f32>],
+) -> Result<usize, ObjectPointsError> {
     check_len("depth image", depth_mm.len(), k.pixel_count())?;
     check_len("mask", mask.len(), k.pixel_count())?;
-    backproject_masked(k, depth_mm, |i| mask[i] != 0, out);
-    Ok(())
+    check_len("point buffer", out.len(), k.pixel_count())?;
+    Ok(backproject_masked(k, depth_mm, |i| mask[i] != 0, out))
 }
 
 /// LatentNet's input (eq. 6 and 8): `n` of `points_camera`, chosen by farthest point sampling
@@ -105,7 +107,7 @@ pub fn backproject_mask(
 /// `out` (`n · 3` floats). Sampling happens in the camera frame: a similarity transform scales
 /// every distance alike, so the choice is the same as in the canonical frame.
 ///
-/// `dist2` (at least `points_camera.len()`) and `indices` (capacity `n`) are caller-owned scratch.
+/// `dist2` (at least `points_camera.len()`) and `indices` (at least `n`) are caller-owned scratch.
 /// Allocation-free; called once per shape round.
 ///
 /// # Errors
@@ -116,7 +118,7 @@ pub fn latentnet_input(
     pose: &ObjectPose,
     n: usize,
     dist2: &mut [f32],
-    indices: &mut Vec<usize>,
+    indices: &mut [usize],
     out: &mut [f32],
 ) -> Result<(), ObjectPointsError> {
     if points_camera.is_empty() {
@@ -130,7 +132,15 @@ pub fn latentnet_input(
             got: dist2.len(),
         });
     }
-    farthest_point_sampling(points_camera, n, dist2, indices);
+    if indices.len() < n {
+        return Err(ObjectPointsError::BufferSize {
+            what: "sampling indices",
+            expected: n,
+            got: indices.len(),
+        });
+    }
+    let indices = &mut indices[..n];
+    farthest_point_sampling(points_camera, dist2, indices);
     for (row, &i) in out.chunks_exact_mut(3).zip(indices.iter()) {
         let p = pose.inverse_transform_point(&points_camera[i]);
         row.copy_from_slice(&[p.x, p.y, p.z]);
@@ -197,9 +207,8 @@ mod tests {
         let mut mask = vec![0u8; 25];
         mask[12] = 1;
         mask[13] = 1;
-        let mut out = Vec::with_capacity(25);
-        backproject_mask(&k, &depth, &mask, &mut out).unwrap();
-        assert_eq!(out.len(), 1);
+        let mut out = vec![Point3::origin(); 25];
+        assert_eq!(backproject_mask(&k, &depth, &mask, &mut out).unwrap(), 1);
         assert!((out[0] - Point3::new(0.008, 0.0, 0.8)).norm() < 1e-6);
         assert!(backproject_mask(&k, &depth[..24], &mask, &mut out).is_err());
     }
@@ -223,11 +232,11 @@ mod tests {
             .collect();
         let camera: Vec<_> = canonical.iter().map(|p| pose.transform_point(p)).collect();
         let mut dist2 = vec![0.0; camera.len()];
-        let mut idx = Vec::with_capacity(64);
+        let mut idx = vec![0; 64];
         let mut out = vec![0.0; 64 * 3];
         latentnet_input(&camera, &pose, 64, &mut dist2, &mut idx, &mut out).unwrap();
-        let mut want = Vec::new();
-        farthest_point_sampling(&canonical, 64, &mut dist2, &mut want);
+        let mut want = vec![0; 64];
+        farthest_point_sampling(&canonical, &mut dist2, &mut want);
         assert_eq!(
             idx, want,
             "sampling in the camera frame picks the canonical choice"

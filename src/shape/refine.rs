@@ -60,7 +60,7 @@ use crate::shape::sdf::Sdf;
 use nalgebra::{Cholesky, Point3, SMatrix, SVector, Vector3};
 
 /// Parameters of [`PoseRefiner`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RefineConfig {
     /// Most trial steps (SDF evaluations after the first) per call.
     pub iterations: usize,
@@ -501,8 +501,8 @@ mod tests {
         }
         assert!(all.len() > 2 * n, "only {} object pixels", all.len());
         let mut d2 = vec![0.0; all.len()];
-        let mut idx = Vec::new();
-        farthest_point_sampling(&all, n, &mut d2, &mut idx);
+        let mut idx = vec![0; n];
+        farthest_point_sampling(&all, &mut d2, &mut idx);
         idx.iter().map(|&i| all[i]).collect()
     }
 

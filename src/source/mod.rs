@@ -37,7 +37,7 @@ pub use synthetic::SyntheticSource;
 pub use tum::TumSource;
 
 use crate::dataset::{DatasetError, FrameData};
-use crate::frame::{DepthFrame, FrameDetection, FrameError};
+use crate::frame::{DepthFrame, FrameError};
 use crate::geometry::Intrinsics;
 use std::time::{Duration, Instant};
 
@@ -234,13 +234,7 @@ pub(crate) fn copy_observation(data: &FrameData, frame: &mut DepthFrame) -> Resu
     frame.copy_detection_mask(&data.detection_mask)?;
     frame.detections.clear();
     for d in &data.annotation.detections {
-        frame.push_detection(FrameDetection {
-            category: d.category,
-            box_px: d.bbox_px,
-            score: d.score,
-            mask_id: d.det_id,
-            track_hint: Some(d.track_id as u32),
-        })?;
+        frame.push_detection(*d)?;
     }
     frame.index = data.annotation.frame as u64;
     frame.timestamp_s = data.annotation.timestamp_s;

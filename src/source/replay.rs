@@ -2,7 +2,7 @@
 //! would deliver it: depth, the recorded detections and their masks, paced at the recorded
 //! timestamps or as fast as possible.
 //!
-//! Only what a detector gives is passed on: the annotations' [`crate::dataset::Detection`]s and
+//! Only what a detector gives is passed on: the annotations' [`crate::frame::FrameDetection`]s and
 //! `XXXX_det_mask.png`. The ground truth (`XXXX_mask.png`, the objects' poses) is never copied
 //! into a frame.
 
@@ -143,9 +143,7 @@ mod tests {
             masks_differ += usize::from(frame.detection_mask() != &data.instance_mask[..]);
             assert_eq!(frame.detections.len(), data.annotation.detections.len());
             for (f, d) in frame.detections.iter().zip(&data.annotation.detections) {
-                assert_eq!(f.mask_id, d.det_id);
-                assert_eq!(f.box_px, d.bbox_px);
-                assert_eq!(f.track_hint, Some(d.track_id as u32));
+                assert_eq!(f, d);
             }
             with_detections += usize::from(!frame.detections.is_empty());
             assert!(frame.capture_ms > 0.0);

@@ -2,13 +2,13 @@
 //! around the mask's centre, depths behind its median surface depth, sizes around the
 //! category prior. No ground truth anywhere.
 
-use super::ObjectMask;
-use crate::filter::Hypothesis;
 use crate::filter::crop::DepthView;
+use crate::filter::{Hypothesis, SizePrior};
+use crate::frame::FrameDetection;
 use crate::rng::Rng;
 
 /// How the first frame's hypotheses are drawn.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct InitParams {
     /// Hypotheses evaluated per initialisation step.
     pub hypotheses: usize,
@@ -20,8 +20,6 @@ pub struct InitParams {
     pub uv_noise_box_fraction: f32,
     /// The object centre lies behind the median mask depth by U(lo, hi) object sizes.
     pub depth_offset_sizes: (f32, f32),
-    /// The category's size prior (box diagonal), metres, used when the mask gives no extent.
-    pub size_prior_m: f32,
     /// Sizes are drawn in `[1, 1 + size_spread]` times the mask's visible extent.
     pub size_spread: f32,
     /// σ of the likelihood at initialisation (the reference's 0.1).
@@ -84,23 +82,25 @@ fn trimmed_range(counts: &[u32], total: usize, frac: f32) -> (usize, usize) {
     (lo, hi.max(lo))
 }
 
-/// Statistics of the pixels of `mask` with valid depth, or `None` when there are none (an
-/// empty mask, or a mask over holes). Allocation-free with `scratch` sized for the image.
+/// Statistics of `detection`'s pixels of `detection_mask` (those equal to its `mask_id`) with
+/// valid depth, or `None` when there are none (an empty mask, or a mask over holes).
+/// Allocation-free with `scratch` sized for the image.
 pub fn mask_statistics(
     depth: DepthView<'_>,
     fx: f32,
-    mask: &ObjectMask<'_>,
+    detection_mask: &[u8],
+    detection: &FrameDetection,
     scratch: &mut MaskScratch,
 ) -> Option<MaskStats> {
     let w = depth.width as usize;
     let h = depth.height as usize;
-    if scratch.cols.len() < w || scratch.rows.len() < h || mask.mask.len() < w * h {
+    if scratch.cols.len() < w || scratch.rows.len() < h || detection_mask.len() < w * h {
         return None;
     }
     scratch.depth_bins.fill(0);
     scratch.cols[..w].fill(0);
     scratch.rows[..h].fill(0);
-    let [x0, y0, x1, y1] = mask.bbox_px;
+    let [x0, y0, x1, y1] = detection.box_px;
     // The mask may stray outside its box by a few pixels (dilated masks); look a little wider.
     let pad = 4.0;
     let xa = (x0 - pad).floor().max(0.0) as usize;
@@ -113,7 +113,7 @@ pub fn mask_statistics(
         for x in xa..xb {
             let i = y * w + x;
             let d = depth.depth_mm[i];
-            if mask.mask[i] != mask.id || d == 0 {
+            if detection_mask[i] != detection.mask_id || d == 0 {
                 continue;
             }
             su += x as f64;
@@ -157,21 +157,17 @@ pub fn mask_statistics(
 /// used when the mask says nothing). Allocation-free.
 pub fn draw_hypotheses(
     params: &InitParams,
-    mask: &ObjectMask<'_>,
+    detection: &FrameDetection,
     stats: &MaskStats,
-    size_limits: (f32, f32),
+    size: &SizePrior,
     rng: &mut Rng,
     out: &mut [Hypothesis],
 ) {
-    let [x0, y0, x1, y1] = mask.bbox_px;
+    let [x0, y0, x1, y1] = detection.box_px;
     let side = (x1 - x0).max(y1 - y0).max(4.0);
     let w = params.uv_noise_box_fraction * side;
     let seen = stats.width_m.hypot(stats.height_m);
-    let base = if seen > 0.0 {
-        seen
-    } else {
-        params.size_prior_m
-    };
+    let base = if seen > 0.0 { seen } else { size.prior_m };
     // Half of the centres around the mask centroid, half around the box centre.
     let (bu, bv) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     for (i, h) in out.iter_mut().enumerate() {
@@ -180,8 +176,8 @@ pub fn draw_hypotheses(
         } else {
             (bu, bv)
         };
-        let s = (base * (1.0 + params.size_spread * rng.uniform_f32()))
-            .clamp(size_limits.0, size_limits.1);
+        let s =
+            (base * (1.0 + params.size_spread * rng.uniform_f32())).clamp(size.min_m, size.max_m);
         let (lo, hi) = params.depth_offset_sizes;
         *h = Hypothesis {
             u: u0 + rng.range(-w, w),

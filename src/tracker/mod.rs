@@ -15,7 +15,8 @@ pub mod refine;
 use crate::Category;
 use crate::codebook::Codebook;
 use crate::filter::crop::DepthView;
-use crate::filter::{Estimate, FilterParams, Rbpf};
+use crate::filter::{Estimate, FilterParams, Rbpf, SizePrior};
+use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
 pub use crate::report::{StageTimings, StepError, TrackState};
@@ -24,17 +25,8 @@ use init::{InitParams, MaskScratch, draw_hypotheses, mask_statistics};
 use observe::Observer;
 use refine::{ShapeParams, ShapeStage};
 
-/// A detection of the frame: its box `[x0, y0, x1, y1]` (pixels) and mask (`mask[i] == id`
-/// for the object's pixels, row-major over the depth image).
-#[derive(Debug, Clone, Copy)]
-pub struct ObjectMask<'a> {
-    pub bbox_px: [f32; 4],
-    pub mask: &'a [u8],
-    pub id: u8,
-}
-
 /// When a track counts as lost.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LostParams {
     /// Below this best cosine similarity a frame counts as a miss.
     pub min_similarity: f32,
@@ -51,6 +43,8 @@ pub struct TrackerParams {
     pub init: InitParams,
     pub lost: LostParams,
     pub shape: ShapeParams,
+    /// The category's sizes.
+    pub size: SizePrior,
     /// The frame budget, milliseconds: a keyframe whose refinement would not fit after the
     /// filter step is postponed to the next frame (and the output says so). 0: no budget.
     pub frame_budget_ms: f32,
@@ -148,7 +142,12 @@ impl Tracker {
     ) -> Tracker {
         let rows = params.filter.particles.max(params.init.hypotheses);
         let observer = Observer::new(encoders, codebook.header.side_per_size, rows);
-        let filter = Rbpf::new(params.filter, codebook.len(), params.init.hypotheses);
+        let filter = Rbpf::new(
+            params.filter,
+            params.size,
+            codebook.len(),
+            params.init.hypotheses,
+        );
         Tracker {
             category,
             k,
@@ -222,12 +221,12 @@ impl Tracker {
 
     /// The detection among `detections` that belongs to this track: the best box overlap with
     /// the predicted box, if at least `min_box_iou`.
-    pub fn associate(&self, detections: &[ObjectMask<'_>]) -> Option<usize> {
+    pub fn associate(&self, detections: &[FrameDetection]) -> Option<usize> {
         let predicted = self.predicted_box()?;
         detections
             .iter()
             .enumerate()
-            .map(|(i, d)| (i, box_iou(&predicted, &d.bbox_px)))
+            .map(|(i, d)| (i, box_iou(&predicted, &d.box_px)))
             .filter(|(_, iou)| *iou >= self.params.lost.min_box_iou)
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i)
@@ -242,10 +241,16 @@ impl Tracker {
     pub fn initialise(
         &mut self,
         depth: DepthView<'_>,
-        detection: &ObjectMask<'_>,
+        detection_mask: &[u8],
+        detection: &FrameDetection,
     ) -> Result<bool, StepError> {
-        let Some(stats) = mask_statistics(depth, self.k.fx, detection, &mut self.mask_scratch)
-        else {
+        let Some(stats) = mask_statistics(
+            depth,
+            self.k.fx,
+            detection_mask,
+            detection,
+            &mut self.mask_scratch,
+        ) else {
             return Ok(false);
         };
         let p = self.params;
@@ -255,12 +260,11 @@ impl Tracker {
             self.size_floor_m * (1.0 + p.init.size_spread),
         );
         let count = p.init.hypotheses.min(self.filter.max_hypotheses());
-        let limits = (p.filter.size_min_m, p.filter.size_max_m);
         draw_hypotheses(
             &p.init,
             detection,
             &stats,
-            limits,
+            &p.size,
             &mut self.rng,
             &mut self.filter.hypotheses_mut()[..count],
         );
@@ -279,7 +283,7 @@ impl Tracker {
         self.refined_pose = None;
         self.extents = None;
         self.bias = None;
-        self.refine_keyframe(depth, detection, true)?;
+        self.refine_keyframe(depth, detection_mask, detection, true)?;
         Ok(true)
     }
 
@@ -329,7 +333,8 @@ impl Tracker {
         Ok(e)
     }
 
-    /// Track through one frame. `detections` are this frame's detections of the category.
+    /// Track through one frame. `detections` are this frame's detections of the category,
+    /// `detection_mask` the frame's mask image (a detection's pixels hold its `mask_id`).
     ///
     /// Allocation-free after warm-up outside tract; called once per frame on the tracker thread.
     ///
@@ -339,7 +344,8 @@ impl Tracker {
     pub fn step(
         &mut self,
         depth: DepthView<'_>,
-        detections: &[ObjectMask<'_>],
+        detection_mask: &[u8],
+        detections: &[FrameDetection],
     ) -> Result<TrackOutput, StepError> {
         let t0 = std::time::Instant::now();
         let mut initialised = false;
@@ -356,7 +362,7 @@ impl Tracker {
                     Some(0)
                 });
                 if let Some((i, d)) = pick.map(|i| (i, &detections[i]))
-                    && self.initialise(depth, d)?
+                    && self.initialise(depth, detection_mask, d)?
                 {
                     initialised = true;
                     used = Some(i);
@@ -365,7 +371,13 @@ impl Tracker {
             TrackState::Tracking => {
                 used = self.associate(detections);
                 if let Some(stats) = used.and_then(|i| {
-                    mask_statistics(depth, self.k.fx, &detections[i], &mut self.mask_scratch)
+                    mask_statistics(
+                        depth,
+                        self.k.fx,
+                        detection_mask,
+                        &detections[i],
+                        &mut self.mask_scratch,
+                    )
                 }) {
                     // A slowly forgetting maximum: occlusion only shrinks the visible extent.
                     let seen = stats.width_m.hypot(stats.height_m);
@@ -375,7 +387,7 @@ impl Tracker {
                         .set_size_window(self.size_floor_m, self.size_floor_m * spread);
                 }
                 let centre = used.map(|i| {
-                    let b = detections[i].bbox_px;
+                    let b = detections[i].box_px;
                     (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
                 });
                 let e = self.filter_step(depth, centre)?;
@@ -402,7 +414,7 @@ impl Tracker {
                     if budget > 0.0 && spent + self.refine_cost_ms > budget {
                         self.skipped_now = true;
                     } else {
-                        self.refine_keyframe(depth, &detections[i], false)?;
+                        self.refine_keyframe(depth, detection_mask, &detections[i], false)?;
                     }
                 } else {
                     self.refined_pose = None;
@@ -423,12 +435,13 @@ impl Tracker {
     pub fn restart(
         &mut self,
         depth: DepthView<'_>,
-        detection: &ObjectMask<'_>,
+        detection_mask: &[u8],
+        detection: &FrameDetection,
     ) -> Result<Option<TrackOutput>, StepError> {
         let t0 = std::time::Instant::now();
         self.refined_now = false;
         self.skipped_now = false;
-        let started = self.initialise(depth, detection)?;
+        let started = self.initialise(depth, detection_mask, detection)?;
         self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
         Ok(started.then(|| self.output(true, Some(0))))
     }
@@ -439,7 +452,8 @@ impl Tracker {
     fn refine_keyframe(
         &mut self,
         depth: DepthView<'_>,
-        detection: &ObjectMask<'_>,
+        detection_mask: &[u8],
+        detection: &FrameDetection,
         search_size: bool,
     ) -> Result<(), StepError> {
         let (Some(stage), Some(e)) = (self.shape.as_mut(), self.last) else {
@@ -448,7 +462,14 @@ impl Tracker {
         let t0 = std::time::Instant::now();
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
         let outcome = stage
-            .refine(&self.k, depth.depth_mm, detection, &pose, search_size)
+            .refine(
+                &self.k,
+                depth.depth_mm,
+                detection_mask,
+                detection,
+                &pose,
+                search_size,
+            )
             .map_err(|e| {
                 self.last_error = Some(e);
                 StepError::LatentNet

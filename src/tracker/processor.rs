@@ -10,9 +10,9 @@
 //! of at most [`MAX_TRACKS`], as many as a report holds: no allocation while streaming); a lost
 //! track returns to the pool and restarts on the next unclaimed detection.
 
-use super::{ObjectMask, TrackOutput, TrackState, Tracker};
+use super::{TrackOutput, TrackState, Tracker};
 use crate::filter::crop::DepthView;
-use crate::frame::{DepthFrame, MAX_DETECTIONS};
+use crate::frame::{DepthFrame, FrameDetection, MAX_DETECTIONS};
 use crate::report::{FrameProcessor, PoseReport, StepError, TrackedObject};
 
 pub use crate::report::MAX_TRACKS;
@@ -90,12 +90,7 @@ impl StreamTracker {
 }
 
 /// Whether detection `d` may feed a track in `state` that starts on `start`.
-fn eligible(
-    d: &crate::frame::FrameDetection,
-    claimed: bool,
-    state: TrackState,
-    start: StartOn,
-) -> bool {
+fn eligible(d: &FrameDetection, claimed: bool, state: TrackState, start: StartOn) -> bool {
     match (state, start) {
         (TrackState::Tracking, _) => true,
         // A picked object, once lost, restarts on the detection nearest its last estimate
@@ -130,9 +125,10 @@ impl FrameProcessor for StreamTracker {
             let track = &mut self.tracks[ti];
             let category = track.tracker.category();
             let state = track.tracker.state();
-            // The mask list borrows the frame only for this call: a fixed-capacity stack list,
-            // with the index of each entry in `frame.detections`.
-            let mut masks: heapless::Vec<ObjectMask<'_>, MAX_DETECTIONS> = heapless::Vec::new();
+            // The track's candidates: a fixed-capacity stack list, with the index of each entry
+            // in `frame.detections`.
+            let mut candidates: heapless::Vec<FrameDetection, MAX_DETECTIONS> =
+                heapless::Vec::new();
             let mut index: heapless::Vec<usize, MAX_DETECTIONS> = heapless::Vec::new();
             for (di, d) in frame.detections.iter().enumerate() {
                 let wanted = match self.mode {
@@ -143,18 +139,17 @@ impl FrameProcessor for StreamTracker {
                 };
                 if d.category == category && wanted {
                     // Both lists have the frame's detection capacity: neither can overflow.
-                    let _ = masks.push(ObjectMask {
-                        bbox_px: d.box_px,
-                        mask: frame.detection_mask(),
-                        id: d.mask_id,
-                    });
+                    let _ = candidates.push(*d);
                     let _ = index.push(di);
                 }
             }
             let stepped: Result<Option<TrackOutput>, StepError> = match self.mode {
-                Mode::Track => track.tracker.step(depth, &masks).map(Some),
-                Mode::SingleFrame => match masks.first() {
-                    Some(m) => track.tracker.restart(depth, m),
+                Mode::Track => track
+                    .tracker
+                    .step(depth, frame.detection_mask(), &candidates)
+                    .map(Some),
+                Mode::SingleFrame => match candidates.first() {
+                    Some(d) => track.tracker.restart(depth, frame.detection_mask(), d),
                     None => Ok(None),
                 },
             };
@@ -200,7 +195,6 @@ mod tests {
     use super::*;
     use crate::Category;
     use crate::codebook::{Codebook, CodebookHeader};
-    use crate::frame::FrameDetection;
     use crate::geometry::Intrinsics;
     use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
     use crate::nn::{CropEncoder, ModelError};

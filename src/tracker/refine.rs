@@ -2,7 +2,7 @@
 //! the eroded detection mask are moved into the estimated object frame, LatentNet predicts the
 //! shape latent, and the pose (and size) is refined against the decoded SDF; `rounds` times.
 
-use super::ObjectMask;
+use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::{LatentNet, ModelError};
 use crate::shape::object_points::{backproject_mask, erode_mask, latentnet_input};
@@ -14,7 +14,7 @@ use crate::shape::surface::{extents, extract_surface};
 use nalgebra::Point3;
 
 /// When and how the shape and pose are refined.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ShapeParams {
     /// Refine every K-th frame (1 = every frame, 0 = never).
     pub refine_every_frames: u32,
@@ -69,18 +69,24 @@ pub struct ShapeStage {
     pose_refiner: PoseRefiner,
     y_symmetric: bool,
     /// The latent of the round in progress.
-    latent: Vec<f32>,
+    latent: Box<[f32]>,
     /// The latent of the last accepted refinement: the track's shape (a rejected round's
     /// latent came from a pose the sanity limits turned down, and is dropped).
-    accepted_latent: Vec<f32>,
+    accepted_latent: Box<[f32]>,
     has_latent: bool,
-    eroded: Vec<u8>,
-    scratch: Vec<u8>,
-    cloud: Vec<Point3<f32>>,
-    sampled: Vec<Point3<f32>>,
-    dist2: Vec<f32>,
-    indices: Vec<usize>,
-    net_input: Vec<f32>,
+    /// The eroded mask and the erosion's scratch, one byte per pixel.
+    eroded: Box<[u8]>,
+    scratch: Box<[u8]>,
+    /// The back-projected object points, one slot per pixel; the first `cloud_len` are valid.
+    cloud: Box<[Point3<f32>]>,
+    cloud_len: usize,
+    /// The refinement's `points` farthest-point sampled points.
+    sampled: Box<[Point3<f32>]>,
+    /// Sampling scratch: a distance per pixel, and indices for the larger of the refinement's
+    /// and LatentNet's point counts.
+    dist2: Box<[f32]>,
+    indices: Box<[usize]>,
+    net_input: Box<[f32]>,
     /// Refinements whose result was used, and those the sanity limits turned down.
     pub accepted: u32,
     pub rejected: u32,
@@ -125,16 +131,17 @@ impl ShapeStage {
             refiner,
             pose_refiner,
             y_symmetric,
-            latent: vec![0.0; mlp.latent_dim()],
-            accepted_latent: vec![0.0; mlp.latent_dim()],
+            latent: vec![0.0; mlp.latent_dim()].into(),
+            accepted_latent: vec![0.0; mlp.latent_dim()].into(),
             has_latent: false,
-            eroded: vec![0; pixels],
-            scratch: vec![0; pixels],
-            cloud: Vec::with_capacity(pixels),
-            sampled: Vec::with_capacity(params.points.max(n_in)),
-            dist2: vec![0.0; pixels],
-            indices: Vec::with_capacity(params.points.max(n_in)),
-            net_input: vec![0.0; n_in * 3],
+            eroded: vec![0; pixels].into(),
+            scratch: vec![0; pixels].into(),
+            cloud: vec![Point3::origin(); pixels].into(),
+            cloud_len: 0,
+            sampled: vec![Point3::origin(); params.points].into(),
+            dist2: vec![0.0; pixels].into(),
+            indices: vec![0; params.points.max(n_in)].into(),
+            net_input: vec![0.0; n_in * 3].into(),
             latentnet,
             mlp,
             accepted: 0,
@@ -176,7 +183,8 @@ impl ShapeStage {
         total / n as f32
     }
 
-    /// Refine `pose` against the object's points in `detection`'s mask: `rounds` times LatentNet
+    /// Refine `pose` against the object's points in `detection`'s pixels of the frame's
+    /// detection `mask`: `rounds` times LatentNet
     /// then Levenberg–Marquardt; with `search_size` (a new track) the size is first chosen
     /// among [`SIZE_SEARCH`] factors by the SDF cost. `None` when the eroded mask has too few
     /// valid points or the result fails the sanity limits of [`ShapeParams`].
@@ -190,13 +198,13 @@ impl ShapeStage {
         &mut self,
         k: &Intrinsics,
         depth_mm: &[u16],
-        detection: &ObjectMask<'_>,
+        mask: &[u8],
+        detection: &FrameDetection,
         pose: &ObjectPose,
         search_size: bool,
     ) -> Result<Option<ShapeOutcome>, ModelError> {
         let (w, h) = (k.width as usize, k.height as usize);
-        let id = detection.id;
-        let mask = detection.mask;
+        let id = detection.mask_id;
         if mask.len() != w * h || depth_mm.len() != w * h {
             return Ok(None);
         }
@@ -208,30 +216,27 @@ impl ShapeStage {
             &mut self.eroded,
             &mut self.scratch,
         );
-        self.cloud.clear();
-        if eroded.is_err() || backproject_mask(k, depth_mm, &self.eroded, &mut self.cloud).is_err()
-        {
+        self.cloud_len = 0;
+        if eroded.is_err() {
             return Ok(None);
         }
-        if self.cloud.len() < self.params.refine.min_points {
-            return Ok(None);
+        match backproject_mask(k, depth_mm, &self.eroded, &mut self.cloud) {
+            Ok(n) if n >= self.params.refine.min_points => self.cloud_len = n,
+            _ => return Ok(None),
         }
+        let cloud = &self.cloud[..self.cloud_len];
         // The refinement's points: farthest-point sampled, so thin parts keep their share.
-        farthest_point_sampling(
-            &self.cloud,
-            self.params.points,
-            &mut self.dist2,
-            &mut self.indices,
-        );
-        self.sampled.clear();
-        self.sampled
-            .extend(self.indices.iter().map(|&i| self.cloud[i]));
+        let picked = &mut self.indices[..self.sampled.len()];
+        farthest_point_sampling(cloud, &mut self.dist2, picked);
+        for (s, &i) in self.sampled.iter_mut().zip(picked.iter()) {
+            *s = cloud[i];
+        }
         let start = *pose;
         let mut pose = *pose;
         let mut last = None;
         for round in 0..self.params.rounds.max(1) {
             if latentnet_input(
-                &self.cloud,
+                &self.cloud[..self.cloud_len],
                 &pose,
                 self.latentnet.points(),
                 &mut self.dist2,

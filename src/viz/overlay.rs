@@ -2,7 +2,8 @@
 
 use super::canvas::{Canvas, Rgb};
 use super::colormap::{auto_range, depth_to_rgb, id_colour};
-use crate::dataset::annotation::{Detection, MASK_BACKGROUND};
+use crate::dataset::annotation::MASK_BACKGROUND;
+use crate::frame::FrameDetection;
 use crate::geometry::Intrinsics;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 
@@ -80,8 +81,8 @@ pub fn draw_mask(canvas: &mut Canvas, mask: &[u8], alpha: f32) {
 }
 
 /// Outline a 2D detection box and label it.
-pub fn draw_detection(canvas: &mut Canvas, d: &Detection) {
-    let [x0, y0, x1, y1] = d.bbox_px;
+pub fn draw_detection(canvas: &mut Canvas, d: &FrameDetection) {
+    let [x0, y0, x1, y1] = d.box_px;
     let c = [255, 255, 255];
     canvas.rect(x0, y0, x1, y1, c, 1);
     canvas.text(

@@ -3,7 +3,7 @@
 //!
 //! The tracker is fed detections, never the truth, so the synthetic benchmarks need a detector
 //! that fails like a real one. [`Detector::detect`] takes the true instance mask of a frame and
-//! the target objects and produces, per object it finds, a [`Detection`] and that detection's
+//! the target objects and produces, per object it finds, a [`FrameDetection`] and that detection's
 //! pixels in a detection mask:
 //!
 //! - misses: an object is missed with a probability that grows as it gets occluded or small;
@@ -24,8 +24,9 @@
 //! (what the iCaps code applies to its masks).
 
 use crate::Category;
+use crate::dataset::ObjectAnnotation;
 use crate::dataset::annotation::MASK_BACKGROUND;
-use crate::dataset::{Detection, ObjectAnnotation};
+use crate::frame::FrameDetection;
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -313,7 +314,7 @@ impl Detector {
         targets: &[DetectorTarget],
         rng: &mut Rng,
         detection_mask: &mut [u8],
-    ) -> Result<Vec<Detection>, DetectorError> {
+    ) -> Result<Vec<FrameDetection>, DetectorError> {
         let (w, h) = (width as usize, height as usize);
         for (which, len) in [
             ("truth mask", truth.len()),
@@ -377,11 +378,11 @@ impl Detector {
             };
             let score =
                 (f.score_mean + noise - f.score_occlusion_drop * occluded).clamp(f.score_min, 1.0);
-            detections.push(Detection {
-                det_id,
-                track_id: target.instance_id,
+            detections.push(FrameDetection {
+                mask_id: det_id,
+                track_hint: Some(u32::from(target.instance_id)),
                 category: target.category,
-                bbox_px: bbox,
+                box_px: bbox,
                 score,
             });
         }
@@ -536,7 +537,7 @@ fn draw_morph(f: &DetectorFaults, rng: &mut Rng) -> i32 {
 }
 
 /// Clear the crop pixels whose centre lies outside the box (`[x0, x1) × [y0, y1)`, pixel `u`
-/// covering `[u, u + 1)` as the box convention of [`Detection::bbox_px`]).
+/// covering `[u, u + 1)` as the box convention of [`FrameDetection::box_px`]).
 fn clip_to_box(crop: &mut [u8], window: Window, bbox: &[f32; 4]) {
     let cw = window.width();
     for (row, v) in crop.chunks_exact_mut(cw).zip(window.v0..window.v1) {
@@ -824,6 +825,11 @@ mod tests {
         (mask, targets)
     }
 
+    /// The instance the simulated detector saw (its track hint).
+    fn instance(d: &FrameDetection) -> u8 {
+        d.track_hint.and_then(|t| u8::try_from(t).ok()).unwrap()
+    }
+
     fn iou(truth: &[u8], id: u8, det: &[u8], det_id: u8) -> f32 {
         let (mut inter, mut union) = (0u32, 0u32);
         for (&t, &d) in truth.iter().zip(det) {
@@ -846,13 +852,13 @@ mod tests {
         let present: Vec<_> = targets.iter().filter(|t| t.visible_px > 0).collect();
         assert_eq!(dets.len(), present.len());
         for (k, (d, t)) in dets.iter().zip(&present).enumerate() {
-            assert_eq!(d.det_id as usize, k + 1);
-            assert_eq!(d.track_id, t.instance_id);
+            assert_eq!(d.mask_id as usize, k + 1);
+            assert_eq!(d.track_hint, Some(u32::from(t.instance_id)));
             assert_eq!(d.category, t.category);
             assert_eq!(d.score, 1.0);
             let tight = bounding_window(&truth, 640, 480, t.instance_id).unwrap();
             assert_eq!(
-                d.bbox_px,
+                d.box_px,
                 [
                     tight.u0 as f32,
                     tight.v0 as f32,
@@ -865,8 +871,8 @@ mod tests {
         for (&t, &o) in truth.iter().zip(&out) {
             let want = dets
                 .iter()
-                .find(|d| d.track_id == t)
-                .map_or(MASK_BACKGROUND, |d| d.det_id);
+                .find(|d| d.track_hint == Some(u32::from(t)))
+                .map_or(MASK_BACKGROUND, |d| d.mask_id);
             assert_eq!(o, want);
         }
     }
@@ -883,12 +889,12 @@ mod tests {
                 .detect(&truth, 640, 480, &targets, &mut rng, &mut out)
                 .unwrap();
             for d in &dets {
-                ious.push(iou(&truth, d.track_id, &out, d.det_id));
+                ious.push(iou(&truth, instance(d), &out, d.mask_id));
                 // Fraction of the true mask inside the detection box.
-                let [x0, y0, x1, y1] = d.bbox_px;
+                let [x0, y0, x1, y1] = d.box_px;
                 let (mut n, mut inside) = (0u32, 0u32);
                 for (i, &t) in truth.iter().enumerate() {
-                    if t == d.track_id {
+                    if t == instance(d) {
                         n += 1;
                         let (cx, cy) = ((i % 640) as f32 + 0.5, (i / 640) as f32 + 0.5);
                         inside += u32::from(cx >= x0 && cx < x1 && cy >= y0 && cy < y1);
@@ -897,7 +903,7 @@ mod tests {
                 inside_true.push(inside as f32 / n as f32);
                 // The detection mask lies inside its box (the mask is clipped to it).
                 for (i, &o) in out.iter().enumerate() {
-                    if o == d.det_id {
+                    if o == d.mask_id {
                         let (cx, cy) = ((i % 640) as f32 + 0.5, (i / 640) as f32 + 0.5);
                         assert!(cx >= x0 && cx < x1 && cy >= y0 && cy < y1);
                     }

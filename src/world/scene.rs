@@ -12,7 +12,7 @@
 
 use crate::Category;
 use crate::dataset::annotation::{
-    Detection, FrameAnnotation, FrameData, MASK_BACKGROUND, ObjectAnnotation, SceneObject,
+    FrameAnnotation, FrameData, MASK_BACKGROUND, ObjectAnnotation, SceneObject,
 };
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::mesh::Mesh;
@@ -268,7 +268,7 @@ impl SceneGenerator {
 
         out.detection_mask.clear();
         out.detection_mask.resize(n, MASK_BACKGROUND);
-        let detections: Vec<Detection> = self.detector.detect(
+        let detections: Vec<crate::frame::FrameDetection> = self.detector.detect(
             &out.instance_mask,
             k.width,
             k.height,
