@@ -13,7 +13,7 @@
 //! `firmware_config/cameras/*.toml` ([`CameraConfig`]).
 
 use crate::Category;
-use crate::filter::{FilterParams, RotationMeanParams, SizePrior};
+use crate::filter::{FilterParams, RotationMeanParams, ShapePrior};
 use crate::pipeline::{DropPolicy, PipelineConfig};
 pub use crate::settings::ConfigError;
 use crate::settings::{Checker, parse, read};
@@ -59,6 +59,8 @@ struct FilterToml {
     likelihood_sigma: f32,
     detection_prior_fraction: f32,
     detection_prior_uv_noise_px: f32,
+    centre_box_fraction: f32,
+    depth_margin_sizes: f32,
     rotation_top_k: usize,
     rotation_gate_deg: f32,
     rotation_weight_sigma_deg: f32,
@@ -73,7 +75,6 @@ struct InitToml {
     steps: u32,
     modes: usize,
     uv_noise_box_fraction: f32,
-    depth_offset_sizes: [f32; 2],
     size_spread: f32,
     likelihood_sigma: f32,
 }
@@ -139,6 +140,7 @@ struct CategoryToml {
     size_prior_mm: f32,
     size_min_mm: f32,
     size_max_mm: f32,
+    depth_offset_sizes: [f32; 2],
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -192,7 +194,7 @@ impl BudgetConfig {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CategoryPrior {
     pub category: Category,
-    pub size: SizePrior,
+    pub size: ShapePrior,
 }
 
 impl Config {
@@ -224,7 +226,7 @@ impl Config {
     }
 
     /// The size prior of `category`.
-    pub fn prior(&self, category: Category) -> SizePrior {
+    pub fn prior(&self, category: Category) -> ShapePrior {
         // `categories` holds all six in `Category::ALL` order (validation guarantees it).
         self.categories[category.index()].size
     }
@@ -258,6 +260,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     }
     let filter = FilterParams {
         particles,
+        centre_box_fraction: c.positive(
+            "filter.centre_box_fraction",
+            f.centre_box_fraction,
+            4.0,
+        )?,
+        depth_margin_sizes: c.range("filter.depth_margin_sizes", f.depth_margin_sizes, 0.0, 1.0)?,
         uv_noise_px: c.range("filter.uv_noise_px", f.uv_noise_px, 0.0, 1000.0)?,
         z_noise_m: c.range("filter.z_noise_mm", f.z_noise_mm, 0.0, 1000.0)? / 1000.0,
         size_noise_m: c.range("filter.size_noise_mm", f.size_noise_mm, 0.0, 1000.0)? / 1000.0,
@@ -302,15 +310,6 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             ),
         ));
     }
-    let [near, far] = i.depth_offset_sizes;
-    c.range("init.depth_offset_sizes", near, 0.0, 2.0)?;
-    c.range("init.depth_offset_sizes", far, 0.0, 2.0)?;
-    if near >= far {
-        return Err(c.invalid(
-            "init.depth_offset_sizes",
-            format!("must be [near, far] with near < far, got [{near}, {far}]"),
-        ));
-    }
     let init = InitParams {
         hypotheses,
         steps: c.range("init.steps", i.steps, 1, 50)? as usize,
@@ -321,7 +320,6 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             0.0,
             1.0,
         )?,
-        depth_offset_sizes: (near, far),
         size_spread: c.range("init.size_spread", i.size_spread, 0.0, 4.0)?,
         likelihood_sigma: c.positive("init.likelihood_sigma", i.likelihood_sigma, 10.0)?,
     };
@@ -417,12 +415,22 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             ));
         }
         let prior = c.range(&key("size_prior_mm"), p.size_prior_mm, min, max)?;
+        let [near, far] = p.depth_offset_sizes;
+        c.range(&key("depth_offset_sizes"), near, -1.0, 1.0)?;
+        c.range(&key("depth_offset_sizes"), far, -1.0, 1.0)?;
+        if near >= far {
+            return Err(c.invalid(
+                &key("depth_offset_sizes"),
+                format!("must be [near, far] with near < far, got [{near}, {far}]"),
+            ));
+        }
         priors[category.index()] = Some(CategoryPrior {
             category,
-            size: SizePrior {
+            size: ShapePrior {
                 prior_m: prior / 1000.0,
                 min_m: min / 1000.0,
                 max_m: max / 1000.0,
+                depth_offset_sizes: (near, far),
             },
         });
     }
@@ -431,7 +439,8 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         let prior = prior.ok_or_else(|| {
             c.invalid(
                 &format!("category.{category}"),
-                "missing: every category needs size_prior_mm, size_min_mm and size_max_mm"
+                "missing: every category needs size_prior_mm, size_min_mm, size_max_mm and \
+                 depth_offset_sizes"
                     .to_string(),
             )
         })?;
@@ -502,7 +511,10 @@ mod tests {
         assert_eq!(tracker.device.timeout(), Duration::from_secs(1));
         assert!((tracker.filter.z_noise_m - 0.010).abs() < 1e-7);
         assert!((tracker.filter.rotation_mean.gate_rad - 25f32.to_radians()).abs() < 1e-7);
-        assert_eq!(tracker.init.depth_offset_sizes, (0.05, 0.45));
+        assert_eq!(
+            tracker.prior(Category::Bowl).depth_offset_sizes,
+            (-0.15, 0.2)
+        );
         assert!((tracker.budget.frame_s - 0.033).abs() < 1e-7);
         for (prior, c) in tracker.categories.iter().zip(Category::ALL) {
             assert_eq!(prior.category, c);
@@ -629,9 +641,9 @@ mod tests {
                 "unknown variant",
             ),
             case(
-                "depth_offset_sizes = [0.05, 0.45]",
+                "depth_offset_sizes = [0.0, 0.2]",
                 "depth_offset_sizes = [0.05]",
-                "init.depth_offset_sizes",
+                "category.bottle.depth_offset_sizes",
                 "invalid length",
             ),
             case(
@@ -826,7 +838,7 @@ mod tests {
                 "[-1, 1]",
             ),
             case(
-                "frames_to_lose = 8",
+                "frames_to_lose = 3",
                 "frames_to_lose = 0",
                 "lost.frames_to_lose",
                 "[1, 10000]",
@@ -875,16 +887,16 @@ mod tests {
                 "at least filter.particles (100)",
             ),
             case(
-                "depth_offset_sizes = [0.05, 0.45]",
-                "depth_offset_sizes = [0.45, 0.05]",
-                "init.depth_offset_sizes",
+                "depth_offset_sizes = [0.0, 0.2]",
+                "depth_offset_sizes = [0.2, 0.0]",
+                "category.bottle.depth_offset_sizes",
                 "near < far",
             ),
             case(
-                "depth_offset_sizes = [0.05, 0.45]",
+                "depth_offset_sizes = [0.0, 0.2]",
                 "depth_offset_sizes = [0.05, 2.5]",
-                "init.depth_offset_sizes",
-                "[0, 2]",
+                "category.bottle.depth_offset_sizes",
+                "[-1, 1]",
             ),
             case(
                 "rotation_weight_sigma_deg = 8.0",
@@ -1107,6 +1119,85 @@ mod tests {
         );
     }
 
+    /// `(centre depth − median visible depth) / size` of `mesh` at `size`, seen from elevation
+    /// `elevation` (radians) above the table at `yaw` about its up axis, `distance` metres away
+    /// (NOCS-REAL275 camera, no noise); `None` when nothing is in view.
+    fn depth_offset(
+        mesh: &crate::mesh::Mesh,
+        size: f32,
+        elevation: f32,
+        yaw: f32,
+        distance: f32,
+    ) -> Option<f32> {
+        use crate::geometry::ObjectPose;
+        use crate::mesh::render::{DepthBuffer, Rasterizer};
+        use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+        let k = Intrinsics::NOCS_REAL;
+        let (c, s) = (elevation.cos(), elevation.sin());
+        // The canonical up (y) seen from above: (0, −cos e, −sin e) in the camera frame.
+        let look = Rotation3::from_matrix_unchecked(Matrix3::new(
+            1.0, 0.0, 0.0, //
+            0.0, -c, s, //
+            0.0, -s, -c,
+        ));
+        let rotation = UnitQuaternion::from_rotation_matrix(&look)
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw);
+        let pose = ObjectPose::new(rotation, Vector3::new(0.0, 0.0, distance), size);
+        let mut buf = DepthBuffer::new(k.width, k.height);
+        Rasterizer::new().draw(&mut buf, &k, mesh, &pose, 1);
+        let mut z: Vec<f32> = buf
+            .depth_m
+            .iter()
+            .zip(&buf.instance)
+            .filter(|(_, id)| **id == 1)
+            .map(|(z, _)| *z)
+            .collect();
+        if z.is_empty() {
+            return None;
+        }
+        z.sort_by(f32::total_cmp);
+        Some((distance - z[z.len() / 2]) / size)
+    }
+
+    /// The shipped `depth_offset_sizes` are the train split's: the 2nd and 98th percentile of
+    /// the centre's offset behind the median visible depth over 40 training instances of each
+    /// category, 6 random table-top views each, rounded outwards to 0.05.
+    #[test]
+    fn depth_offsets_are_the_train_split_statistics() {
+        let config = Config::shipped().unwrap();
+        let mut rng = crate::rng::Rng::new(3);
+        let mut measured = String::new();
+        let mut ok = true;
+        for c in Category::ALL {
+            let mut offsets = Vec::new();
+            for i in 0..40 {
+                let shape = shapes::instance(c, Split::Train, i);
+                for _ in 0..6 {
+                    let e = rng.range(20f32.to_radians(), 65f32.to_radians());
+                    let yaw = rng.range(0.0, std::f32::consts::TAU);
+                    offsets.extend(depth_offset(&shape.mesh, shape.size_m, e, yaw, 0.9));
+                }
+            }
+            offsets.sort_by(f32::total_cmp);
+            let at = |q: f32| offsets[((offsets.len() - 1) as f32 * q) as usize];
+            let (near, far) = (
+                (at(0.02) * 20.0).floor() / 20.0,
+                (at(0.98) * 20.0).ceil() / 20.0,
+            );
+            measured += &format!(
+                "{c}: p2 {:.3}, p98 {:.3} → depth_offset_sizes = [{near}, {far}]\n",
+                at(0.02),
+                at(0.98)
+            );
+            let (n, f) = config.prior(c).depth_offset_sizes;
+            ok &= (n - near).abs() < 1e-4 && (f - far).abs() < 1e-4;
+        }
+        assert!(
+            ok,
+            "the shipped depth offsets differ from the measurement:\n{measured}"
+        );
+    }
+
     #[test]
     fn every_config_key_reaches_the_tracker() {
         let shipped = TrackerParams::shipped(Category::Mug).unwrap();
@@ -1122,7 +1213,7 @@ mod tests {
             .replacen("lm_iterations = 8", "lm_iterations = 3", 1)
             .replacen("max_turn_deg = 30.0", "max_turn_deg = 12.0", 1)
             .replacen("modes = 6", "modes = 2", 1)
-            .replacen("frames_to_lose = 8", "frames_to_lose = 4", 1)
+            .replacen("frames_to_lose = 3", "frames_to_lose = 4", 1)
             .replacen("frame_ms = 33.0", "frame_ms = 50.0", 1)
             .replacen("seed = 1", "seed = 9", 1);
         let config = Config::from_toml(&text, Path::new("edited.toml")).unwrap();

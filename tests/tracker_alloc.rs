@@ -11,7 +11,7 @@ use icaps::Category;
 use icaps::app::track::TrackOptions;
 use icaps::dataset::annotation::FrameData;
 use icaps::filter::crop::DepthView;
-use icaps::filter::{Hypothesis, Rbpf};
+use icaps::filter::{DetectionEvidence, Hypothesis, Rbpf};
 use icaps::geometry::Intrinsics;
 use icaps::geometry::rotation_grid::{GridSpec, RotationGrid};
 use icaps::rng::Rng;
@@ -45,9 +45,14 @@ fn the_particle_filter_never_allocates_after_construction() {
     fill(&mut f, &mut rng);
     f.initialise(300, 0.1, 4, &mut rng);
     let addresses = f.buffer_addresses();
+    let evidence = DetectionEvidence {
+        centre_px: (320.0, 240.0),
+        box_px: [290.0, 210.0, 350.0, 270.0],
+        surface_z_m: 0.75,
+    };
     let n = count_allocations(|| {
         for _ in 0..1000 {
-            f.predict(&grid, Some((320.0, 240.0)), &mut rng);
+            f.predict(&grid, Some(&evidence), &mut rng);
             fill(&mut f, &mut rng);
             f.update();
             f.estimate(&k, &grid, false);

@@ -16,6 +16,7 @@
 
 use crate::Category;
 use crate::geometry::ObjectPose;
+use crate::report::TrackState;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -73,6 +74,13 @@ pub struct Prediction {
     /// Tracker time spent on this object in this frame, milliseconds.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_ms: Option<f32>,
+    /// The track's state in this frame (`tracking`, or `lost` while it waits for a detection
+    /// to start again from).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<TrackState>,
+    /// Times the track was started so far (1 + its re-initialisations).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub starts: Option<u32>,
 }
 
 impl Prediction {
@@ -88,6 +96,8 @@ impl Prediction {
             o.extents_m,
         );
         p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
+        p.state = Some(o.state);
+        p.starts = Some(o.starts);
         p
     }
 
@@ -113,6 +123,8 @@ impl Prediction {
             latent: None,
             shape_ply: None,
             time_ms: None,
+            state: None,
+            starts: None,
         }
     }
 

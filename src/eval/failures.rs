@@ -337,6 +337,8 @@ mod tests {
             latent: None,
             shape_ply: None,
             time_ms: None,
+            state: None,
+            starts: None,
         }
     }
 

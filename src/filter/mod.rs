@@ -8,5 +8,5 @@ pub mod rbpf;
 pub mod resample;
 pub mod rotation_estimate;
 
-pub use rbpf::{Estimate, FilterParams, Hypothesis, Rbpf, SizePrior};
+pub use rbpf::{DetectionEvidence, Estimate, FilterParams, Hypothesis, Rbpf, ShapePrior};
 pub use rotation_estimate::RotationMeanParams;

@@ -38,20 +38,43 @@ pub struct FilterParams {
     pub detection_prior_fraction: f32,
     /// Half-width of the uniform noise of those particles' `(u, v)`, pixels.
     pub detection_prior_uv_noise_px: f32,
+    /// The part of the detection box (a fraction of its width and height about its centre)
+    /// that every particle's image centre is kept inside.
+    pub centre_box_fraction: f32,
+    /// Every particle's depth is kept behind the mask's median surface depth within the
+    /// category's [`ShapePrior::depth_offset_sizes`] widened by this on each side, in object
+    /// sizes.
+    pub depth_margin_sizes: f32,
     /// The rotation mean.
     pub rotation_mean: RotationMeanParams,
     /// Floor of the rotation prior before the update (a heavy tail that allows re-capture).
     pub posterior_floor: f32,
 }
 
-/// A category's sizes (box diagonal, metres): where a new track starts when its mask shows no
-/// extent, and the limits every size estimate is clamped to (`[category.<name>]` in the
-/// configuration).
+/// What a category's shapes say before any frame (`[category.<name>]` in the configuration):
+/// its sizes (box diagonal, metres: where a new track starts when its mask shows no extent, and
+/// the limits every size estimate is clamped to), and how far its centre lies behind the
+/// median depth of its visible surface.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SizePrior {
+pub struct ShapePrior {
     pub prior_m: f32,
     pub min_m: f32,
     pub max_m: f32,
+    /// `(centre depth − median visible depth) / size` lies in `[near, far]` (the training
+    /// shapes' 2nd to 98th percentile over the views of a table-top sweep).
+    pub depth_offset_sizes: (f32, f32),
+}
+
+/// What the frame's detection of the object says about its centre (evidence on every frame,
+/// not only at the start).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionEvidence {
+    /// Where a share of the particles is re-drawn (the mask's centroid), pixels.
+    pub centre_px: (f32, f32),
+    /// The detection box `[x0, y0, x1, y1]`, pixels.
+    pub box_px: [f32; 4],
+    /// The median depth of the mask's pixels with valid depth, metres.
+    pub surface_z_m: f32,
 }
 
 /// One `(u, v, z, s)` hypothesis: image centre (pixels), depth and size (metres).
@@ -86,6 +109,8 @@ pub struct Rbpf {
     params: FilterParams,
     /// The category's size limits `(min, max)`, metres.
     size_limits: (f32, f32),
+    /// The depth window behind a detection's surface, object sizes.
+    depth_window: (f32, f32),
     bins: usize,
     n: usize,
     // Live particles (structure of arrays) and the spare set resampling writes into. Boxed
@@ -118,7 +143,7 @@ const NONE: u32 = u32::MAX;
 impl Rbpf {
     /// A filter for `params.particles` particles (and at most `max_hypotheses` rows of
     /// similarities at initialisation) over a grid of `bins` rotations.
-    pub fn new(params: FilterParams, size: SizePrior, bins: usize, max_hypotheses: usize) -> Rbpf {
+    pub fn new(params: FilterParams, size: ShapePrior, bins: usize, max_hypotheses: usize) -> Rbpf {
         let n = params.particles.max(1);
         let rows = n.max(max_hypotheses);
         let zero = Hypothesis {
@@ -130,6 +155,10 @@ impl Rbpf {
         Rbpf {
             params,
             size_limits: (size.min_m, size.max_m),
+            depth_window: (
+                size.depth_offset_sizes.0 - params.depth_margin_sizes,
+                size.depth_offset_sizes.1 + params.depth_margin_sizes,
+            ),
             bins,
             n,
             hyp: vec![zero; rows].into_boxed_slice(),
@@ -276,14 +305,16 @@ impl Rbpf {
     }
 
     /// Motion prior (paper eq. 2): move every particle by α times the last mean motion plus
-    /// Gaussian noise, blur its rotation posterior over grid neighbours, floor it, and re-draw
-    /// a share of the particles' centres around `detection_centre` (the detection prior).
+    /// Gaussian noise, and blur its rotation posterior over grid neighbours and floor it. With
+    /// the frame's `detection`: re-draw a share of the particles' image centres around its
+    /// centre (the detection prior), and keep every particle's centre inside its box and depth
+    /// window ([`FilterParams::centre_box_fraction`], [`FilterParams::depth_margin_sizes`]).
     ///
     /// Allocation-free; called once per frame on the tracker thread.
     pub fn predict(
         &mut self,
         grid: &RotationGrid,
-        detection_centre: Option<(f32, f32)>,
+        detection: Option<&DetectionEvidence>,
         rng: &mut Rng,
     ) {
         let p = self.params;
@@ -295,15 +326,37 @@ impl Rbpf {
             h.s = (h.s + rng.normal(0.0, p.size_noise_m))
                 .clamp(self.size_window.0, self.size_window.1);
         }
-        if let Some((cu, cv)) = detection_centre {
+        if let Some(d) = detection {
+            let (cu, cv) = d.centre_px;
             let k = ((self.n as f32) * p.detection_prior_fraction).round() as usize;
             let w = p.detection_prior_uv_noise_px;
             for h in &mut self.hyp[self.n - k.min(self.n)..self.n] {
                 h.u = cu + rng.range(-w, w);
                 h.v = cv + rng.range(-w, w);
             }
+            self.keep_inside(d);
         }
         self.diffuse_rotations(grid);
+    }
+
+    /// Clamp every particle's image centre into the central [`FilterParams::centre_box_fraction`]
+    /// of `d`'s box and its depth into the window behind `d`'s surface. Allocation-free.
+    pub fn keep_inside(&mut self, d: &DetectionEvidence) {
+        let p = &self.params;
+        let [x0, y0, x1, y1] = d.box_px;
+        let (hu, hv) = (
+            0.5 * (x1 - x0).max(0.0) * p.centre_box_fraction,
+            0.5 * (y1 - y0).max(0.0) * p.centre_box_fraction,
+        );
+        let (bu, bv) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        let (near, far) = self.depth_window;
+        for h in &mut self.hyp[..self.n] {
+            h.u = h.u.clamp(bu - hu, bu + hu);
+            h.v = h.v.clamp(bv - hv, bv + hv);
+            let z0 = d.surface_z_m + near * h.s;
+            h.z =
+                h.z.clamp(z0.max(0.05), (d.surface_z_m + far * h.s).max(z0.max(0.05)));
+        }
     }
 
     /// Blur each particle's prior row (its parent's posterior) into the spare buffer, once per
@@ -571,13 +624,16 @@ mod tests {
                 min_gated_mass: 0.1,
             },
             posterior_floor: 1e-6,
+            centre_box_fraction: 1.0,
+            depth_margin_sizes: 0.1,
         }
     }
 
-    pub(crate) const SIZE: SizePrior = SizePrior {
+    pub(crate) const SIZE: ShapePrior = ShapePrior {
         prior_m: 0.2,
         min_m: 0.05,
         max_m: 0.6,
+        depth_offset_sizes: (-0.3, 0.3),
     };
 
     /// A synthetic observation model: the similarity of a particle with code `r` is high when
@@ -671,7 +727,7 @@ mod tests {
         fill_rows(&[truth; 20], f.similarity_mut(20), &grid, truth, 7);
         f.initialise(20, 0.1, 2, &mut rng);
         for _ in 0..5 {
-            f.predict(&grid, Some((300.0, 200.0)), &mut rng);
+            f.predict(&grid, Some(&evidence(300.0, 200.0, 1.0)), &mut rng);
             fill_similarity(&mut f, &grid, truth, 7);
             f.update();
             for i in 0..f.len() {
@@ -682,6 +738,52 @@ mod tests {
             f.resample(&mut rng);
         }
         assert_eq!(f.buffer_addresses(), addresses);
+    }
+
+    fn evidence(u: f32, v: f32, z: f32) -> DetectionEvidence {
+        DetectionEvidence {
+            centre_px: (u, v),
+            box_px: [u - 30.0, v - 30.0, u + 30.0, v + 30.0],
+            surface_z_m: z,
+        }
+    }
+
+    #[test]
+    fn the_detection_keeps_every_centre_inside_its_box_and_depth_window() {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let mut p = params(50);
+        p.centre_box_fraction = 0.5;
+        p.depth_margin_sizes = 0.1;
+        let prior = ShapePrior {
+            depth_offset_sizes: (0.0, 0.2),
+            ..SIZE
+        };
+        let mut f = Rbpf::new(p, prior, grid.len(), 50);
+        let mut rng = Rng::new(3);
+        // Particles scattered far from the detection (a track that walked off).
+        for h in f.hypotheses_mut()[..50].iter_mut() {
+            *h = Hypothesis {
+                u: rng.range(0.0, 640.0),
+                v: rng.range(0.0, 480.0),
+                z: rng.range(0.3, 2.0),
+                s: 0.2,
+            };
+        }
+        let d = evidence(400.0, 100.0, 0.9);
+        f.predict(&grid, Some(&d), &mut rng);
+        for h in f.hypotheses_mut()[..50].iter() {
+            assert!((h.u - 400.0).abs() <= 15.0 + 1e-3, "u {}", h.u);
+            assert!((h.v - 100.0).abs() <= 15.0 + 1e-3, "v {}", h.v);
+            let behind = (h.z - 0.9) / h.s;
+            assert!((-0.1 - 1e-4..=0.3 + 1e-4).contains(&behind), "{behind}");
+        }
+        // Without a detection nothing is clamped: the random walk may leave the box.
+        f.predict(&grid, None, &mut rng);
+        f.predict(&grid, None, &mut rng);
+        let moved = f.hypotheses_mut()[..50]
+            .iter()
+            .any(|h| (h.u - 400.0).abs() > 15.0);
+        assert!(moved);
     }
 
     #[test]

@@ -25,7 +25,7 @@ pub fn farthest_point_sampling(points: &[Point3<f32>], dist2: &mut [f32], out: &
     dist2.fill(f32::INFINITY);
     let mut last = 0usize;
     out[0] = 0;
-    for slot in 1..k {
+    for slot in &mut out[1..] {
         let p = points[last];
         let mut best = (0usize, -1.0f32);
         for (i, d) in dist2.iter_mut().enumerate() {
@@ -38,7 +38,7 @@ pub fn farthest_point_sampling(points: &[Point3<f32>], dist2: &mut [f32], out: &
             }
         }
         last = best.0;
-        out[slot] = last;
+        *slot = last;
     }
 }
 

@@ -32,6 +32,7 @@ pub(crate) fn scene_spec(frames: u32) -> SceneSpec {
         noise: NoiseModel::structured_light(),
         faults: DetectorFaults::default(),
         sweep: SweepSpec::default(),
+        motions: Vec::new(),
         seed: 11,
     }
 }

@@ -3,7 +3,7 @@
 //! category prior. No ground truth anywhere.
 
 use crate::filter::crop::DepthView;
-use crate::filter::{Hypothesis, SizePrior};
+use crate::filter::{Hypothesis, ShapePrior};
 use crate::frame::FrameDetection;
 use crate::rng::Rng;
 
@@ -18,8 +18,6 @@ pub struct InitParams {
     pub modes: usize,
     /// Half-width of the uniform centre noise, as a fraction of the detection box side.
     pub uv_noise_box_fraction: f32,
-    /// The object centre lies behind the median mask depth by U(lo, hi) object sizes.
-    pub depth_offset_sizes: (f32, f32),
     /// Sizes are drawn in `[1, 1 + size_spread]` times the mask's visible extent.
     pub size_spread: f32,
     /// σ of the likelihood at initialisation (the reference's 0.1).
@@ -159,7 +157,7 @@ pub fn draw_hypotheses(
     params: &InitParams,
     detection: &FrameDetection,
     stats: &MaskStats,
-    size: &SizePrior,
+    size: &ShapePrior,
     rng: &mut Rng,
     out: &mut [Hypothesis],
 ) {
@@ -178,7 +176,8 @@ pub fn draw_hypotheses(
         };
         let s =
             (base * (1.0 + params.size_spread * rng.uniform_f32())).clamp(size.min_m, size.max_m);
-        let (lo, hi) = params.depth_offset_sizes;
+        // Behind the median mask depth by U(near, far) object sizes: the category's range.
+        let (lo, hi) = size.depth_offset_sizes;
         *h = Hypothesis {
             u: u0 + rng.range(-w, w),
             v: v0 + rng.range(-w, w),

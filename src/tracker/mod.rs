@@ -15,7 +15,7 @@ pub mod refine;
 use crate::Category;
 use crate::codebook::Codebook;
 use crate::filter::crop::DepthView;
-use crate::filter::{Estimate, FilterParams, Rbpf, SizePrior};
+use crate::filter::{DetectionEvidence, Estimate, FilterParams, Rbpf, ShapePrior};
 use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
@@ -44,7 +44,7 @@ pub struct TrackerParams {
     pub lost: LostParams,
     pub shape: ShapeParams,
     /// The category's sizes.
-    pub size: SizePrior,
+    pub size: ShapePrior,
     /// The frame budget, milliseconds: a keyframe whose refinement would not fit after the
     /// filter step is postponed to the next frame (and the output says so). 0: no budget.
     pub frame_budget_ms: f32,
@@ -115,6 +115,8 @@ pub struct Tracker {
     bias: Option<KeyframeBias>,
     /// Times the track was started (the first start and every re-initialisation).
     starts: u32,
+    /// Times the track was declared lost.
+    losses: u32,
     /// The full error of the last failed step (the step itself returns a `Copy` kind).
     last_error: Option<ModelError>,
 }
@@ -171,6 +173,7 @@ impl Tracker {
             skipped_now: false,
             bias: None,
             starts: 0,
+            losses: 0,
             last_error: None,
         }
     }
@@ -187,6 +190,12 @@ impl Tracker {
     /// re-initialisation.
     pub fn starts(&self) -> u32 {
         self.starts
+    }
+
+    /// Times the track was declared lost (each followed by a re-initialisation as soon as a
+    /// detection allows).
+    pub fn losses(&self) -> u32 {
+        self.losses
     }
 
     /// The full error behind the last [`StepError`], if a step failed.
@@ -232,6 +241,25 @@ impl Tracker {
             .map(|(i, _)| i)
     }
 
+    /// The detection whose box centre is nearest the predicted box's (the first without an
+    /// estimate); `None` without detections.
+    fn nearest(&self, detections: &[FrameDetection]) -> Option<usize> {
+        let centre = |b: &[f32; 4]| (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]));
+        let Some(predicted) = self.predicted_box() else {
+            return (!detections.is_empty()).then_some(0);
+        };
+        let (pu, pv) = centre(&predicted);
+        detections
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let (u, v) = centre(&d.box_px);
+                (i, (u - pu).hypot(v - pv))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    }
+
     /// Start (or restart) the track from `detection` on this frame: score the initial
     /// hypotheses, seed the particles from the best modes, and run the first-frame filter
     /// steps. Returns `false` (and stays as it was) when the mask has no valid depth.
@@ -271,10 +299,14 @@ impl Tracker {
         self.observe_hypotheses(depth, count)?;
         self.filter
             .initialise(count, p.init.likelihood_sigma, p.init.modes, &mut self.rng);
-        let centre = Some((stats.cu, stats.cv));
+        let evidence = DetectionEvidence {
+            centre_px: (stats.cu, stats.cv),
+            box_px: detection.box_px,
+            surface_z_m: stats.median_z,
+        };
         self.last = None;
         for _ in 0..p.init.steps.max(1) {
-            self.filter_step(depth, centre)?;
+            self.filter_step(depth, Some(&evidence))?;
         }
         self.state = TrackState::Tracking;
         self.starts += 1;
@@ -303,11 +335,11 @@ impl Tracker {
     fn filter_step(
         &mut self,
         depth: DepthView<'_>,
-        detection_centre: Option<(f32, f32)>,
+        detection: Option<&DetectionEvidence>,
     ) -> Result<Option<Estimate>, StepError> {
         let t0 = std::time::Instant::now();
         let grid = self.codebook.grid();
-        self.filter.predict(grid, detection_centre, &mut self.rng);
+        self.filter.predict(grid, detection, &mut self.rng);
         let n = self.filter.len();
         let t1 = std::time::Instant::now();
         self.observe_hypotheses(depth, n)?;
@@ -354,13 +386,11 @@ impl Tracker {
         self.skipped_now = false;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
-                // The detection nearest the last estimate, else the first (the caller puts the
-                // object to follow first).
-                let pick = self.associate(detections).or(if detections.is_empty() {
-                    None
-                } else {
-                    Some(0)
-                });
+                // The detection overlapping the last estimate, else the nearest to it (the
+                // first before any estimate; the caller puts the object to follow first).
+                let pick = self
+                    .associate(detections)
+                    .or_else(|| self.nearest(detections));
                 if let Some((i, d)) = pick.map(|i| (i, &detections[i]))
                     && self.initialise(depth, detection_mask, d)?
                 {
@@ -370,37 +400,44 @@ impl Tracker {
             }
             TrackState::Tracking => {
                 used = self.associate(detections);
-                if let Some(stats) = used.and_then(|i| {
-                    mask_statistics(
+                let mut evidence = None;
+                if let Some(i) = used
+                    && let Some(stats) = mask_statistics(
                         depth,
                         self.k.fx,
                         detection_mask,
                         &detections[i],
                         &mut self.mask_scratch,
                     )
-                }) {
+                {
                     // A slowly forgetting maximum: occlusion only shrinks the visible extent.
                     let seen = stats.width_m.hypot(stats.height_m);
                     self.size_floor_m = (self.size_floor_m * 0.998).max(seen);
                     let spread = 1.0 + self.params.init.size_spread;
                     self.filter
                         .set_size_window(self.size_floor_m, self.size_floor_m * spread);
+                    evidence = Some(DetectionEvidence {
+                        centre_px: (stats.cu, stats.cv),
+                        box_px: detections[i].box_px,
+                        surface_z_m: stats.median_z,
+                    });
                 }
-                let centre = used.map(|i| {
-                    let b = detections[i].box_px;
-                    (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
-                });
-                let e = self.filter_step(depth, centre)?;
+                let e = self.filter_step(depth, evidence.as_ref())?;
+                // A miss: the codes no longer match, the estimate left the image, or the
+                // category is detected but no detection overlaps the track (it walked off).
                 let miss = match e {
                     None => true,
                     Some(e) => {
                         e.max_similarity < self.params.lost.min_similarity
                             || !self.k.contains(&nalgebra::Point2::new(e.mean.u, e.mean.v))
                     }
-                };
+                } || (used.is_none() && !detections.is_empty());
                 self.misses = if miss { self.misses + 1 } else { 0 };
                 if self.misses >= self.params.lost.frames_to_lose {
+                    // Lost: the next frame starts again from a detection (lost tracks step
+                    // after running ones, so they start only on what those leave).
                     self.state = TrackState::Lost;
+                    self.losses += 1;
                 }
                 self.frames_since_refine += 1;
                 let k_every = self.params.shape.refine_every_frames;

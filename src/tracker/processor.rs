@@ -89,15 +89,16 @@ impl StreamTracker {
     }
 }
 
-/// Whether detection `d` may feed a track in `state` that starts on `start`.
+/// Whether detection `d` may feed a track in `state` that starts on `start`, when the frame
+/// has no detection with the track's own hint. Running tracks step first and claim their
+/// detections; no other track may use a claimed one, so two tracks never follow one object.
 fn eligible(d: &FrameDetection, claimed: bool, state: TrackState, start: StartOn) -> bool {
     match (state, start) {
-        (TrackState::Tracking, _) => true,
-        // A picked object, once lost, restarts on the detection nearest its last estimate
-        // (the tracker associates).
-        (TrackState::Lost, StartOn::Hint(_)) => true,
+        // A picked object waits for its own detection.
         (TrackState::Waiting, StartOn::Hint(h)) => d.track_hint == Some(h),
-        (_, StartOn::Unclaimed) => !claimed,
+        // Otherwise (running, or lost and restarting on the unclaimed detection nearest its
+        // last estimate, for a detector whose track ids change) any unclaimed detection.
+        _ => !claimed,
     }
 }
 
@@ -130,8 +131,21 @@ impl FrameProcessor for StreamTracker {
             let mut candidates: heapless::Vec<FrameDetection, MAX_DETECTIONS> =
                 heapless::Vec::new();
             let mut index: heapless::Vec<usize, MAX_DETECTIONS> = heapless::Vec::new();
+            // A track started on a detector's track id follows that id while the detector
+            // reports it: the detector's 2D association is evidence too (two objects of one
+            // category crossing keep their tracks).
+            let own = match track.start {
+                StartOn::Hint(h) => frame
+                    .detections
+                    .iter()
+                    .any(|d| d.category == category && d.track_hint == Some(h)),
+                StartOn::Unclaimed => false,
+            };
             for (di, d) in frame.detections.iter().enumerate() {
                 let wanted = match self.mode {
+                    Mode::Track if own => {
+                        matches!(track.start, StartOn::Hint(h) if d.track_hint == Some(h))
+                    }
                     Mode::Track => eligible(d, claimed[di], state, track.start),
                     Mode::SingleFrame => {
                         matches!(track.start, StartOn::Hint(h) if d.track_hint == Some(h))

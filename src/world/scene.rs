@@ -44,7 +44,125 @@ pub struct SceneSpec {
     pub noise: NoiseModel,
     pub faults: DetectorFaults,
     pub sweep: SweepSpec,
+    /// What a hand does to the targets during the sequence (none in the benchmark suites).
+    pub motions: Vec<TargetMotion>,
     pub seed: u64,
+}
+
+/// A target moved during the sequence, as a person would: the sequences that test loss and
+/// recovery. Targets are numbered from 0 in [`SceneSpec::targets`] order; frames are frame
+/// indices. Positions are on the table (world x, y, metres); objects stay upright.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TargetMotion {
+    /// Slid by `by_m` over frames `[start, end]` (linearly; `start == end` is a jump), and left
+    /// there.
+    Slide {
+        target: usize,
+        start: u32,
+        end: u32,
+        by_m: [f32; 2],
+    },
+    /// Moved `right_m` to the right in the camera's view (across the line of sight, along the
+    /// table) at `frame`, in one frame, and left there.
+    Jump {
+        target: usize,
+        frame: u32,
+        right_m: f32,
+    },
+    /// Taken out of view for frames `[start, end)`, then back where it stood.
+    Remove { target: usize, start: u32, end: u32 },
+    /// Targets `a` and `b` swap places over frames `[start, end]`, passing side by side
+    /// (each swerves `swerve_m` to its own side half-way).
+    Swap {
+        a: usize,
+        b: usize,
+        start: u32,
+        end: u32,
+        swerve_m: f32,
+    },
+}
+
+impl TargetMotion {
+    /// `self` with a [`TargetMotion::Jump`] turned into the [`TargetMotion::Slide`] it is on
+    /// `path` (the camera's azimuth at its frame).
+    fn resolved(self, path: &[(f64, Waypoint)]) -> TargetMotion {
+        match self {
+            TargetMotion::Jump {
+                target,
+                frame,
+                right_m,
+            } => {
+                let a = path
+                    .get(frame as usize)
+                    .or(path.last())
+                    .map_or(0.0, |(_, w)| w.azimuth);
+                // The camera sits at azimuth `a` from its look-at point; its right is
+                // (−sin a, cos a) on the table (see `camera_pose`).
+                TargetMotion::Slide {
+                    target,
+                    start: frame,
+                    end: frame,
+                    by_m: [-a.sin() * right_m, a.cos() * right_m],
+                }
+            }
+            other => other,
+        }
+    }
+
+    /// The share of the motion done at `frame`, in `[0, 1]`.
+    fn progress(start: u32, end: u32, frame: u32) -> f32 {
+        if frame < start {
+            0.0
+        } else if frame >= end {
+            1.0
+        } else {
+            (frame - start) as f32 / (end - start) as f32
+        }
+    }
+
+    /// Where the motions put target `index` at `frame`, from where it was placed (`home`,
+    /// world translations of every target); `None` while it is out of view.
+    fn apply(
+        motions: &[TargetMotion],
+        index: usize,
+        homes: &[Vector3<f32>],
+        frame: u32,
+    ) -> Option<Vector3<f32>> {
+        let mut at = homes[index];
+        for m in motions {
+            match *m {
+                TargetMotion::Slide {
+                    target,
+                    start,
+                    end,
+                    by_m,
+                } if target == index => {
+                    let t = TargetMotion::progress(start, end, frame);
+                    at += Vector3::new(by_m[0], by_m[1], 0.0) * t;
+                }
+                TargetMotion::Remove { target, start, end }
+                    if target == index && (start..end).contains(&frame) =>
+                {
+                    return None;
+                }
+                TargetMotion::Swap {
+                    a,
+                    b,
+                    start,
+                    end,
+                    swerve_m,
+                } if (a == index || b == index) && a < homes.len() && b < homes.len() => {
+                    let other = if a == index { b } else { a };
+                    let t = TargetMotion::progress(start, end, frame);
+                    let way = homes[other] - homes[index];
+                    let side = Vector3::new(-way.y, way.x, 0.0).normalize() * swerve_m;
+                    at += way * t + side * (std::f32::consts::PI * t).sin();
+                }
+                _ => {}
+            }
+        }
+        Some(at)
+    }
 }
 
 /// The hand-held camera motion.
@@ -131,6 +249,10 @@ impl SceneGenerator {
         let mut rng = Rng::derive(spec.seed, &[0x5CE4E]);
         let placed = place_objects(&spec, &mut rng);
         let path = plan_sweep(&spec, &placed, &mut rng);
+        let mut spec = spec;
+        for m in &mut spec.motions {
+            *m = m.resolved(&path);
+        }
         let (w, h) = (spec.intrinsics.width, spec.intrinsics.height);
         Ok(SceneGenerator {
             table: box_mesh(Vector3::from(TABLE_SIZE_M)),
@@ -191,10 +313,27 @@ impl SceneGenerator {
             .draw(&mut self.full, &k, &self.table, &table_pose, 0);
         self.rasterizer
             .draw(&mut self.full, &k, &self.floor, &floor_pose, 0);
+        // Targets come first in `placed`, in `spec.targets` order; a target out of view is
+        // put far below the floor (nothing of it is drawn, its annotation says 0 pixels).
+        let homes: Vec<Vector3<f32>> = self
+            .placed
+            .iter()
+            .filter(|p| p.target)
+            .map(|p| p.world_from_object.translation_m)
+            .collect();
         let poses: Vec<ObjectPose> = self
             .placed
             .iter()
-            .map(|p| compose(&camera_from_world, &p.world_from_object))
+            .enumerate()
+            .map(|(i, p)| {
+                let mut world_from_object = p.world_from_object;
+                if p.target && !self.spec.motions.is_empty() {
+                    world_from_object.translation_m =
+                        TargetMotion::apply(&self.spec.motions, i, &homes, frame)
+                            .unwrap_or(Vector3::new(0.0, 0.0, -100.0));
+                }
+                compose(&camera_from_world, &world_from_object)
+            })
             .collect();
         for (p, pose) in self.placed.iter().zip(&poses) {
             let id = if p.target { p.instance_id as u16 } else { 0 };

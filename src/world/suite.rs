@@ -13,7 +13,7 @@ use crate::geometry::Intrinsics;
 use crate::rng::Rng;
 use crate::world::detector::DetectorFaults;
 use crate::world::noise::NoiseModel;
-use crate::world::scene::{SceneGenerator, SceneSpec, SweepSpec};
+use crate::world::scene::{SceneGenerator, SceneSpec, SweepSpec, TargetMotion};
 use crate::world::shapes::{self, Shape, Split};
 
 /// A suite's recipe.
@@ -31,7 +31,10 @@ pub struct SuiteSpec {
 }
 
 /// The names `SuiteSpec::named` knows.
-pub const SUITE_NAMES: [&str; 2] = ["smoke", "synth275"];
+pub const SUITE_NAMES: [&str; 3] = ["smoke", "synth275", "recovery"];
+
+/// Frame of the `recovery` suite at which the hand acts.
+pub const RECOVERY_EVENT_FRAME: u32 = 25;
 
 impl SuiteSpec {
     /// A named suite with its default seed, or `None` for an unknown name.
@@ -56,6 +59,15 @@ impl SuiteSpec {
                 distractors: (1, 2),
                 ..base
             }),
+            // The sequences of loss and recovery (see `recovery_motions`).
+            "recovery" => Some(SuiteSpec {
+                seed: 12,
+                scenes: 3,
+                frames_per_scene: 75,
+                targets_per_scene: 2,
+                distractors: (1, 1),
+                ..base
+            }),
             _ => None,
         }
     }
@@ -66,8 +78,16 @@ impl SuiteSpec {
     }
 
     /// The scene specs: target categories rotate so each category appears equally often and each
-    /// of its 3 test instances appears equally often.
+    /// of its 3 test instances appears equally often. The `recovery` suite instead has three
+    /// scenes of two cans each, with a hand acting at [`RECOVERY_EVENT_FRAME`]:
+    /// 1. the first can is moved 25 cm to the camera's right in one frame;
+    /// 2. the first can is taken out of view for 15 frames and put back 20 cm from where it
+    ///    stood;
+    /// 3. the two cans swap places over 30 frames, passing side by side.
     pub fn scene_specs(&self) -> Vec<SceneSpec> {
+        if self.name == "recovery" {
+            return self.recovery_specs();
+        }
         let per = self.targets_per_scene.clamp(1, 4) as usize;
         let mut uses = [0usize; 6];
         (0..self.scenes)
@@ -97,6 +117,65 @@ impl SuiteSpec {
                     },
                     faults: DetectorFaults::default(),
                     sweep: SweepSpec::default(),
+                    motions: Vec::new(),
+                    seed: Rng::derive(self.seed, &[0x5EED, j as u64]).next_u64(),
+                }
+            })
+            .collect()
+    }
+
+    fn recovery_specs(&self) -> Vec<SceneSpec> {
+        let at = RECOVERY_EVENT_FRAME;
+        let motions = [
+            vec![TargetMotion::Jump {
+                target: 0,
+                frame: at,
+                right_m: 0.25,
+            }],
+            vec![
+                TargetMotion::Remove {
+                    target: 0,
+                    start: at,
+                    end: at + 15,
+                },
+                TargetMotion::Slide {
+                    target: 0,
+                    start: at + 15,
+                    end: at + 15,
+                    by_m: [-0.12, 0.16],
+                },
+            ],
+            vec![TargetMotion::Swap {
+                a: 0,
+                b: 1,
+                start: at,
+                end: at + 30,
+                swerve_m: 0.06,
+            }],
+        ];
+        motions
+            .into_iter()
+            .enumerate()
+            .map(|(j, motions)| {
+                let mut rng = Rng::derive(self.seed, &[0xD157, j as u64]);
+                SceneSpec {
+                    targets: (0..2)
+                        .map(|k| shapes::instance(Category::Can, Split::Test, (j + k) % 3))
+                        .collect(),
+                    distractors: vec![shapes::distractor(&mut rng)],
+                    frames: self.frames_per_scene,
+                    rate_hz: self.rate_hz,
+                    intrinsics: self.intrinsics,
+                    noise: NoiseModel::structured_light(),
+                    faults: DetectorFaults::default(),
+                    // A slow, steady camera: what moves is the object.
+                    sweep: SweepSpec {
+                        sweep_deg: (40.0, 60.0),
+                        jumps_per_100: 0.0,
+                        drop_probability: 0.0,
+                        ..SweepSpec::default()
+                    },
+                    motions,
                     seed: Rng::derive(self.seed, &[0x5EED, j as u64]).next_u64(),
                 }
             })
