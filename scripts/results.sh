@@ -10,7 +10,8 @@
 #   5. the single-frame mode (every frame initialised from its detection), first 20 frames.
 # (3)-(5) run on the start of each sequence to keep the run short; their tables say so. Table III
 # (the ablation) scores all four tracking runs on the first 60 frames, so its rows compare.
-# Runs (1) and (3)-(4) write each sequence's final shape, for Table II (Chamfer).
+# Runs (1) and (3)-(4) write each sequence's final shape, for Table II (Chamfer). Every run's
+# failure report (`icaps eval --failures`) is written beside it as NAME.failures.md.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$ROOT"
@@ -25,7 +26,8 @@ run() {  # name, max_frames ("" for all), extra track args...
     local limit=()
     [ -n "$max" ] && limit=(--max-frames "$max")
     "$ICAPS" track --dataset "$DATA" --out "$OUT/$name.jsonl" "${limit[@]}" "$@" > "$OUT/$name.log"
-    "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" "${limit[@]}" > "$OUT/$name.md"
+    "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" "${limit[@]}" \
+        --failures "$OUT/$name.failures.md" > "$OUT/$name.md"
 }
 if [ -z "${REPORT_ONLY:-}" ]; then
 run track_k10 "" --shapes
@@ -90,6 +92,11 @@ PY
         echo '```'
         echo
         sed -n '/^### Pose/,/^### Sequences/p' "$OUT/$name.md" | sed '$d'
+        if [ "$name" = track_k10 ]; then
+            echo "### Failures and keyframe verdicts (\`icaps eval --failures\`)"
+            echo
+            sed -n '/^Frames failing/,/^| track |/p' "$OUT/$name.failures.md" | sed '$d'
+        fi
     done
     if [ -f docs/particle_curve.md ]; then
         echo

@@ -243,6 +243,22 @@ pub struct TrackedObject {
     pub timings: StageTimings,
     /// Whether shape and pose refinement was due on this frame but left out to stay in budget.
     pub skipped_refinement: bool,
+    /// On a keyframe that reached the sanity limits: the refined pose and the pose reported
+    /// had it been turned down, for evaluation to tell whether the verdict was right.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframe: Option<KeyframeRecord>,
+}
+
+/// What a keyframe's refinement proposed and what became of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct KeyframeRecord {
+    /// The refined pose (with size) the sanity limits judged.
+    pub refined: ObjectPose,
+    /// The pose reported when the refinement is turned down (the filter's estimate with the
+    /// last accepted keyframe's correction).
+    pub fallback: ObjectPose,
+    /// Whether the refinement was accepted (and `refined` reported).
+    pub accepted: bool,
 }
 
 /// Whether an object has no latent (its `latent` is left out of JSON).
@@ -359,6 +375,7 @@ pub(crate) mod tests {
                 ..StageTimings::default()
             },
             skipped_refinement: false,
+            keyframe: None,
         }
     }
 

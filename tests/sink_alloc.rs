@@ -42,6 +42,7 @@ fn full_report() -> PoseReport {
                 latent: heapless::Vec::from_slice(&[0.5; 64]).unwrap(),
                 timings: StageTimings::default(),
                 skipped_refinement: false,
+                keyframe: None,
             })
             .unwrap();
     }

@@ -16,7 +16,7 @@
 
 use crate::Category;
 use crate::geometry::ObjectPose;
-use crate::report::TrackState;
+use crate::report::{KeyframeRecord, TrackState};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -81,6 +81,10 @@ pub struct Prediction {
     /// Times the track was started so far (1 + its re-initialisations).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub starts: Option<u32>,
+    /// On a keyframe: the refined pose, the pose had it been turned down, and the verdict
+    /// (for `icaps eval --failures` to tell whether the verdict was right).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframe: Option<KeyframeRecord>,
 }
 
 impl Prediction {
@@ -98,6 +102,7 @@ impl Prediction {
         p.time_ms = (o.timings.total_ms > 0.0).then_some(o.timings.total_ms);
         p.state = Some(o.state);
         p.starts = Some(o.starts);
+        p.keyframe = o.keyframe;
         p
     }
 
@@ -125,6 +130,7 @@ impl Prediction {
             time_ms: None,
             state: None,
             starts: None,
+            keyframe: None,
         }
     }
 

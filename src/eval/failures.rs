@@ -19,7 +19,7 @@ use super::metrics::{CM_5_M, DEG_5, IOU_25, score_frame};
 use super::prediction::Prediction;
 use crate::Category;
 use crate::dataset::ObjectAnnotation;
-use crate::geometry::Intrinsics;
+use crate::geometry::{Intrinsics, ObjectPose, symmetric_rotation_error_deg, translation_error_m};
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -114,11 +114,40 @@ pub struct SequenceFailures {
     pub failed: Vec<FailedFrame>,
 }
 
+/// The keyframe refinements of one category, by verdict and by whether the refined pose was
+/// nearer the truth than the pose reported without it (error = rotation / 5° + translation /
+/// 5 cm, the 5°5cm scale).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RefinementVerdicts {
+    pub accepted_helped: usize,
+    pub accepted_hurt: usize,
+    pub rejected_would_have_helped: usize,
+    pub rejected_rightly: usize,
+}
+
+impl RefinementVerdicts {
+    fn add(&mut self, other: &RefinementVerdicts) {
+        self.accepted_helped += other.accepted_helped;
+        self.accepted_hurt += other.accepted_hurt;
+        self.rejected_would_have_helped += other.rejected_would_have_helped;
+        self.rejected_rightly += other.rejected_rightly;
+    }
+}
+
 /// The failures of a whole prediction file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FailureReport {
     /// Sorted by scene, then instance id.
     pub sequences: Vec<SequenceFailures>,
+    /// Keyframe refinements per category present, in [`Category::ALL`] order.
+    pub refinements: Vec<(Category, RefinementVerdicts)>,
+}
+
+/// The 5°5cm-scaled error of `pose` against the target: rotation / 5° + translation / 5 cm.
+fn scaled_error(pose: &ObjectPose, object: &ObjectAnnotation) -> f64 {
+    let symmetric = object.category.is_y_symmetric();
+    symmetric_rotation_error_deg(&pose.rotation, &object.pose.rotation, symmetric) / DEG_5
+        + translation_error_m(&pose.translation_m, &object.pose.translation_m) / CM_5_M
 }
 
 /// Classify one target frame; `None` when it passes both IoU25 and 5°5cm.
@@ -177,6 +206,7 @@ pub fn failure_report(inputs: &[FailureInput<'_>], predictions: &[Prediction]) -
     let by_key: HashMap<(&str, u32, u32), &Prediction> =
         predictions.iter().map(|p| (p.key(), p)).collect();
     let mut tracks: BTreeMap<(&str, u8), SequenceFailures> = BTreeMap::new();
+    let mut verdicts = [RefinementVerdicts::default(); 6];
     let mut ordered: Vec<&FailureInput<'_>> =
         inputs.iter().filter(|i| i.object.visible_px > 0).collect();
     ordered.sort_by_key(|i| (i.sequence, i.object.instance_id, i.frame));
@@ -196,6 +226,17 @@ pub fn failure_report(inputs: &[FailureInput<'_>], predictions: &[Prediction]) -
             });
         track.frames += 1;
         let prediction = by_key.get(&(input.sequence, input.frame, u32::from(id)));
+        if let Some(k) = prediction.and_then(|p| p.keyframe.as_ref()) {
+            let helped =
+                scaled_error(&k.refined, input.object) < scaled_error(&k.fallback, input.object);
+            let v = &mut verdicts[input.object.category.index()];
+            match (k.accepted, helped) {
+                (true, true) => v.accepted_helped += 1,
+                (true, false) => v.accepted_hurt += 1,
+                (false, true) => v.rejected_would_have_helped += 1,
+                (false, false) => v.rejected_rightly += 1,
+            }
+        }
         let Some(failed) = classify(input, prediction.copied()) else {
             continue;
         };
@@ -211,8 +252,15 @@ pub fn failure_report(inputs: &[FailureInput<'_>], predictions: &[Prediction]) -
         *track.counts.entry(failed.class).or_default() += 1;
         track.failed.push(failed);
     }
+    let sequences: Vec<SequenceFailures> = tracks.into_values().collect();
+    let refinements = Category::ALL
+        .into_iter()
+        .filter(|c| sequences.iter().any(|s| s.category == *c))
+        .map(|c| (c, verdicts[c.index()]))
+        .collect();
     FailureReport {
-        sequences: tracks.into_values().collect(),
+        sequences,
+        refinements,
     }
 }
 
@@ -272,6 +320,33 @@ impl FailureReport {
         let _ = writeln!(out, "\n");
         let _ = writeln!(
             out,
+            "Keyframe refinements that reached the sanity limits: whether the refined pose was \
+             nearer the truth than the pose reported without it (rotation / 5° + translation / \
+             5 cm).\n\n| category | accepted, helped | accepted, hurt | rejected, would have \
+             helped | rejected rightly |\n|---|---:|---:|---:|---:|"
+        );
+        let mut all = RefinementVerdicts::default();
+        for (category, v) in &self.refinements {
+            let _ = writeln!(
+                out,
+                "| {category} | {} | {} | {} | {} |",
+                v.accepted_helped,
+                v.accepted_hurt,
+                v.rejected_would_have_helped,
+                v.rejected_rightly
+            );
+            all.add(v);
+        }
+        let _ = writeln!(
+            out,
+            "| **all** | {} | {} | {} | {} |\n",
+            all.accepted_helped,
+            all.accepted_hurt,
+            all.rejected_would_have_helped,
+            all.rejected_rightly
+        );
+        let _ = writeln!(
+            out,
             "| track | category | frames | failing | first IoU25 failure | \
              first 5°5cm failure | most frequent class |\n|---|---|---:|---:|---:|---:|---|"
         );
@@ -309,7 +384,7 @@ fn count_cell(n: usize, frames: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::ObjectPose;
+    use crate::report::KeyframeRecord;
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn object(category: Category) -> ObjectAnnotation {
@@ -339,6 +414,7 @@ mod tests {
             time_ms: None,
             state: None,
             starts: None,
+            keyframe: None,
         }
     }
 
@@ -422,7 +498,34 @@ mod tests {
             prediction(4, id, [0.0, 0.0, 0.88], 0.2),
             prediction(5, id, [0.0, 0.0, 0.8], 0.2),
         ];
+        let mut predictions = predictions;
+        // Frame 4 was a keyframe whose refinement (on the truth) was turned down; frame 5 one
+        // whose accepted refinement moved 8 cm away.
+        let truth = mug.pose;
+        let off = ObjectPose::new(id, Vector3::new(0.0, 0.0, 0.88), 0.2);
+        predictions[3].keyframe = Some(KeyframeRecord {
+            refined: truth,
+            fallback: off,
+            accepted: false,
+        });
+        predictions[4].keyframe = Some(KeyframeRecord {
+            refined: off,
+            fallback: truth,
+            accepted: true,
+        });
         let report = failure_report(&inputs, &predictions);
+        assert_eq!(
+            report.refinements,
+            vec![(
+                Category::Mug,
+                RefinementVerdicts {
+                    accepted_helped: 0,
+                    accepted_hurt: 1,
+                    rejected_would_have_helped: 1,
+                    rejected_rightly: 0,
+                }
+            )]
+        );
         assert_eq!(report.sequences.len(), 1);
         let s = &report.sequences[0];
         assert_eq!(s.frames, 6);

@@ -19,7 +19,7 @@ use crate::filter::{DetectionEvidence, Estimate, FilterParams, Rbpf, ShapePrior}
 use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
-pub use crate::report::{StageTimings, StepError, TrackState};
+pub use crate::report::{KeyframeRecord, StageTimings, StepError, TrackState};
 use crate::rng::Rng;
 use init::{InitParams, MaskScratch, draw_hypotheses, mask_statistics};
 use observe::Observer;
@@ -71,6 +71,8 @@ pub struct TrackOutput {
     /// Box side lengths of the decoded shape, canonical units (×`size_m` for metres); `None`
     /// before the first refinement.
     pub extents: Option<[f32; 3]>,
+    /// This frame's keyframe refinement, when it reached the sanity limits.
+    pub keyframe: Option<KeyframeRecord>,
 }
 
 /// The correction a keyframe's refinement measured for the filter's estimate.
@@ -117,6 +119,8 @@ pub struct Tracker {
     starts: u32,
     /// Times the track was declared lost.
     losses: u32,
+    /// This frame's keyframe refinement, when it reached the sanity limits.
+    keyframe: Option<KeyframeRecord>,
     /// The full error of the last failed step (the step itself returns a `Copy` kind).
     last_error: Option<ModelError>,
 }
@@ -174,6 +178,7 @@ impl Tracker {
             bias: None,
             starts: 0,
             losses: 0,
+            keyframe: None,
             last_error: None,
         }
     }
@@ -384,6 +389,7 @@ impl Tracker {
         let mut used = None;
         self.refined_now = false;
         self.skipped_now = false;
+        self.keyframe = None;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
                 // The detection overlapping the last estimate, else the nearest to it (the
@@ -478,6 +484,7 @@ impl Tracker {
         let t0 = std::time::Instant::now();
         self.refined_now = false;
         self.skipped_now = false;
+        self.keyframe = None;
         let started = self.initialise(depth, detection_mask, detection)?;
         self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
         Ok(started.then(|| self.output(true, Some(0))))
@@ -498,6 +505,14 @@ impl Tracker {
         };
         let t0 = std::time::Instant::now();
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
+        let fallback = match self.bias {
+            Some(b) => ObjectPose::new(
+                b.rotation * e.rotation,
+                e.translation_m + b.translation_m,
+                b.size_m,
+            ),
+            None => pose,
+        };
         let outcome = stage
             .refine(
                 &self.k,
@@ -520,6 +535,11 @@ impl Tracker {
             ms
         };
         self.frames_since_refine = 0;
+        self.keyframe = stage.candidate().map(|refined| KeyframeRecord {
+            refined,
+            fallback,
+            accepted: outcome.is_some(),
+        });
         let Some(o) = outcome else {
             return Ok(());
         };
@@ -599,6 +619,7 @@ impl Tracker {
             refined: self.refined_now,
             skipped_refinement: self.skipped_now,
             extents: self.extents,
+            keyframe: self.keyframe,
         }
     }
 }

@@ -199,6 +199,7 @@ impl FrameProcessor for StreamTracker {
                 latent,
                 timings: out.times,
                 skipped_refinement: out.skipped_refinement,
+                keyframe: out.keyframe,
             });
         }
     }

@@ -87,6 +87,8 @@ pub struct ShapeStage {
     dist2: Box<[f32]>,
     indices: Box<[usize]>,
     net_input: Box<[f32]>,
+    /// The pose the last refinement proposed to the sanity limits, accepted or not.
+    candidate: Option<ObjectPose>,
     /// Refinements whose result was used, and those the sanity limits turned down.
     pub accepted: u32,
     pub rejected: u32,
@@ -144,6 +146,7 @@ impl ShapeStage {
             net_input: vec![0.0; n_in * 3].into(),
             latentnet,
             mlp,
+            candidate: None,
             accepted: 0,
             rejected: 0,
         })
@@ -205,6 +208,7 @@ impl ShapeStage {
     ) -> Result<Option<ShapeOutcome>, ModelError> {
         let (w, h) = (k.width as usize, k.height as usize);
         let id = detection.mask_id;
+        self.candidate = None;
         if mask.len() != w * h || depth_mm.len() != w * h {
             return Ok(None);
         }
@@ -290,6 +294,7 @@ impl ShapeStage {
         let Some(last) = last else {
             return Ok(None);
         };
+        self.candidate = Some(pose);
         let p = &self.params;
         let shift = (pose.translation_m - start.translation_m).norm() / start.size_m.max(1e-3);
         let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
@@ -330,6 +335,12 @@ impl ShapeStage {
             extents: [e.x, e.y, e.z],
             points: self.sampled.len(),
         }))
+    }
+
+    /// The pose the last [`ShapeStage::refine`] proposed to the sanity limits (accepted or
+    /// turned down); `None` when it stopped before (too few points).
+    pub fn candidate(&self) -> Option<ObjectPose> {
+        self.candidate
     }
 
     /// The decoded surface of the current latent at `resolution` (canonical frame), for PLY
