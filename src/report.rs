@@ -259,6 +259,26 @@ pub struct KeyframeRecord {
     pub fallback: ObjectPose,
     /// Whether the refinement was accepted (and `refined` reported).
     pub accepted: bool,
+    /// What the sanity limits judged it by.
+    pub checks: RefinementChecks,
+}
+
+/// The quantities a keyframe refinement is judged by (see
+/// [`crate::tracker::refine::ShapeParams`] for the limits).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RefinementChecks {
+    /// How far the centre moved, in object sizes.
+    pub shift_sizes: f32,
+    /// How far the rotation turned (symmetry-aware), degrees.
+    pub turn_deg: f32,
+    /// Refined size over the start's.
+    pub size_ratio: f32,
+    /// Share of the points within the truncation band at the refined pose.
+    pub inlier_fraction: f32,
+    /// Mean truncated |SDF| of the points at the start pose and at the refined pose, both
+    /// with the refined shape (canonical units).
+    pub start_cost: f32,
+    pub final_cost: f32,
 }
 
 /// Whether an object has no latent (its `latent` is left out of JSON).

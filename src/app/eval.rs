@@ -107,16 +107,10 @@ impl Truth {
             .iter()
             .filter(|s| scenes.is_none_or(|names| names.contains(&s.name)))
         {
-            let targets: Vec<u8> = scene
-                .objects
-                .iter()
-                .filter(|o| o.target)
-                .map(|o| o.instance_id)
-                .collect();
             per_scene.push((
                 scene.name.clone(),
                 ds.annotations(&scene.name)?.to_vec(),
-                targets,
+                scene.target_ids(),
             ));
         }
         Ok(Truth {

@@ -34,12 +34,7 @@ pub fn run(dataset: &Path, perturb: &Perturbation, out: &Path) -> crate::Result<
     };
     let mut preds = Vec::new();
     for scene in &ds.info().scenes {
-        let targets: Vec<u8> = scene
-            .objects
-            .iter()
-            .filter(|o| o.target)
-            .map(|o| o.instance_id)
-            .collect();
+        let targets = scene.target_ids();
         for f in ds.annotations(&scene.name)? {
             for o in f
                 .objects

@@ -111,6 +111,17 @@ pub struct SceneInfo {
     pub objects: Vec<SceneObject>,
 }
 
+impl SceneInfo {
+    /// The instance ids of the scene's targets (the objects tracked and evaluated).
+    pub fn target_ids(&self) -> Vec<u8> {
+        self.objects
+            .iter()
+            .filter(|o| o.target)
+            .map(|o| o.instance_id)
+            .collect()
+    }
+}
+
 /// One object model (instance) of a dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -400,22 +400,8 @@ mod tests {
     }
 
     fn prediction(frame: u32, rotation: UnitQuaternion<f32>, t: [f32; 3], size: f32) -> Prediction {
-        Prediction {
-            sequence: "scene_1".into(),
-            frame,
-            track_id: 1,
-            category: Category::Mug,
-            rotation_wxyz: [rotation.w, rotation.i, rotation.j, rotation.k],
-            translation_m: t,
-            extents_m: [0.1, 0.12, 0.11],
-            size_m: size,
-            latent: None,
-            shape_ply: None,
-            time_ms: None,
-            state: None,
-            starts: None,
-            keyframe: None,
-        }
+        let pose = ObjectPose::new(rotation, Vector3::from(t), size);
+        Prediction::new("scene_1", frame, 1, Category::Mug, &pose, [0.1, 0.12, 0.11])
     }
 
     #[test]
@@ -507,11 +493,13 @@ mod tests {
             refined: truth,
             fallback: off,
             accepted: false,
+            checks: Default::default(),
         });
         predictions[4].keyframe = Some(KeyframeRecord {
             refined: off,
             fallback: truth,
             accepted: true,
+            checks: Default::default(),
         });
         let report = failure_report(&inputs, &predictions);
         assert_eq!(

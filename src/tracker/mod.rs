@@ -535,10 +535,11 @@ impl Tracker {
             ms
         };
         self.frames_since_refine = 0;
-        self.keyframe = stage.candidate().map(|refined| KeyframeRecord {
+        self.keyframe = stage.candidate().map(|(refined, checks)| KeyframeRecord {
             refined,
             fallback,
             accepted: outcome.is_some(),
+            checks,
         });
         let Some(o) = outcome else {
             return Ok(());

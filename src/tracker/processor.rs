@@ -300,26 +300,102 @@ mod tests {
     /// A 640 × 480 frame with a can-sized patch of depth at 0.7 m and its detection (track
     /// hint 7).
     fn frame() -> DepthFrame {
+        frame_with(&[(280, 7)])
+    }
+
+    /// A frame with one 80 × 100 px patch at 0.7 m and its detection per `(left edge, track
+    /// hint)`, mask ids 1, 2, …
+    fn frame_with(objects: &[(usize, u32)]) -> DepthFrame {
         let k = Intrinsics::NOCS_REAL;
         let mut f = DepthFrame::new(k.width, k.height);
         f.set_intrinsics(k).unwrap();
-        let (x0, y0, x1, y1) = (280usize, 200usize, 360usize, 300usize);
         let width = f.width() as usize;
-        for y in y0..y1 {
-            for x in x0..x1 {
-                f.depth_mm_mut()[y * width + x] = 700;
-                f.detection_mask_mut()[y * width + x] = 1;
+        for (i, &(x0, hint)) in objects.iter().enumerate() {
+            let (y0, x1, y1) = (200usize, x0 + 80, 300usize);
+            let id = i as u8 + 1;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    f.depth_mm_mut()[y * width + x] = 700;
+                    f.detection_mask_mut()[y * width + x] = id;
+                }
             }
+            f.push_detection(FrameDetection {
+                category: Category::Can,
+                box_px: [x0 as f32, y0 as f32, x1 as f32, y1 as f32],
+                score: 0.9,
+                mask_id: id,
+                track_hint: Some(hint),
+            })
+            .unwrap();
         }
-        f.push_detection(FrameDetection {
-            category: Category::Can,
-            box_px: [x0 as f32, y0 as f32, x1 as f32, y1 as f32],
-            score: 0.9,
-            mask_id: 1,
-            track_hint: Some(7),
-        })
-        .unwrap();
         f
+    }
+
+    #[test]
+    fn a_track_whose_detection_jumps_away_is_lost_and_restarts_on_it() {
+        let mut tracker = StreamTracker::new(vec![track(1, false)], Mode::Track).expect("one");
+        let here = frame_with(&[(100, 7)]);
+        let mut report = PoseReport::for_frame(&here);
+        for _ in 0..4 {
+            report.reset_for(&here);
+            tracker.process(&here, &mut report);
+        }
+        assert_eq!(report.objects[0].state, TrackState::Tracking);
+        // The object moves 400 px in one frame: no detection overlaps the track any more.
+        let there = frame_with(&[(500, 7)]);
+        let lose = TrackerParams::shipped(Category::Can)
+            .unwrap()
+            .lost
+            .frames_to_lose;
+        let mut states = Vec::new();
+        for _ in 0..lose + 1 {
+            report.reset_for(&there);
+            tracker.process(&there, &mut report);
+            let o = &report.objects[0];
+            states.push((o.state, o.starts));
+        }
+        let lost_at = states.iter().position(|s| s.0 == TrackState::Lost);
+        assert_eq!(lost_at, Some(lose as usize - 1), "{states:?}");
+        assert_eq!(
+            states.last(),
+            Some(&(TrackState::Tracking, 2)),
+            "{states:?}"
+        );
+        let u = report.objects[0].camera_from_object.translation_m;
+        let uv = Intrinsics::NOCS_REAL.project(&u.into()).unwrap();
+        assert!((500.0..580.0).contains(&uv.x), "restarted at u = {}", uv.x);
+    }
+
+    #[test]
+    fn a_lost_track_never_restarts_on_a_detection_another_track_holds() {
+        let mut one = track(1, false);
+        let mut two = track(2, false);
+        one.start = StartOn::Hint(7);
+        two.start = StartOn::Hint(8);
+        let mut tracker = StreamTracker::new(vec![one, two], Mode::Track).expect("two");
+        let both = frame_with(&[(100, 7), (400, 8)]);
+        let mut report = PoseReport::for_frame(&both);
+        for _ in 0..3 {
+            report.reset_for(&both);
+            tracker.process(&both, &mut report);
+        }
+        assert_eq!(report.objects.len(), 2);
+        // The second object leaves the view: its track is lost, and stays lost, with the first
+        // object's detection the only one in the frame.
+        let first_only = frame_with(&[(100, 7)]);
+        for _ in 0..8 {
+            report.reset_for(&first_only);
+            tracker.process(&first_only, &mut report);
+        }
+        let second = &tracker.tracks()[1].tracker;
+        assert_eq!(second.state(), TrackState::Lost);
+        assert_eq!(second.starts(), 1, "restarted on the other track's object");
+        assert_eq!(tracker.tracks()[0].tracker.starts(), 1);
+        // It comes back: the lost track starts again on it.
+        report.reset_for(&both);
+        tracker.process(&both, &mut report);
+        assert_eq!(tracker.tracks()[1].tracker.state(), TrackState::Tracking);
+        assert_eq!(tracker.tracks()[1].tracker.starts(), 2);
     }
 
     #[test]

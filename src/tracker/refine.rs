@@ -5,6 +5,7 @@
 use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::{LatentNet, ModelError};
+use crate::report::RefinementChecks;
 use crate::shape::object_points::{backproject_mask, erode_mask, latentnet_input};
 use crate::shape::points::farthest_point_sampling;
 use crate::shape::refine::{PoseRefiner, RefineConfig, RefineOutcome};
@@ -87,8 +88,9 @@ pub struct ShapeStage {
     dist2: Box<[f32]>,
     indices: Box<[usize]>,
     net_input: Box<[f32]>,
-    /// The pose the last refinement proposed to the sanity limits, accepted or not.
-    candidate: Option<ObjectPose>,
+    /// The pose the last refinement proposed to the sanity limits, accepted or not, with what
+    /// they judged.
+    candidate: Option<(ObjectPose, RefinementChecks)>,
     /// Refinements whose result was used, and those the sanity limits turned down.
     pub accepted: u32,
     pub rejected: u32,
@@ -294,8 +296,6 @@ impl ShapeStage {
         let Some(last) = last else {
             return Ok(None);
         };
-        self.candidate = Some(pose);
-        let p = &self.params;
         let shift = (pose.translation_m - start.translation_m).norm() / start.size_m.max(1e-3);
         let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
             &pose.rotation,
@@ -303,6 +303,16 @@ impl ShapeStage {
             self.y_symmetric,
         ) as f32;
         let ratio = pose.size_m / start.size_m.max(1e-6);
+        let checks = RefinementChecks {
+            shift_sizes: shift,
+            turn_deg: turn,
+            size_ratio: ratio,
+            inlier_fraction: last.inlier_fraction,
+            start_cost: self.cost_at(&start),
+            final_cost: self.cost_at(&pose),
+        };
+        self.candidate = Some((pose, checks));
+        let p = &self.params;
         let size_limit = if search_size {
             p.max_size_change.max(SIZE_SEARCH[SIZE_SEARCH.len() - 1])
         } else {
@@ -339,7 +349,7 @@ impl ShapeStage {
 
     /// The pose the last [`ShapeStage::refine`] proposed to the sanity limits (accepted or
     /// turned down); `None` when it stopped before (too few points).
-    pub fn candidate(&self) -> Option<ObjectPose> {
+    pub fn candidate(&self) -> Option<(ObjectPose, RefinementChecks)> {
         self.candidate
     }
 
