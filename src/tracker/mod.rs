@@ -429,15 +429,15 @@ impl Tracker {
                     });
                 }
                 let e = self.filter_step(depth, evidence.as_ref())?;
-                // A miss: the codes no longer match, the estimate left the image, or the
-                // category is detected but no detection overlaps the track (it walked off).
+                // A miss: the codes no longer match, the estimate left the image, or no
+                // detection overlaps the track (it walked off, or the object is out of view).
                 let miss = match e {
                     None => true,
                     Some(e) => {
                         e.max_similarity < self.params.lost.min_similarity
                             || !self.k.contains(&nalgebra::Point2::new(e.mean.u, e.mean.v))
                     }
-                } || (used.is_none() && !detections.is_empty());
+                } || used.is_none();
                 self.misses = if miss { self.misses + 1 } else { 0 };
                 if self.misses >= self.params.lost.frames_to_lose {
                     // Lost: the next frame starts again from a detection (lost tracks step

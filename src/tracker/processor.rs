@@ -121,7 +121,10 @@ impl FrameProcessor for StreamTracker {
             // `new` keeps the tracks within the capacity.
             let _ = order.push(i);
         }
-        order.sort_unstable_by_key(|&i| self.tracks[i].tracker.state() != TrackState::Tracking);
+        // Running tracks first, each group in the tracks' order (the index breaks ties: an
+        // unstable sort that allocates nothing).
+        order
+            .sort_unstable_by_key(|&i| (self.tracks[i].tracker.state() != TrackState::Tracking, i));
         for &ti in &order {
             let track = &mut self.tracks[ti];
             let category = track.tracker.category();
