@@ -26,10 +26,13 @@ fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
-/// One track through a scene: per visible frame, the prediction and the true centres of both
-/// cans (own first).
+/// One visible frame of a track: the frame, the prediction, and the true centres of its own
+/// can and of the other (when visible).
+type Seen = (u32, Option<Prediction>, Vector3<f32>, Option<Vector3<f32>>);
+
+/// One track through a scene, frame by frame.
 struct Track {
-    frames: Vec<(u32, Option<Prediction>, Vector3<f32>, Option<Vector3<f32>>)>,
+    frames: Vec<Seen>,
 }
 
 impl Track {
@@ -43,7 +46,7 @@ impl Track {
         let after: Vec<_> = self.frames.iter().filter(|f| f.0 >= event).collect();
         (0..after.len()).find_map(|i| {
             let rest = &after[i..];
-            let on = |f: &&(u32, Option<Prediction>, Vector3<f32>, Option<Vector3<f32>>)| {
+            let on = |f: &&Seen| {
                 f.1.as_ref()
                     .is_some_and(|p| Track::error(p, &f.2) < ON_OBJECT_M)
             };
@@ -140,10 +143,10 @@ fn moved_hidden_and_crossing_objects_are_recovered_within_ten_frames() {
             recover.map_or("never".into(), |f| f.to_string()),
             t.starts()
         );
-        if !reinit.is_some_and(|f| f - event <= 10) {
+        if reinit.is_none_or(|f| f - event > 10) {
             failures.push(format!("{scene}: no re-initialisation within 10 frames"));
         }
-        if !recover.is_some_and(|f| f <= 10) {
+        if recover.is_none_or(|f| f > 10) {
             failures.push(format!("{scene}: not back on the object within 10 frames"));
         }
         // The other can was never touched: its track must not be disturbed.
