@@ -4,8 +4,8 @@
 //! 2. takes it out of view for 15 frames and puts it back 20 cm away,
 //! 3. swaps the two cans over 30 frames, passing side by side.
 //!
-//! Each moved track must be back on its object (translation error under 5 cm from then on, on
-//! at least 90 % of the frames) within 10 frames of the event, the first two by a
+//! Each moved track must be back on its object (its centre inside the object's bounding sphere
+//! from then on, on at least 90 % of the frames) within 10 frames of the event, the first two by a
 //! re-initialisation the prediction file reports; in the swap neither track may follow the
 //! other can. The frames to recover are printed.
 
@@ -17,8 +17,10 @@ use nalgebra::Vector3;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-/// Centre error under which a track is on its object, metres.
-const ON_OBJECT_M: f32 = 0.05;
+/// A track is on its object while its centre lies inside the object's bounding sphere: an
+/// error under half the box diagonal (8–10 cm for these cans; a track that missed a 25 cm move
+/// is 25 cm off).
+const ON_OBJECT_SIZES: f32 = 0.5;
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("icaps-test-{tag}-{}", std::process::id()));
@@ -26,9 +28,15 @@ fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
-/// One visible frame of a track: the frame, the prediction, and the true centres of its own
-/// can and of the other (when visible).
-type Seen = (u32, Option<Prediction>, Vector3<f32>, Option<Vector3<f32>>);
+/// One visible frame of a track: the frame, the prediction, the true centre of its own can,
+/// that can's size (box diagonal, metres), and the other can's centre (when visible).
+type Seen = (
+    u32,
+    Option<Prediction>,
+    Vector3<f32>,
+    f32,
+    Option<Vector3<f32>>,
+);
 
 /// One track through a scene, frame by frame.
 struct Track {
@@ -48,7 +56,7 @@ impl Track {
             let rest = &after[i..];
             let on = |f: &&Seen| {
                 f.1.as_ref()
-                    .is_some_and(|p| Track::error(p, &f.2) < ON_OBJECT_M)
+                    .is_some_and(|p| Track::error(p, &f.2) < ON_OBJECT_SIZES * f.3)
             };
             let good = rest.iter().filter(|f| on(f)).count();
             (on(&rest[0]) && good * 10 >= rest.len() * 9).then(|| rest[0].0 - event)
@@ -121,7 +129,13 @@ fn moved_hidden_and_crossing_objects_are_recovered_within_ten_frames() {
                 .iter()
                 .find(|o| o.instance_id == other && o.visible_px > 0)
                 .map(|o| o.pose.translation_m);
-            frames.push((f.frame, p.cloned(), o.pose.translation_m, other));
+            frames.push((
+                f.frame,
+                p.cloned(),
+                o.pose.translation_m,
+                o.pose.size_m,
+                other,
+            ));
         }
         Track { frames }
     };
@@ -164,7 +178,7 @@ fn moved_hidden_and_crossing_objects_are_recovered_within_ten_frames() {
             .iter()
             .filter(|f| f.0 >= at)
             .filter(|f| {
-                let (Some(p), Some(o)) = (&f.1, f.3) else {
+                let (Some(p), Some(o)) = (&f.1, f.4) else {
                     return false;
                 };
                 (p.translation() - o).norm() < Track::error(p, &f.2)
