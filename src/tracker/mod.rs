@@ -500,19 +500,15 @@ impl Tracker {
         detection: &FrameDetection,
         search_size: bool,
     ) -> Result<(), StepError> {
-        let (Some(stage), Some(e)) = (self.shape.as_mut(), self.last) else {
+        let Some(e) = self.last else {
+            return Ok(());
+        };
+        let fallback = self.corrected(&e);
+        let Some(stage) = self.shape.as_mut() else {
             return Ok(());
         };
         let t0 = std::time::Instant::now();
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
-        let fallback = match self.bias {
-            Some(b) => ObjectPose::new(
-                b.rotation * e.rotation,
-                e.translation_m + b.translation_m,
-                b.size_m,
-            ),
-            None => pose,
-        };
         let outcome = stage
             .refine(
                 &self.k,
@@ -594,14 +590,20 @@ impl Tracker {
     /// The pose the tracker reports now (the refined pose on a keyframe, else the filter's
     /// estimate corrected by the last keyframe's bias); `None` before the first estimate.
     pub fn pose(&self) -> Option<ObjectPose> {
-        self.refined_pose.or(self.last.map(|e| match self.bias {
+        self.refined_pose.or(self.last.map(|e| self.corrected(&e)))
+    }
+
+    /// The filter's estimate `e` with the last accepted keyframe's correction (as it is
+    /// reported between keyframes).
+    fn corrected(&self, e: &Estimate) -> ObjectPose {
+        match self.bias {
             Some(b) => ObjectPose::new(
                 b.rotation * e.rotation,
                 e.translation_m + b.translation_m,
                 b.size_m,
             ),
             None => ObjectPose::new(e.rotation, e.translation_m, e.mean.s),
-        }))
+        }
     }
 
     fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {
