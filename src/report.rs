@@ -276,7 +276,8 @@ pub struct RefinementChecks {
     /// Share of the points within the truncation band at the refined pose.
     pub inlier_fraction: f32,
     /// Mean truncated |SDF| of the points at the start pose and at the refined pose, both
-    /// with the refined shape (canonical units).
+    /// with the refined shape (canonical units of the start's size: a metric distance over the
+    /// start's size, so both costs compare).
     pub start_cost: f32,
     pub final_cost: f32,
 }

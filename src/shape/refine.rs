@@ -4,8 +4,15 @@
 //!
 //! # Residual and robust cost
 //! Each camera point `p_j` is moved into the canonical frame by the pose (eq. 6),
-//! `q_j = Rᵀ(p_j − t)/s`, and its residual is the signed distance there, `r_j = f(q_j)`
-//! (canonical units, 1 = the box diagonal). Eq. 10 minimises `Σ |clamp(f, −δ, δ)|`: an L1 cost
+//! `q_j = Rᵀ(p_j − t)/s`, and its residual is the signed distance there in units of the size the
+//! call started from, `r_j = (s/s₀)·f(q_j)` (1 = the starting box diagonal).
+//!
+//! Eq. 10 measures `f(q_j)` alone, in the canonical units of the pose being refined: once the
+//! size is refined too, a point 1 cm off the surface of an object made 20 % larger costs 20 %
+//! less, and a shape that does not quite match the points is fitted by growing it (and moving it
+//! away along the viewing ray to keep the visible surface where it is). Scaling by `s/s₀` makes
+//! the residual a metric distance (`s·f` over a constant), so no size is preferred for its own
+//! sake; at `s = s₀` the two agree. Eq. 10 minimises `Σ |clamp(f, −δ, δ)|`: an L1 cost
 //! truncated at the decoder's band `δ`, outside which the SDF is not learned (points there are
 //! background, or the pose is far off) and carry no information. We minimise the same cost with
 //! its kink at zero rounded off, a Huber kernel truncated at `δ`:
@@ -41,7 +48,8 @@
 //! rotation about the camera centre, 0.8 m away, is mostly a translation of the object. The
 //! retraction is SO(3) × ℝ³ (rotate, then translate) rather than the SE(3) exponential; both have
 //! the same derivative at `ξ = 0`, which is all Gauss-Newton uses. The Jacobian row of point `j`,
-//! with `g_j = ∇f(q_j)`: `∂r/∂ω = q_j × g_j`, `∂r/∂v = g_j`, `∂r/∂σ = −g_j·q_j`.
+//! with `g_j = (s/s₀)∇f(q_j)`: `∂r/∂ω = q_j × g_j`, `∂r/∂v = g_j`, `∂r/∂σ = r_j − g_j·q_j` (the
+//! first term from the residual's scale `s/s₀`).
 //!
 //! # Damping and stopping
 //! Marquardt damping `(H + λ diag H) δξ = −b`, `λ` shrunk ×0.3 after an accepted step and grown
@@ -159,7 +167,8 @@ impl RefineConfig {
 pub struct RefineOutcome {
     /// The refined pose (the input pose when nothing was done).
     pub pose: ObjectPose,
-    /// Mean robust cost `ρ` per point at the input pose (canonical units; 0 without points).
+    /// Mean robust cost `ρ` per point at the input pose (canonical units of the input's size;
+    /// 0 without points).
     pub initial_cost: f32,
     /// Mean robust cost per point at the returned pose.
     pub final_cost: f32,
@@ -181,11 +190,13 @@ type Vec7 = SVector<f64, N>;
 /// Largest damping before the loop gives up looking for a descent.
 const MAX_DAMPING: f64 = 1e4;
 
-/// Canonical points, SDF values and gradients at one pose.
+/// Canonical points, residuals and their gradients at one pose.
 #[derive(Debug, Clone)]
 struct Evaluation {
     /// The camera centre in the canonical frame, `−Rᵀt/s`.
     camera: Point3<f32>,
+    /// `s/s₀`: the pose's size over the size the call started from.
+    scale: f32,
     q: Vec<Point3<f32>>,
     f: Vec<f32>,
     g: Vec<Vector3<f32>>,
@@ -216,6 +227,7 @@ impl PoseRefiner {
         }
         let buffers = || Evaluation {
             camera: Point3::origin(),
+            scale: 1.0,
             q: vec![Point3::origin(); max_points],
             f: vec![0.0; max_points],
             g: vec![Vector3::zeros(); max_points],
@@ -264,7 +276,8 @@ impl PoseRefiner {
             |i: usize| points_camera[((i as f64 * stride) as usize).min(points_camera.len() - 1)];
 
         let mut pose_now = *pose;
-        transform(&pose_now, n, pick, &mut self.current);
+        let start_size = pose.size_m;
+        transform(&pose_now, start_size, n, pick, &mut self.current);
         evaluate(sdf, &mut self.current, n);
         let (mut cost, inliers) = cost_of(&self.current, n, &cfg);
         outcome.initial_cost = cost;
@@ -290,7 +303,7 @@ impl PoseRefiner {
                 lambda *= 10.0;
                 continue;
             }
-            transform(&trial, n, pick, &mut self.candidate);
+            transform(&trial, start_size, n, pick, &mut self.candidate);
             evaluate(sdf, &mut self.candidate, n);
             let (trial_cost, trial_inliers) = cost_of(&self.candidate, n, &cfg);
             // The step is judged on the points it was computed from (IRLS with the current
@@ -323,18 +336,34 @@ impl PoseRefiner {
     }
 }
 
-/// `q_i = Rᵀ(p_i − t)/s` (eq. 6) for the `n` picked points, and the camera centre.
-fn transform(pose: &ObjectPose, n: usize, pick: impl Fn(usize) -> Point3<f32>, e: &mut Evaluation) {
+/// `q_i = Rᵀ(p_i − t)/s` (eq. 6) for the `n` picked points, the camera centre, and the
+/// residuals' scale `s/s₀`.
+fn transform(
+    pose: &ObjectPose,
+    start_size: f32,
+    n: usize,
+    pick: impl Fn(usize) -> Point3<f32>,
+    e: &mut Evaluation,
+) {
     let rt = pose.rotation_matrix().transpose();
     let inv_s = 1.0 / pose.size_m;
+    e.scale = pose.size_m / start_size;
     e.camera = Point3::from(rt * (-pose.translation_m) * inv_s);
     for (i, q) in e.q[..n].iter_mut().enumerate() {
         *q = Point3::from(rt * (pick(i).coords - pose.translation_m) * inv_s);
     }
 }
 
+/// The residuals `r_i = (s/s₀)·f(q_i)` and their gradients in `q` (module docs: metric
+/// residuals).
 fn evaluate(sdf: &mut impl Sdf, e: &mut Evaluation, n: usize) {
     sdf.evaluate(&e.q[..n], &mut e.f[..n], Some(&mut e.g[..n]));
+    if e.scale != 1.0 {
+        for (f, g) in e.f[..n].iter_mut().zip(e.g[..n].iter_mut()) {
+            *f *= e.scale;
+            *g *= e.scale;
+        }
+    }
 }
 
 /// The truncated Huber cost `ρ` (module docs) of one residual.
@@ -414,22 +443,27 @@ fn normal_equations(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (Mat, Vec7)
         let r = e.f[i];
         let a = r.abs();
         let w = if a <= cfg.huber { 1.0 } else { cfg.huber / a };
-        let (q, g) = (e.q[i].coords, e.g[i]);
-        let rot = q.cross(&g);
-        let j = Vec7::from([
-            f64::from(rot.x),
-            f64::from(rot.y),
-            f64::from(rot.z),
-            f64::from(g.x),
-            f64::from(g.y),
-            f64::from(g.z),
-            -f64::from(g.dot(&q)),
-        ]);
+        let j = jacobian_row(&e.q[i], &e.g[i], r);
         let w = f64::from(w);
         h.ger(w, &j, &j, 1.0);
         b.axpy(w * f64::from(r), &j, 1.0);
     }
     (h, b)
+}
+
+/// `∂r/∂ξ` of the residual `r = (s/s₀)·f(q)` whose gradient in `q` is `g = (s/s₀)·∇f`:
+/// `(q × g, g, r − g·q)` (module docs).
+fn jacobian_row(q: &Point3<f32>, g: &Vector3<f32>, r: f32) -> Vec7 {
+    let rot = q.coords.cross(g);
+    Vec7::from([
+        f64::from(rot.x),
+        f64::from(rot.y),
+        f64::from(rot.z),
+        f64::from(g.x),
+        f64::from(g.y),
+        f64::from(g.z),
+        f64::from(r - g.dot(&q.coords)),
+    ])
 }
 
 /// The damped step `δξ = −(H + λ diag H + ε I)⁻¹ b`; the size row is pinned without
@@ -624,6 +658,72 @@ mod tests {
         }
         let out = refiner.refine(&mut sdf, &nan_points, &start);
         assert!(out.pose.translation_m.iter().all(|v| v.is_finite()) && out.final_cost.is_finite());
+    }
+
+    /// A sphere of radius 0.3 about `c`, and its gradient.
+    struct Sphere(Vector3<f32>);
+    impl Sdf for Sphere {
+        fn evaluate(&mut self, q: &[Point3<f32>], f: &mut [f32], g: Option<&mut [Vector3<f32>]>) {
+            for (fi, qi) in f.iter_mut().zip(q) {
+                *fi = (qi.coords - self.0).norm() - 0.3;
+            }
+            if let Some(g) = g {
+                for (gi, qi) in g.iter_mut().zip(q) {
+                    *gi = (qi.coords - self.0).normalize();
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn jacobian_rows_match_finite_differences_of_the_metric_residual() {
+        let start = ObjectPose::new(
+            UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1),
+            Vector3::new(0.05, -0.02, 0.7),
+            0.2,
+        );
+        // The pose being refined has moved on from the start: its residuals carry s/s₀ ≠ 1.
+        let pose = apply(
+            &start,
+            &Vec7::from([0.02, -0.01, 0.03, 0.01, 0.02, -0.01, 0.15]),
+        );
+        let mut sdf = Sphere(Vector3::new(0.05, -0.1, 0.02));
+        let points = [
+            Point3::new(0.08, -0.01, 0.66),
+            Point3::new(0.0, 0.03, 0.72),
+            Point3::new(0.1, -0.06, 0.69),
+        ];
+        let residuals = |p: &ObjectPose, sdf: &mut Sphere| {
+            let mut e = Evaluation {
+                camera: Point3::origin(),
+                scale: 1.0,
+                q: vec![Point3::origin(); 3],
+                f: vec![0.0; 3],
+                g: vec![Vector3::zeros(); 3],
+            };
+            transform(p, start.size_m, 3, |i| points[i], &mut e);
+            evaluate(sdf, &mut e, 3);
+            e
+        };
+        let at = residuals(&pose, &mut sdf);
+        assert!((at.scale - 0.15f32.exp()).abs() < 1e-5);
+        for i in 0..3 {
+            let j = jacobian_row(&at.q[i], &at.g[i], at.f[i]);
+            for k in 0..N {
+                let h = 1e-3;
+                let mut step = Vec7::zeros();
+                step[k] = h;
+                let plus = residuals(&apply(&pose, &step), &mut sdf).f[i];
+                step[k] = -h;
+                let minus = residuals(&apply(&pose, &step), &mut sdf).f[i];
+                let numeric = f64::from(plus - minus) / (2.0 * h);
+                assert!(
+                    (numeric - j[k]).abs() < 2e-3 * (1.0 + j[k].abs()),
+                    "point {i} parameter {k}: analytic {} numeric {numeric}",
+                    j[k]
+                );
+            }
+        }
     }
 
     #[test]

@@ -163,10 +163,12 @@ impl ShapeStage {
         self.has_latent.then_some(&self.accepted_latent[..])
     }
 
-    /// Mean truncated |SDF| of the sampled points at `pose` (canonical units; outliers count
-    /// as the truncation). Allocation-free.
-    fn cost_at(&mut self, pose: &ObjectPose) -> f32 {
+    /// Mean truncated |SDF| of the sampled points at `pose`, in units of `reference_m` (the
+    /// canonical units of an object that size: a metric distance, so poses of different sizes
+    /// compare; outliers count as the truncation). Allocation-free.
+    fn cost_at(&mut self, pose: &ObjectPose, reference_m: f32) -> f32 {
         let delta = self.params.refine.truncation;
+        let scale = pose.size_m / reference_m;
         let n = self.sampled.len();
         if n == 0 {
             return delta;
@@ -182,7 +184,7 @@ impl ShapeStage {
                 .evaluate(&q[..chunk.len()], &mut f[..chunk.len()], None);
             total += f[..chunk.len()]
                 .iter()
-                .map(|v| v.abs().min(delta))
+                .map(|v| (v.abs() * scale).min(delta))
                 .sum::<f32>();
         }
         total / n as f32
@@ -273,7 +275,7 @@ impl ShapeStage {
                     p.size_m = base.size_m * f;
                     let dz = (f - 1.0) * base.size_m * 0.3;
                     p.translation_m += base.translation_m.normalize() * dz;
-                    let c = self.cost_at(&p);
+                    let c = self.cost_at(&p, base.size_m);
                     if c < best.0 {
                         best = (c, p);
                     }
@@ -308,8 +310,8 @@ impl ShapeStage {
             turn_deg: turn,
             size_ratio: ratio,
             inlier_fraction: last.inlier_fraction,
-            start_cost: self.cost_at(&start),
-            final_cost: self.cost_at(&pose),
+            start_cost: self.cost_at(&start, start.size_m),
+            final_cost: self.cost_at(&pose, start.size_m),
         };
         self.candidate = Some((pose, checks));
         let p = &self.params;
