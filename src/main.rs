@@ -44,6 +44,17 @@ enum Command {
         /// Frames per scene (default: the suite's own).
         #[arg(long)]
         frames: Option<u32>,
+        /// Track your own objects: the targets from a folder of meshes, DIR/<category>/NAME.obj
+        /// (.stl, .ply), in the category's canonical orientation (see the README), instead of the
+        /// generated test instances.
+        #[arg(long, value_name = "DIR")]
+        meshes: Option<PathBuf>,
+        /// Metres per unit of the --meshes files (0.001 for millimetres).
+        #[arg(long, default_value_t = 1.0, requires = "meshes")]
+        mesh_unit_m: f32,
+        /// Up axis of the --meshes files: +x, -x, +y, -y, +z, -z.
+        #[arg(long, default_value = "+y", requires = "meshes")]
+        up: icaps::mesh::UpAxis,
     },
     /// Write a category's training data (auto-encoder pairs, SDF samples, partial clouds).
     #[cfg(feature = "world")]
@@ -460,12 +471,20 @@ fn run(cli: Cli) -> icaps::Result<()> {
             out,
             seed,
             frames,
+            meshes,
+            mesh_unit_m,
+            up,
         } => {
             let opts = app::synth::SynthOptions {
                 suite,
                 seed,
                 frames,
                 show_progress: true,
+                meshes: meshes.map(|dir| app::synth::MeshFolder {
+                    dir,
+                    unit_m: mesh_unit_m,
+                    up,
+                }),
             };
             let t0 = std::time::Instant::now();
             let info = app::synth::run(&opts, &out)?;

@@ -27,6 +27,7 @@ fn smoke(root: &Path) -> Dataset {
             seed: None,
             frames: Some(3),
             show_progress: false,
+            meshes: None,
         },
         &root.join("smoke"),
     )

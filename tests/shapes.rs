@@ -121,14 +121,14 @@ fn test_instances_are_closed_canonical_and_agree_with_their_sdf() {
 fn splits_are_reproducible_and_disjoint() {
     for c in Category::ALL {
         let test: Vec<ShapeParams> = (0..5)
-            .map(|i| instance(c, Split::Test, i).params().clone())
+            .map(|i| instance(c, Split::Test, i).params().unwrap().clone())
             .collect();
         for (i, p) in test.iter().enumerate() {
-            assert_eq!(instance(c, Split::Test, i).params(), p);
+            assert_eq!(instance(c, Split::Test, i).params(), Some(p));
         }
         for split in [Split::Train, Split::Val] {
             for i in 0..30 {
-                let p = instance(c, split, i).params().clone();
+                let p = instance(c, split, i).params().unwrap().clone();
                 assert!(!test.contains(&p), "{c} {split} {i} equals a test instance");
             }
         }
@@ -140,7 +140,7 @@ fn splits_are_reproducible_and_disjoint() {
 #[test]
 fn params_from_json_rebuild_the_same_shape() {
     let s = instance(Category::Mug, Split::Train, 7);
-    let json = serde_json::to_string_pretty(s.params()).unwrap();
+    let json = serde_json::to_string_pretty(s.params().unwrap()).unwrap();
     let params: ShapeParams = serde_json::from_str(&json).unwrap();
     let t = from_params(&params, "mug_copy".into(), 0.15).unwrap();
     assert_eq!(t.mesh, s.mesh);

@@ -19,6 +19,7 @@ fn smoke(out: &Path, frames: u32, seed: Option<u64>) {
         seed,
         frames: Some(frames),
         show_progress: false,
+        meshes: None,
     };
     synth::run(&opts, out).expect("synth smoke");
 }

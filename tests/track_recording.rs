@@ -30,6 +30,7 @@ fn a_bop_recording_is_tracked_from_its_masks() {
             seed: None,
             frames: Some(20),
             show_progress: false,
+            meshes: None,
         },
         &data,
     )

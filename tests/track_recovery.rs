@@ -98,6 +98,7 @@ fn moved_hidden_and_crossing_objects_are_recovered_within_ten_frames() {
             seed: None,
             frames: None,
             show_progress: false,
+            meshes: None,
         },
         &data,
     )

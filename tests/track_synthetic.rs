@@ -39,6 +39,7 @@ fn every_category_is_tracked_from_its_first_detection() {
             seed: None,
             frames: Some(30),
             show_progress: false,
+            meshes: None,
         },
         &data,
     )
@@ -132,6 +133,7 @@ fn the_dataset_path_and_the_stream_path_give_identical_poses() {
             seed: None,
             frames: Some(12),
             show_progress: false,
+            meshes: None,
         },
         &data,
     )

@@ -33,6 +33,7 @@ pub fn run(out: &Path) -> crate::Result<()> {
             seed: None,
             frames: None,
             show_progress: true,
+            meshes: None,
         },
         &dataset_dir,
     )?;

@@ -7,6 +7,7 @@ use crate::dataset::annotation::{DatasetInfo, ModelInfo};
 use crate::mesh::PlyFormat;
 use crate::world::shapes::Shape;
 use crate::world::suite::{self, SUITE_NAMES, SuiteSpec};
+use crate::world::user_meshes;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,6 +22,19 @@ pub struct SynthOptions {
     /// Overrides the suite's frames per scene (for quick looks).
     pub frames: Option<u32>,
     pub show_progress: bool,
+    /// The targets from a folder of the user's meshes instead of the generated test instances.
+    pub meshes: Option<MeshFolder>,
+}
+
+/// A folder of a user's meshes, `DIR/<category>/<name>.{obj,stl,ply}`
+/// ([`crate::world::user_meshes`]).
+#[derive(Debug, Clone)]
+pub struct MeshFolder {
+    pub dir: std::path::PathBuf,
+    /// Metres per mesh unit (1 for metres, 0.001 for millimetres).
+    pub unit_m: f32,
+    /// The meshes' up axis.
+    pub up: crate::mesh::UpAxis,
 }
 
 /// Write the suite into `out`; returns the dataset record that was written.
@@ -42,6 +56,16 @@ pub fn run(opts: &SynthOptions, out: &Path) -> crate::Result<DatasetInfo> {
     }
     if let Some(frames) = opts.frames {
         spec.frames_per_scene = frames.max(1);
+    }
+    if let Some(folder) = &opts.meshes {
+        if spec.name == "recovery" {
+            return Err(Error::Usage(
+                "--meshes builds the smoke or synth275 suites; the recovery suite is its own cans"
+                    .into(),
+            ));
+        }
+        spec.user_targets = user_meshes::load(&folder.dir, folder.unit_m, folder.up)
+            .map_err(crate::world::WorldError::from)?;
     }
     let scenes = spec.scene_specs();
     let mut info = spec.dataset_info();

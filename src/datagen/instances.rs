@@ -70,19 +70,8 @@ pub fn user_meshes(
     up: UpAxis,
     size_m: Option<f32>,
 ) -> crate::Result<Vec<TrainingShape>> {
-    let entries = std::fs::read_dir(dir).map_err(|source| crate::Error::Io {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    let mut paths: Vec<_> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "obj" | "ply" | "stl"))
-        })
-        .collect();
-    paths.sort();
+    let paths =
+        crate::world::user_meshes::mesh_files(dir).map_err(crate::world::WorldError::from)?;
     if paths.is_empty() {
         return Err(crate::Error::Usage(format!(
             "{}: no .obj, .ply or .stl meshes found",

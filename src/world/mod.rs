@@ -10,6 +10,7 @@ pub mod noise;
 pub mod scene;
 pub mod shapes;
 pub mod suite;
+pub mod user_meshes;
 
 /// Why the synthetic world could not build a scene or render a frame.
 #[derive(Debug, thiserror::Error)]
@@ -23,4 +24,7 @@ pub enum WorldError {
     /// The simulated detector's parameters or inputs are invalid.
     #[error(transparent)]
     Detector(#[from] detector::DetectorError),
+    /// A user's mesh folder could not be read.
+    #[error(transparent)]
+    UserMeshes(#[from] user_meshes::UserMeshError),
 }

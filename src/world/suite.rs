@@ -28,6 +28,9 @@ pub struct SuiteSpec {
     pub distractors: (u32, u32),
     pub rate_hz: f32,
     pub intrinsics: Intrinsics,
+    /// The targets to draw from instead of the generated test instances (a user's meshes,
+    /// [`crate::world::user_meshes`]); empty for the generated ones.
+    pub user_targets: Vec<Shape>,
 }
 
 /// The names `SuiteSpec::named` knows.
@@ -48,6 +51,7 @@ impl SuiteSpec {
             distractors: (1, 3),
             rate_hz: 30.0,
             intrinsics: Intrinsics::NOCS_REAL,
+            user_targets: Vec::new(),
         };
         match name {
             "synth275" => Some(base),
@@ -78,7 +82,8 @@ impl SuiteSpec {
     }
 
     /// The scene specs: target categories rotate so each category appears equally often and each
-    /// of its 3 test instances appears equally often. The `recovery` suite instead has three
+    /// of its 3 test instances appears equally often (with [`SuiteSpec::user_targets`], the
+    /// categories and instances the user gave, the same way). The `recovery` suite instead has three
     /// scenes of two cans each, with a hand acting at [`RECOVERY_EVENT_FRAME`]:
     /// 1. the first can is moved 25 cm to the camera's right in one frame;
     /// 2. the first can is taken out of view for 15 frames and put back 20 cm from where it
@@ -89,15 +94,35 @@ impl SuiteSpec {
             return self.recovery_specs();
         }
         let per = self.targets_per_scene.clamp(1, 4) as usize;
+        let categories: Vec<Category> = if self.user_targets.is_empty() {
+            Category::ALL.to_vec()
+        } else {
+            Category::ALL
+                .into_iter()
+                .filter(|c| self.user_targets.iter().any(|s| s.category == *c))
+                .collect()
+        };
+        let instance = |c: Category, k: usize| -> Shape {
+            if self.user_targets.is_empty() {
+                shapes::instance(c, Split::Test, k % 3)
+            } else {
+                let mine: Vec<&Shape> = self
+                    .user_targets
+                    .iter()
+                    .filter(|s| s.category == c)
+                    .collect();
+                mine[k % mine.len()].clone()
+            }
+        };
         let mut uses = [0usize; 6];
         (0..self.scenes)
             .map(|j| {
                 let targets: Vec<Shape> = (0..per)
                     .map(|m| {
-                        let c = Category::ALL[(j as usize + 2 * m) % 6];
-                        let k = uses[c.index()] % 3;
+                        let c = categories[(j as usize + 2 * m) % categories.len()];
+                        let k = uses[c.index()];
                         uses[c.index()] += 1;
-                        shapes::instance(c, Split::Test, k)
+                        instance(c, k)
                     })
                     .collect();
                 let mut rng = Rng::derive(self.seed, &[0xD157, j as u64]);

@@ -101,7 +101,7 @@ pub use mug::MugParams;
 pub use splits::{Split, instance};
 
 use crate::category::Category;
-use crate::mesh::{Mesh, MeshError};
+use crate::mesh::{Mesh, MeshError, MeshSdf, UpAxis};
 use crate::rng::Rng;
 use nalgebra::{Point3, Vector3};
 use primitives::{Normalised, Solid};
@@ -179,6 +179,13 @@ pub enum ShapeError {
     /// The requested physical size is not a finite positive number of metres.
     #[error("shape size_m must be finite and > 0, got {0}")]
     InvalidSize(f32),
+    #[error("mesh `{name}`: {what}")]
+    InvalidMesh { name: String, what: String },
+    #[error(
+        "mesh `{name}`: its box diagonal is {size_m} m, outside the [{}, {}] m of a tabletop object (are its units not metres?)",
+        USER_MESH_SIZE_M.0, USER_MESH_SIZE_M.1
+    )]
+    MeshSize { name: String, size_m: f32 },
 }
 
 /// The physical box diagonal (m) range the generator draws each category's instances in.
@@ -193,7 +200,8 @@ pub fn size_range_m(category: Category) -> (f32, f32) {
     }
 }
 
-/// One instance of a category: canonical mesh, signed distance and the parameters it came from.
+/// One instance of a category: canonical mesh, signed distance and where it came from (the
+/// generator's parameters, or a user's mesh file).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Shape {
     /// The category.
@@ -203,34 +211,84 @@ pub struct Shape {
     /// Physical box diagonal in metres (the NOCS scale of the instance).
     pub size_m: f32,
     /// Closed, consistently oriented (counter-clockwise seen from outside) mesh in the canonical
-    /// frame (tight box centred at the origin, diagonal 1). Parts may interpenetrate.
+    /// frame (tight box centred at the origin, diagonal 1). Parts may interpenetrate. A user's
+    /// mesh ([`Shape::from_mesh`]) is as the file gave it, normalised the same way.
     pub mesh: Mesh,
-    params: ShapeParams,
-    body: Normalised,
+    body: Body,
+}
+
+/// What a [`Shape`]'s distances and samples come from.
+#[derive(Debug, Clone)]
+enum Body {
+    /// A generated solid and the parameters it was built from.
+    Solid(Box<ShapeParams>, Normalised),
+    /// A user's mesh: the tight box's sides, and the mesh's signed distance when it is closed.
+    Mesh {
+        extents: Vector3<f32>,
+        sdf: Option<std::sync::Arc<MeshSdf>>,
+    },
+}
+
+impl PartialEq for Body {
+    /// Generated solids compare by their parameters; a user's mesh by its box (the mesh itself
+    /// is compared as [`Shape::mesh`]).
+    fn eq(&self, other: &Body) -> bool {
+        match (self, other) {
+            (Body::Solid(a, na), Body::Solid(b, nb)) => a == b && na == nb,
+            (Body::Mesh { extents: a, .. }, Body::Mesh { extents: b, .. }) => a == b,
+            _ => false,
+        }
+    }
 }
 
 impl Shape {
     /// Signed distance (canonical units, negative inside) from `p` (canonical frame) to the
-    /// surface: exact outside, a close bound inside, 1-Lipschitz. Allocation-free.
+    /// surface: exact outside, a close bound inside, 1-Lipschitz; for a user's mesh, the mesh's
+    /// signed distance (NaN when the mesh is not closed: its inside is undefined).
+    /// Allocation-free.
     pub fn sdf(&self, p: &Point3<f32>) -> f32 {
-        self.body.sdf(p)
+        match &self.body {
+            Body::Solid(_, body) => body.sdf(p),
+            Body::Mesh { sdf: Some(sdf), .. } => sdf.distance(p),
+            Body::Mesh { sdf: None, .. } => f32::NAN,
+        }
     }
 
     /// Side lengths of the tight box (canonical units; the diagonal is 1).
     pub fn extents(&self) -> Vector3<f32> {
-        self.body.extents()
+        match &self.body {
+            Body::Solid(_, body) => body.extents(),
+            Body::Mesh { extents, .. } => *extents,
+        }
     }
 
-    /// The parameters this instance was built from (serde-serialisable).
-    pub fn params(&self) -> &ShapeParams {
-        &self.params
+    /// The parameters this instance was built from (serde-serialisable); `None` for a user's
+    /// mesh.
+    pub fn params(&self) -> Option<&ShapeParams> {
+        match &self.body {
+            Body::Solid(params, _) => Some(params),
+            Body::Mesh { .. } => None,
+        }
     }
 
     /// Up to `count` area-uniform random points on the outer surface (canonical frame): faces of
     /// a part buried inside another part are excluded, so every point has `|sdf| ≲ 5·10⁻⁴`.
     /// Fewer points come back only when almost all of the mesh is buried (never for our shapes).
+    /// A user's mesh is sampled over all its faces.
     pub fn sample_surface(&self, rng: &mut Rng, count: usize) -> Vec<Point3<f32>> {
-        self.body.sample_surface(&self.mesh, rng, count)
+        match &self.body {
+            Body::Solid(_, body) => body.sample_surface(&self.mesh, rng, count),
+            Body::Mesh { .. } => primitives::sample_area(&self.mesh, rng, count, |_, _| true),
+        }
+    }
+
+    /// The generated solid behind this shape (tests of the generator only).
+    #[cfg(test)]
+    pub(crate) fn solid_body(&self) -> &Normalised {
+        match &self.body {
+            Body::Solid(_, body) => body,
+            Body::Mesh { .. } => panic!("{} is a user's mesh, not a generated solid", self.name),
+        }
     }
 
     fn build(params: ShapeParams, name: String, size_m: Option<f32>) -> Shape {
@@ -240,11 +298,75 @@ impl Shape {
             name,
             size_m: size_m.unwrap_or(body.raw_diagonal()),
             mesh,
-            params,
-            body,
+            body: Body::Solid(Box::new(params), body),
         }
     }
+
+    /// A user's instance of `category` from a mesh in metres whose up axis is `up`, otherwise in
+    /// the category's canonical orientation (the front as the generator's instances have it, see
+    /// the category's module): turned y up, centred on its tight box and scaled to diagonal 1
+    /// ([`Mesh::normalize_to_canonical`]), with the diagonal as `size_m`. An open mesh renders
+    /// and scores like a closed one; only [`Shape::sdf`] needs it closed.
+    ///
+    /// # Errors
+    /// [`ShapeError::InvalidMesh`] for a mesh without triangles, with a corner that is not
+    /// finite or a triangle naming a missing corner, or whose box is flat;
+    /// [`ShapeError::MeshSize`] for a box diagonal outside [`USER_MESH_SIZE_M`].
+    pub fn from_mesh(
+        category: Category,
+        name: String,
+        mut mesh: Mesh,
+        up: UpAxis,
+    ) -> Result<Shape, ShapeError> {
+        let invalid = |what: String| ShapeError::InvalidMesh {
+            name: name.clone(),
+            what,
+        };
+        if mesh.triangles.is_empty() {
+            return Err(invalid("it has no triangles".into()));
+        }
+        let n = mesh.vertices.len();
+        if let Some(t) = mesh
+            .triangles
+            .iter()
+            .find(|t| t.iter().any(|&i| i as usize >= n))
+        {
+            return Err(invalid(format!(
+                "triangle {t:?} names a vertex past its {n}"
+            )));
+        }
+        let size_m = mesh
+            .normalize_to_canonical(up)
+            .map_err(|e| invalid(e.to_string()))?
+            .original_diagonal;
+        let (min, max) = USER_MESH_SIZE_M;
+        if !(min..=max).contains(&size_m) {
+            return Err(ShapeError::MeshSize { name, size_m });
+        }
+        let (lo, hi) = mesh.bounds().ok_or_else(|| invalid("no vertices".into()))?;
+        let extents = hi - lo;
+        if extents.min() <= 1e-4 {
+            return Err(invalid(format!(
+                "it is flat: its box is {:.4} x {:.4} x {:.4} m",
+                extents.x * size_m,
+                extents.y * size_m,
+                extents.z * size_m
+            )));
+        }
+        let sdf = MeshSdf::new(&mesh).ok().map(std::sync::Arc::new);
+        Ok(Shape {
+            category,
+            name,
+            size_m,
+            mesh,
+            body: Body::Mesh { extents, sdf },
+        })
+    }
 }
+
+/// The box diagonals (m) [`Shape::from_mesh`] takes for a tabletop object: a mesh outside
+/// them is almost certainly in other units (millimetres) or not an object on a table.
+pub const USER_MESH_SIZE_M: (f32, f32) = (0.02, 2.0);
 
 /// A random instance of `category`, drawn from `rng`, at its natural physical size (within
 /// [`size_range_m`]). Named `<category>_generated`. Use [`instance`] for split instances.
@@ -475,7 +597,9 @@ mod tests {
         let (mut outer, mut worst, mut steps_ok) = (0usize, 0.0f32, 0usize);
         for &(p, t) in &samples {
             let d = s.sdf(&p);
-            if s.body.inside_other_part(&p, s.body.part_of_triangle(t)) {
+            if s.solid_body()
+                .inside_other_part(&p, s.solid_body().part_of_triangle(t))
+            {
                 assert!(d < 0.0, "{}: buried point {p} has sdf {d}", s.name);
                 continue;
             }
@@ -631,7 +755,7 @@ mod tests {
 
     impl Shape {
         fn body_parts(&self) -> Vec<Primitive> {
-            self.body
+            self.solid_body()
                 .parts()
                 .iter()
                 .map(|p| p.primitive.clone())
@@ -642,7 +766,7 @@ mod tests {
     fn check_category(category: Category) {
         for s in shapes_of(category) {
             assert_eq!(s.category, category);
-            s.body
+            s.solid_body()
                 .validate()
                 .unwrap_or_else(|e| panic!("{}: {e}", s.name));
             check_mesh(&s);
@@ -744,7 +868,7 @@ mod tests {
             let zmax = |v: &[Point3<f32>]| v.iter().map(|p| p.z).fold(f32::NEG_INFINITY, f32::max);
             assert!(zmax(&lens) > zmax(&body) + 0.05, "{}", s.name);
             // ... and the grip (third part, when there is one) is on −x.
-            if let ShapeParams::Camera(CameraParams { grip: Some(_), .. }) = s.params() {
+            if let ShapeParams::Camera(CameraParams { grip: Some(_), .. }) = s.params().unwrap() {
                 let grip = s.part_vertex_set(2);
                 assert!(grip.iter().all(|v| v.x < 0.0), "{}: grip not on −x", s.name);
             }
@@ -764,7 +888,7 @@ mod tests {
         fn part_vertex_set(&self, index: usize) -> Vec<Point3<f32>> {
             let mut ids = std::collections::BTreeSet::new();
             for (t, tri) in self.mesh.triangles.iter().enumerate() {
-                if self.body.part_of_triangle(t) == index {
+                if self.solid_body().part_of_triangle(t) == index {
                     ids.extend(tri.iter().copied());
                 }
             }
@@ -845,7 +969,7 @@ mod tests {
     fn params_round_trip_through_json() {
         for c in Category::ALL {
             let s = instance(c, Split::Test, 1);
-            let json = serde_json::to_string(s.params()).unwrap();
+            let json = serde_json::to_string(s.params().unwrap()).unwrap();
             let back: ShapeParams = serde_json::from_str(&json).unwrap();
             let t = from_params(&back, s.name.clone(), s.size_m).unwrap();
             assert_eq!(t.mesh, s.mesh, "{c}");
@@ -855,19 +979,20 @@ mod tests {
 
     #[test]
     fn bad_params_are_rejected_with_the_field_name() {
-        let ShapeParams::Bottle(mut p) = canonical(Category::Bottle).params().clone() else {
+        let ShapeParams::Bottle(mut p) = canonical(Category::Bottle).params().unwrap().clone()
+        else {
             unreachable!()
         };
         p.neck_radius_m = 0.05;
         let err = from_params(&ShapeParams::Bottle(p), "x".into(), 0.2).unwrap_err();
         assert!(err.to_string().contains("neck_radius_m"), "{err}");
-        let ShapeParams::Mug(mut p) = canonical(Category::Mug).params().clone() else {
+        let ShapeParams::Mug(mut p) = canonical(Category::Mug).params().unwrap().clone() else {
             unreachable!()
         };
         p.wall_m = f32::NAN;
         let err = from_params(&ShapeParams::Mug(p), "x".into(), 0.2).unwrap_err();
         assert!(err.to_string().contains("wall_m"), "{err}");
-        let ok = canonical(Category::Can).params().clone();
+        let ok = canonical(Category::Can).params().unwrap().clone();
         assert_eq!(
             from_params(&ok, "x".into(), -1.0).unwrap_err(),
             ShapeError::InvalidSize(-1.0)

@@ -1047,37 +1047,50 @@ impl Normalised {
         rng: &mut Rng,
         count: usize,
     ) -> Vec<Point3<f32>> {
-        let mut cumulative = Vec::with_capacity(mesh.triangles.len());
-        let mut total = 0.0f64;
-        for t in &mesh.triangles {
-            let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
-            total += f64::from((b - a).cross(&(c - a)).norm() * 0.5);
-            cumulative.push(total);
-        }
-        let mut out = Vec::with_capacity(count);
-        if total <= 0.0 {
-            return out;
-        }
-        let mut attempts = 0usize;
-        while out.len() < count && attempts < 20 * count + 100 {
-            attempts += 1;
-            let x = rng.uniform() * total;
-            let t = cumulative
-                .partition_point(|&c| c < x)
-                .min(mesh.triangles.len() - 1);
-            let [a, b, c] = mesh.triangles[t].map(|i| mesh.vertices[i as usize]);
-            let (mut u, mut v) = (rng.uniform_f32(), rng.uniform_f32());
-            if u + v > 1.0 {
-                u = 1.0 - u;
-                v = 1.0 - v;
-            }
-            let p = a + (b - a) * u + (c - a) * v;
-            if !self.inside_other_part(&p, self.part_of_triangle(t)) {
-                out.push(p);
-            }
-        }
-        out
+        sample_area(mesh, rng, count, |p, t| {
+            !self.inside_other_part(p, self.part_of_triangle(t))
+        })
     }
+}
+
+/// Up to `count` area-uniform random points on `mesh`'s triangles, keeping those `keep(point,
+/// triangle)` accepts (at most `20·count + 100` draws).
+pub(crate) fn sample_area(
+    mesh: &Mesh,
+    rng: &mut Rng,
+    count: usize,
+    keep: impl Fn(&Point3<f32>, usize) -> bool,
+) -> Vec<Point3<f32>> {
+    let mut cumulative = Vec::with_capacity(mesh.triangles.len());
+    let mut total = 0.0f64;
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
+        total += f64::from((b - a).cross(&(c - a)).norm() * 0.5);
+        cumulative.push(total);
+    }
+    let mut out = Vec::with_capacity(count);
+    if total <= 0.0 {
+        return out;
+    }
+    let mut attempts = 0usize;
+    while out.len() < count && attempts < 20 * count + 100 {
+        attempts += 1;
+        let x = rng.uniform() * total;
+        let t = cumulative
+            .partition_point(|&c| c < x)
+            .min(mesh.triangles.len() - 1);
+        let [a, b, c] = mesh.triangles[t].map(|i| mesh.vertices[i as usize]);
+        let (mut u, mut v) = (rng.uniform_f32(), rng.uniform_f32());
+        if u + v > 1.0 {
+            u = 1.0 - u;
+            v = 1.0 - v;
+        }
+        let p = a + (b - a) * u + (c - a) * v;
+        if keep(&p, t) {
+            out.push(p);
+        }
+    }
+    out
 }
 
 /// Rotation by `angle` (rad) about x (right-handed).
@@ -1349,7 +1362,7 @@ pub(crate) mod tests {
         let mut rng = Rng::new(12);
         for c in Category::ALL {
             let shape = instance(c, Split::Train, 3);
-            let solid = &shape.body.solid;
+            let solid = &shape.solid_body().solid;
             let (lo, hi) = solid.bounds().unwrap();
             for _ in 0..3000 {
                 let t = Vector3::new(
