@@ -2,13 +2,16 @@
 """Six everyday objects as mesh files, modelled here with numpy alone (not by icaps' generators):
 the fixtures of `icaps synth --meshes` (tests/fixtures/meshes).
 
-    python3 scripts/make_meshes.py OUT_DIR
+    python3 scripts/make_meshes.py OUT_DIR [--variety]
 
 Writes OUT_DIR/<category>/<name>.{obj,stl}: a flat tuna can (binary STL), a pump-head soap bottle
 (OBJ), a deep thick-walled bowl (binary STL), a mug with a large handle (OBJ), a compact camera
 (ASCII STL) and an open laptop (OBJ). Metres, y up, in the categories' canonical orientations
 (mug handle on +x, camera lens along +z with the grip on -x, laptop hinge at -z). Each part is a
-closed surface, wound counter-clockwise seen from outside; parts may overlap.
+closed surface, wound counter-clockwise seen from outside; parts may overlap. `--variety` adds two
+more objects per category (a tall energy-drink can and a paint tin, a trigger spray and a squat
+capped bottle, a shallow and a small bowl, a small-handled and a tall mug, a DSLR and an action
+camera, an ultrabook at 95 degrees and a wide laptop at 125), as OBJ.
 """
 import math
 import struct
@@ -114,15 +117,15 @@ def rot_x(angle):
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
-def can():
-    r, h = 0.043, 0.035  # a tuna can: about 2.5 times wider than tall
+def can(r=0.043, h=0.035):
+    """A can with rolled rims; the default is a tuna can, about 2.5 times wider than tall."""
     profile = [(0.0, 0.0), (r - 0.002, 0.0), (r, 0.002), (r, h - 0.002), (r - 0.002, h),
                (r - 0.004, h - 0.001), (0.0, h - 0.001)]
     return Mesh().add(*revolve(profile))
 
 
-def bottle():
-    rb, body, shoulder = 0.036, 0.13, 0.025
+def bottle(rb=0.036, body=0.13, shoulder=0.025, head="pump"):
+    """A bottle with a pump (default), a trigger spray or a screw cap."""
     profile = [(0.0, 0.0), (rb - 0.004, 0.0), (rb, 0.004), (rb, body)]
     for k in range(1, 6):
         t = k / 5
@@ -130,9 +133,16 @@ def bottle():
     top = body + shoulder
     profile += [(0.014, top + 0.012), (0.0, top + 0.012)]
     mesh = Mesh().add(*revolve(profile))
-    # The pump: a collar, a stem and a head with a nozzle pointing along +x.
     collar = [(0.0, top + 0.008), (0.017, top + 0.008), (0.017, top + 0.024), (0.0, top + 0.024)]
     mesh.add(*revolve(collar))
+    if head == "cap":
+        return mesh
+    if head == "spray":
+        # A trigger sprayer: a block head with a nozzle on +x and a trigger hanging below it.
+        mesh.add(*box((0.05, 0.03, 0.026), centre=(0.012, top + 0.04, 0.0)))
+        mesh.add(*box((0.01, 0.035, 0.012), centre=(0.03, top + 0.012, 0.0)))
+        return mesh
+    # The pump: a stem and a head with a nozzle pointing along +x.
     stem = [(0.0, top + 0.02), (0.005, top + 0.02), (0.005, top + 0.05), (0.0, top + 0.05)]
     mesh.add(*revolve(stem))
     mesh.add(*box((0.03, 0.016, 0.024), centre=(0.004, top + 0.058, 0.0)))
@@ -141,8 +151,8 @@ def bottle():
     return mesh
 
 
-def bowl():
-    ro, h, wall = 0.075, 0.085, 0.012  # deep, with a thick wall
+def bowl(ro=0.075, h=0.085, wall=0.012):
+    """A bowl of revolution; the default is deep with a thick wall."""
     outer, inner = [], []
     for k in range(0, 9):
         t = k / 8
@@ -156,37 +166,37 @@ def bowl():
     return Mesh().add(*revolve(closed_profile(outer, inner)))
 
 
-def mug():
-    r, h, wall = 0.042, 0.105, 0.005
+def mug(r=0.042, h=0.105, wall=0.005, reach=0.036, half_height=0.0375):
+    """A mug with a D handle on +x reaching `reach` out of the wall; the default handle is large."""
     outer = [(r, 0.0), (r, h)]
     inner = [(r - wall, h), (r - wall, 0.008)]
     mesh = Mesh().add(*revolve(closed_profile(outer, inner)))
-    # A large D handle on +x: 7.5 cm tall, reaching 3.6 cm out of the wall.
     path = []
     for k in range(0, 25):
         t = math.pi * (k / 24 - 0.5)
-        path.append((r - 0.002 + 0.036 * math.cos(t), h / 2 + 0.0375 * math.sin(t), 0.0))
+        path.append((r - 0.002 + reach * math.cos(t), h / 2 + half_height * math.sin(t), 0.0))
     return mesh.add(*tube(path, 0.006))
 
 
-def camera():
-    mesh = Mesh().add(*box((0.11, 0.065, 0.04)))
-    lens = [(0.0, 0.0), (0.028, 0.0), (0.028, 0.03), (0.024, 0.03), (0.024, 0.045),
-            (0.0, 0.045)]
+def camera(w=0.11, h=0.065, d=0.04, lens_r=0.028, lens_len=0.045):
+    """A body with a lens along +z, a grip on -x and a flash housing on top."""
+    mesh = Mesh().add(*box((w, h, d)))
+    lens = [(0.0, 0.0), (lens_r, 0.0), (lens_r, 0.66 * lens_len), (0.85 * lens_r, 0.66 * lens_len),
+            (0.85 * lens_r, lens_len), (0.0, lens_len)]
     v, f = revolve(lens)
-    v = np.asarray(v) @ rot_x(math.pi / 2).T + [0.012, 0.0, 0.019]  # y axis onto +z
+    v = np.asarray(v) @ rot_x(math.pi / 2).T + [0.11 * w, 0.0, d / 2 - 0.001]  # y axis onto +z
     mesh.add(v, f)
-    mesh.add(*box((0.025, 0.055, 0.02), centre=(-0.04, -0.002, 0.025)))  # the grip, on -x
-    mesh.add(*box((0.03, 0.012, 0.025), centre=(0.02, 0.037, 0.0)))  # a flash housing
+    mesh.add(*box((0.025, 0.85 * h, 0.02), centre=(-0.36 * w, -0.002, d / 2 + 0.005)))  # grip
+    mesh.add(*box((0.03, 0.012, 0.025), centre=(0.18 * w, h / 2 + 0.0045, 0.0)))  # flash
     return mesh
 
 
-def laptop():
-    w, d, t = 0.32, 0.22, 0.018
+def laptop(w=0.32, d=0.22, t=0.018, angle_deg=110.0):
+    """A base and a lid hinged at the back (-z); the lid opened by `angle_deg`."""
     mesh = Mesh().add(*box((w, t, d), centre=(0, t / 2, 0)))
-    # The lid lies on the base and turns about the hinge line (y = t, z = -d/2) by 110 degrees.
+    # The lid lies on the base and turns about the hinge line (y = t, z = -d/2).
     pivot = np.array([0.0, t, -d / 2])
-    lid = box((w, 0.008, d), centre=(0, t + 0.004, 0), rotation=rot_x(math.radians(-110)),
+    lid = box((w, 0.008, d), centre=(0, t + 0.004, 0), rotation=rot_x(math.radians(-angle_deg)),
               pivot=pivot)
     return mesh.add(*lid)
 
@@ -227,17 +237,43 @@ def write_stl_ascii(mesh, path):
         out.write("endsolid make_meshes\n")
 
 
+# The fixtures (tests/fixtures/meshes): one object per category, in three file formats.
+FIXTURES = [("can", "tuna", can, {}, write_stl_binary, "stl"),
+            ("bottle", "soap_pump", bottle, {}, write_obj, "obj"),
+            ("bowl", "deep_thick", bowl, {}, write_stl_binary, "stl"),
+            ("mug", "big_handle", mug, {}, write_obj, "obj"),
+            ("camera", "compact", camera, {}, write_stl_ascii, "stl"),
+            ("laptop", "open_110", laptop, {}, write_obj, "obj")]
+
+# With --variety, two more of each: everyday proportions the generators' ranges may not reach.
+VARIETY = [("can", "tall_energy", can, dict(r=0.027, h=0.155)),
+           ("can", "paint_tin", can, dict(r=0.055, h=0.075)),
+           ("bottle", "trigger_spray", bottle, dict(rb=0.042, body=0.15, shoulder=0.03,
+                                                   head="spray")),
+           ("bottle", "squat_capped", bottle, dict(rb=0.045, body=0.09, shoulder=0.02,
+                                                  head="cap")),
+           ("bowl", "shallow_wide", bowl, dict(ro=0.1, h=0.045, wall=0.006)),
+           ("bowl", "small_cereal", bowl, dict(ro=0.07, h=0.06, wall=0.008)),
+           ("mug", "small_handle", mug, dict(r=0.04, h=0.095, wall=0.004, reach=0.02,
+                                            half_height=0.025)),
+           ("mug", "tall_latte", mug, dict(r=0.038, h=0.14, wall=0.005, reach=0.03,
+                                          half_height=0.045)),
+           ("camera", "dslr", camera, dict(w=0.14, h=0.1, d=0.075, lens_r=0.036, lens_len=0.08)),
+           ("camera", "action_cam", camera, dict(w=0.065, h=0.045, d=0.035, lens_r=0.012,
+                                                lens_len=0.012)),
+           ("laptop", "ultrabook_95", laptop, dict(w=0.3, d=0.2, t=0.012, angle_deg=95.0)),
+           ("laptop", "wide_125", laptop, dict(w=0.38, d=0.26, t=0.024, angle_deg=125.0))]
+
+
 def main():
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "tests/fixtures/meshes")
-    items = [("can", "tuna", can, write_stl_binary, "stl"),
-             ("bottle", "soap_pump", bottle, write_obj, "obj"),
-             ("bowl", "deep_thick", bowl, write_stl_binary, "stl"),
-             ("mug", "big_handle", mug, write_obj, "obj"),
-             ("camera", "compact", camera, write_stl_ascii, "stl"),
-             ("laptop", "open_110", laptop, write_obj, "obj")]
-    for category, name, make, write, ext in items:
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    out = Path(args[0] if args else "tests/fixtures/meshes")
+    items = list(FIXTURES)
+    if "--variety" in sys.argv:
+        items += [(c, n, make, kw, write_obj, "obj") for c, n, make, kw in VARIETY]
+    for category, name, make, kwargs, write, ext in items:
         (out / category).mkdir(parents=True, exist_ok=True)
-        mesh = make()
+        mesh = make(**kwargs)
         write(mesh, out / category / f"{name}.{ext}")
         print(f"{category}/{name}.{ext}: {len(mesh.v)} vertices, {len(mesh.f)} triangles")
 
