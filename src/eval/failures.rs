@@ -116,14 +116,21 @@ pub struct SequenceFailures {
 
 /// The keyframe refinements of one category, by verdict and by whether the refined pose was
 /// nearer the truth than the pose reported without it (error = rotation / 5° + translation /
-/// 5 cm, the 5°5cm scale).
+/// 5 cm, the 5°5cm scale); a refinement that changed the error by less than
+/// [`UNCHANGED_ERROR`] either way counts as `unchanged`, whatever its verdict.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct RefinementVerdicts {
     pub accepted_helped: usize,
     pub accepted_hurt: usize,
     pub rejected_would_have_helped: usize,
     pub rejected_rightly: usize,
+    #[serde(default)]
+    pub unchanged: usize,
 }
+
+/// A change of the scaled error (rotation / 5° + translation / 5 cm) below which a refinement
+/// neither helped nor hurt: 0.05° or 0.5 mm.
+pub const UNCHANGED_ERROR: f64 = 0.01;
 
 impl RefinementVerdicts {
     fn add(&mut self, other: &RefinementVerdicts) {
@@ -131,6 +138,7 @@ impl RefinementVerdicts {
         self.accepted_hurt += other.accepted_hurt;
         self.rejected_would_have_helped += other.rejected_would_have_helped;
         self.rejected_rightly += other.rejected_rightly;
+        self.unchanged += other.unchanged;
     }
 }
 
@@ -227,14 +235,15 @@ pub fn failure_report(inputs: &[FailureInput<'_>], predictions: &[Prediction]) -
         track.frames += 1;
         let prediction = by_key.get(&(input.sequence, input.frame, u32::from(id)));
         if let Some(k) = prediction.and_then(|p| p.keyframe.as_ref()) {
-            let helped =
-                scaled_error(&k.refined, input.object) < scaled_error(&k.fallback, input.object);
+            let change =
+                scaled_error(&k.refined, input.object) - scaled_error(&k.fallback, input.object);
             let v = &mut verdicts[input.object.category.index()];
-            match (k.accepted, helped) {
-                (true, true) => v.accepted_helped += 1,
-                (true, false) => v.accepted_hurt += 1,
-                (false, true) => v.rejected_would_have_helped += 1,
-                (false, false) => v.rejected_rightly += 1,
+            match (k.accepted, change) {
+                (_, c) if c.abs() < UNCHANGED_ERROR => v.unchanged += 1,
+                (true, c) if c < 0.0 => v.accepted_helped += 1,
+                (true, _) => v.accepted_hurt += 1,
+                (false, c) if c < 0.0 => v.rejected_would_have_helped += 1,
+                (false, _) => v.rejected_rightly += 1,
             }
         }
         let Some(failed) = classify(input, prediction.copied()) else {
@@ -322,28 +331,31 @@ impl FailureReport {
             out,
             "Keyframe refinements that reached the sanity limits: whether the refined pose was \
              nearer the truth than the pose reported without it (rotation / 5° + translation / \
-             5 cm).\n\n| category | accepted, helped | accepted, hurt | rejected, would have \
-             helped | rejected rightly |\n|---|---:|---:|---:|---:|"
+             5 cm; unchanged: by less than 0.05° or 0.5 mm).\n\n| category | accepted, helped | \
+             accepted, hurt | rejected, would have helped | rejected rightly | unchanged |\n\
+             |---|---:|---:|---:|---:|---:|"
         );
         let mut all = RefinementVerdicts::default();
         for (category, v) in &self.refinements {
             let _ = writeln!(
                 out,
-                "| {category} | {} | {} | {} | {} |",
+                "| {category} | {} | {} | {} | {} | {} |",
                 v.accepted_helped,
                 v.accepted_hurt,
                 v.rejected_would_have_helped,
-                v.rejected_rightly
+                v.rejected_rightly,
+                v.unchanged
             );
             all.add(v);
         }
         let _ = writeln!(
             out,
-            "| **all** | {} | {} | {} | {} |\n",
+            "| **all** | {} | {} | {} | {} | {} |\n",
             all.accepted_helped,
             all.accepted_hurt,
             all.rejected_would_have_helped,
-            all.rejected_rightly
+            all.rejected_rightly,
+            all.unchanged
         );
         let _ = writeln!(
             out,
@@ -501,6 +513,14 @@ mod tests {
             accepted: true,
             checks: Default::default(),
         });
+        // Frame 1 one that moved the pose by 0.2 mm: neither helped nor hurt.
+        let nudged = ObjectPose::new(id, Vector3::new(0.0002, 0.0, 0.8), 0.2);
+        predictions[1].keyframe = Some(KeyframeRecord {
+            refined: nudged,
+            fallback: truth,
+            accepted: true,
+            checks: Default::default(),
+        });
         let report = failure_report(&inputs, &predictions);
         assert_eq!(
             report.refinements,
@@ -511,6 +531,7 @@ mod tests {
                     accepted_hurt: 1,
                     rejected_would_have_helped: 1,
                     rejected_rightly: 0,
+                    unchanged: 1,
                 }
             )]
         );
