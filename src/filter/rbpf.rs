@@ -34,7 +34,8 @@ pub struct FilterParams {
     pub rotation_diffusion: usize,
     /// σ of the likelihood Gaussian on `C / max C` (paper eq. 4).
     pub likelihood_sigma: f32,
-    /// Share of the particles re-drawn around the detection's centre each frame.
+    /// Share of the particles re-drawn around the detection each frame: the image centre about
+    /// the detection's, the depth uniform in the depth window ([`Rbpf::keep_inside`]).
     pub detection_prior_fraction: f32,
     /// Half-width of the uniform noise of those particles' `(u, v)`, pixels.
     pub detection_prior_uv_noise_px: f32,
@@ -330,9 +331,11 @@ impl Rbpf {
             let (cu, cv) = d.centre_px;
             let k = ((self.n as f32) * p.detection_prior_fraction).round() as usize;
             let w = p.detection_prior_uv_noise_px;
+            let (near, far) = self.depth_window;
             for h in &mut self.hyp[self.n - k.min(self.n)..self.n] {
                 h.u = cu + rng.range(-w, w);
                 h.v = cv + rng.range(-w, w);
+                h.z = d.surface_z_m + rng.range(near, far) * h.s;
             }
             self.keep_inside(d);
         }
@@ -784,6 +787,39 @@ mod tests {
             .iter()
             .any(|h| (h.u - 400.0).abs() > 15.0);
         assert!(moved);
+    }
+
+    /// After an abrupt camera move the surface is 25 cm nearer than every particle's depth; the
+    /// share redrawn around the detection spans its depth window, so the filter can find the
+    /// object again (clamping alone would leave every particle at the window's far edge).
+    #[test]
+    fn particles_redrawn_at_the_detection_span_its_depth_window() {
+        let grid = RotationGrid::new(GridSpec::level(0));
+        let mut p = params(100);
+        p.detection_prior_fraction = 0.3;
+        p.z_noise_m = 0.0;
+        let mut f = Rbpf::new(p, SIZE, grid.len(), 100);
+        let mut rng = Rng::new(4);
+        for h in f.hypotheses_mut()[..100].iter_mut() {
+            *h = Hypothesis {
+                u: 300.0,
+                v: 200.0,
+                z: 1.05,
+                s: 0.2,
+            };
+        }
+        f.initialise(100, 0.1, 1, &mut rng);
+        // Window: 0.8 + (−0.3 − 0.1 .. 0.3 + 0.1) × 0.2 m.
+        f.predict(&grid, Some(&evidence(300.0, 200.0, 0.8)), &mut rng);
+        // Depth behind the surface in sizes: 0.4 at the far edge.
+        let behind: Vec<f32> = f.particles().iter().map(|h| (h.z - 0.8) / h.s).collect();
+        let at_edge = behind.iter().filter(|&&b| (b - 0.4).abs() < 1e-3).count();
+        let spread: Vec<f32> = behind.iter().copied().filter(|&b| (b - 0.4).abs() >= 1e-3).collect();
+        assert_eq!(at_edge + spread.len(), 100, "{behind:?}");
+        assert_eq!(spread.len(), 30, "the redrawn share");
+        let lo = spread.iter().copied().fold(f32::INFINITY, f32::min);
+        assert!((-0.4 - 1e-3..-0.1).contains(&lo), "{spread:?}");
+        assert!(spread.iter().all(|&b| b >= -0.4 - 1e-3));
     }
 
     #[test]

@@ -12,7 +12,10 @@
 //! less, and a shape that does not quite match the points is fitted by growing it (and moving it
 //! away along the viewing ray to keep the visible surface where it is). Scaling by `s/s₀` makes
 //! the residual a metric distance (`s·f` over a constant), so no size is preferred for its own
-//! sake; at `s = s₀` the two agree. Eq. 10 minimises `Σ |clamp(f, −δ, δ)|`: an L1 cost
+//! sake; at `s = s₀` the two agree. The band stays canonical: a point is inside it while
+//! `|f(q)| < δ` at the pose's own size, where the decoder learned its distances (a shrinking
+//! object would otherwise keep every point inside, its truncated distances times a vanishing
+//! size). Eq. 10 minimises `Σ |clamp(f, −δ, δ)|`: an L1 cost
 //! truncated at the decoder's band `δ`, outside which the SDF is not learned (points there are
 //! background, or the pose is far off) and carry no information. We minimise the same cost with
 //! its kink at zero rounded off, a Huber kernel truncated at `δ`:
@@ -379,13 +382,21 @@ fn rho(r: f32, cfg: &RefineConfig) -> f32 {
     }
 }
 
-/// Whether point `i` informs the fit: a finite residual inside the band `|r| < δ`, a finite
+/// Whether a residual `r` of an evaluation at scale `s/s₀` lies inside the decoder's band: the
+/// band is where the SDF was learned, `|f| < δ` in the canonical units of the pose's own size
+/// (the residual's `|r|/(s/s₀)`). Judged in metric units instead, a shrinking object would keep
+/// every point "inside" as the truncated SDF times the size goes to zero.
+fn in_band(r: f32, scale: f32, cfg: &RefineConfig) -> bool {
+    (r / scale).abs() < cfg.truncation
+}
+
+/// Whether point `i` informs the fit: a finite residual inside the band ([`in_band`]), a finite
 /// gradient, and a matched surface that does not face away from the camera (see
 /// [`RefineConfig::visibility_cos`]).
 fn is_inlier(e: &Evaluation, i: usize, cfg: &RefineConfig) -> bool {
     let (r, g) = (e.f[i], e.g[i]);
     // A NaN residual fails `is_finite` and is dropped too.
-    if !r.is_finite() || r.abs() >= cfg.truncation || !g.iter().all(|v| v.is_finite()) {
+    if !r.is_finite() || !in_band(r, e.scale, cfg) || !g.iter().all(|v| v.is_finite()) {
         return false;
     }
     // A depth point lies on a surface seen from the camera, whose outward normal (the SDF
@@ -413,13 +424,13 @@ fn cost_of(e: &Evaluation, n: usize, cfg: &RefineConfig) -> (f32, usize) {
 }
 
 /// Mean `ρ` over the current inliers, at the trial pose and at the current pose (a trial
-/// residual that leaves the band costs the ceiling).
+/// residual that leaves the band, or is not finite, costs the ceiling).
 fn kept_cost(current: &Evaluation, trial: &Evaluation, n: usize, cfg: &RefineConfig) -> (f32, f32) {
     let (mut at_trial, mut at_current, mut count) = (0.0f64, 0.0f64, 0usize);
     for i in 0..n {
         if is_inlier(current, i, cfg) {
             let r = trial.f[i];
-            at_trial += f64::from(if r.abs() < cfg.truncation {
+            at_trial += f64::from(if in_band(r, trial.scale, cfg) {
                 rho(r, cfg)
             } else {
                 cfg.truncation - 0.5 * cfg.huber
@@ -673,6 +684,50 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The decoder's view of a shape: the distance clamped to the band, flat outside it.
+    struct Truncated<'a>(&'a Shape);
+    impl Sdf for Truncated<'_> {
+        fn evaluate(&mut self, q: &[Point3<f32>], f: &mut [f32], g: Option<&mut [Vector3<f32>]>) {
+            for (fi, qi) in f.iter_mut().zip(q) {
+                *fi = self.0.sdf(qi).clamp(-0.1, 0.1);
+            }
+            if let Some(g) = g {
+                g.fill(Vector3::zeros());
+            }
+        }
+    }
+
+    #[test]
+    fn a_shrunk_object_does_not_fit_better() {
+        let (shape, truth, _) = mug_case(0.0);
+        let points = visible_points(&shape, &truth, 300);
+        let cfg = RefineConfig::default();
+        let mut sdf = Truncated(&shape);
+        let cost = |size_factor: f32, sdf: &mut Truncated<'_>| {
+            let mut e = Evaluation {
+                camera: Point3::origin(),
+                scale: 1.0,
+                q: vec![Point3::origin(); 300],
+                f: vec![0.0; 300],
+                g: vec![Vector3::zeros(); 300],
+            };
+            let pose = ObjectPose {
+                size_m: truth.size_m * size_factor,
+                ..truth
+            };
+            transform(&pose, truth.size_m, 300, |i| points[i], &mut e);
+            evaluate(sdf, &mut e, 300);
+            cost_of(&e, 300, &cfg)
+        };
+        let (at_truth, inliers) = cost(1.0, &mut sdf);
+        assert!(inliers > 290 && at_truth < 0.01, "{at_truth} {inliers}");
+        // A twentieth of the size: the points lie far outside the box, beyond the band, and
+        // cost the ceiling (metric residuals alone would be 0.05 × the clamp, all "inside").
+        let (shrunk, inliers) = cost(0.05, &mut sdf);
+        assert_eq!(inliers, 0);
+        assert!((shrunk - (cfg.truncation - 0.5 * cfg.huber)).abs() < 1e-6, "{shrunk}");
     }
 
     #[test]

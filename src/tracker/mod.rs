@@ -490,9 +490,10 @@ impl Tracker {
         Ok(started.then(|| self.output(true, Some(0))))
     }
 
-    /// Refine the current estimate against `detection`'s points and feed the result back: the
-    /// particles move by the refined translation, take the refined size, and the rotation mean
-    /// anchors at the refined rotation.
+    /// Refine the current estimate against `detection`'s points and feed an accepted result
+    /// back: the particles take the refined size (when the size is refined), and the offset of
+    /// the refined pose from the filter's becomes the correction of the poses reported until the
+    /// next accepted keyframe ([`Tracker::corrected`]).
     fn refine_keyframe(
         &mut self,
         depth: DepthView<'_>,

@@ -184,7 +184,9 @@ impl ShapeStage {
                 .evaluate(&q[..chunk.len()], &mut f[..chunk.len()], None);
             total += f[..chunk.len()]
                 .iter()
-                .map(|v| (v.abs() * scale).min(delta))
+                // Outside the band (where the decoder learned nothing, judged at the pose's own
+                // size) a point costs the truncation: a shrunk object does not fit better.
+                .map(|v| if v.abs() < delta { v.abs() * scale } else { delta })
                 .sum::<f32>();
         }
         total / n as f32
