@@ -108,6 +108,7 @@ struct LostToml {
     min_similarity: f32,
     frames_to_lose: u32,
     min_box_iou: f32,
+    rejected_keyframes: u32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -362,6 +363,7 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         min_similarity: c.range("lost.min_similarity", l.min_similarity, -1.0, 1.0)?,
         frames_to_lose: c.range("lost.frames_to_lose", l.frames_to_lose, 1, 10_000)?,
         min_box_iou: c.range("lost.min_box_iou", l.min_box_iou, 0.0, 1.0)?,
+        rejected_keyframes: c.range("lost.rejected_keyframes", l.rejected_keyframes, 0, 10_000)?,
     };
 
     let frame_ms = c.range("budget.frame_ms", raw.budget.frame_ms, 0.0, 10_000.0)?;

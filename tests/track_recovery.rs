@@ -204,3 +204,70 @@ fn moved_hidden_and_crossing_objects_are_recovered_within_ten_frames() {
     let _ = std::fs::remove_dir_all(&dir);
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// A track whose keyframe refinements the sanity limits keep turning down (here: limits no
+/// refinement can meet) is declared lost after `lost.rejected_keyframes` of them in a row and
+/// starts again from its detection; with the rule off (0) it never does.
+#[test]
+fn a_track_whose_refinements_keep_being_turned_down_starts_again() {
+    let dir = temp_dir("rejected");
+    let data = dir.join("data");
+    synth::run(
+        &synth::SynthOptions {
+            suite: "smoke".into(),
+            seed: None,
+            frames: Some(12),
+            show_progress: false,
+            meshes: None,
+        },
+        &data,
+    )
+    .expect("synth smoke");
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
+    )
+    .expect("tracker.toml");
+    let starts_with = |rejected: u32| -> Vec<(u32, u32, Option<String>)> {
+        let config = shipped
+            .replacen("max_shift_sizes = 0.3", "max_shift_sizes = 0.00001", 1)
+            .replacen("max_turn_deg = 30.0", "max_turn_deg = 0.00001", 1)
+            .replacen(
+                "rejected_keyframes = 3",
+                &format!("rejected_keyframes = {rejected}"),
+                1,
+            );
+        assert_ne!(config, shipped);
+        let path = dir.join(format!("tracker_{rejected}.toml"));
+        std::fs::write(&path, config).unwrap();
+        let mut opts = track::TrackOptions::new();
+        opts.cache = dir.join("cache");
+        opts.show_progress = false;
+        opts.config = Some(path);
+        opts.refine_every = Some(1);
+        opts.categories = Some(vec![icaps::Category::Can]);
+        let pred = dir.join(format!("pred_{rejected}.jsonl"));
+        track::run(&data, &pred, &opts).expect("track");
+        read_predictions(&pred)
+            .expect("predictions")
+            .into_iter()
+            .map(|p| {
+                (
+                    p.frame,
+                    p.starts.unwrap_or(0),
+                    p.state.map(|s| format!("{s:?}")),
+                )
+            })
+            .collect()
+    };
+    let kept = starts_with(0);
+    assert!(kept.iter().all(|p| p.1 == 1), "{kept:?}");
+    let restarted = starts_with(2);
+    eprintln!("rejected_keyframes = 2: {restarted:?}");
+    // Frame 0's first keyframe is turned down, frame 1's too: lost, restarted on frame 2.
+    let first_restart = restarted.iter().find(|p| p.1 >= 2).map(|p| p.0);
+    assert!(
+        first_restart.is_some_and(|f| f <= 3),
+        "restarted at {first_restart:?}: {restarted:?}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

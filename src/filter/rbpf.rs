@@ -814,7 +814,11 @@ mod tests {
         // Depth behind the surface in sizes: 0.4 at the far edge.
         let behind: Vec<f32> = f.particles().iter().map(|h| (h.z - 0.8) / h.s).collect();
         let at_edge = behind.iter().filter(|&&b| (b - 0.4).abs() < 1e-3).count();
-        let spread: Vec<f32> = behind.iter().copied().filter(|&b| (b - 0.4).abs() >= 1e-3).collect();
+        let spread: Vec<f32> = behind
+            .iter()
+            .copied()
+            .filter(|&b| (b - 0.4).abs() >= 1e-3)
+            .collect();
         assert_eq!(at_edge + spread.len(), 100, "{behind:?}");
         assert_eq!(spread.len(), 30, "the redrawn share");
         let lo = spread.iter().copied().fold(f32::INFINITY, f32::min);

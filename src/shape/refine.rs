@@ -727,7 +727,10 @@ mod tests {
         // cost the ceiling (metric residuals alone would be 0.05 × the clamp, all "inside").
         let (shrunk, inliers) = cost(0.05, &mut sdf);
         assert_eq!(inliers, 0);
-        assert!((shrunk - (cfg.truncation - 0.5 * cfg.huber)).abs() < 1e-6, "{shrunk}");
+        assert!(
+            (shrunk - (cfg.truncation - 0.5 * cfg.huber)).abs() < 1e-6,
+            "{shrunk}"
+        );
     }
 
     #[test]

@@ -34,6 +34,9 @@ pub struct LostParams {
     pub frames_to_lose: u32,
     /// A detection overlapping the predicted box less than this (IoU) is not the object's.
     pub min_box_iou: f32,
+    /// Consecutive keyframes whose refinement the sanity limits turned down after which the
+    /// track is lost and re-initialised (0: never): the depth keeps disagreeing with the pose.
+    pub rejected_keyframes: u32,
 }
 
 /// All parameters of a tracker, in SI units.
@@ -117,6 +120,8 @@ pub struct Tracker {
     bias: Option<KeyframeBias>,
     /// Times the track was started (the first start and every re-initialisation).
     starts: u32,
+    /// Keyframe refinements turned down in a row since the last accepted one.
+    rejected_in_row: u32,
     /// Times the track was declared lost.
     losses: u32,
     /// This frame's keyframe refinement, when it reached the sanity limits.
@@ -177,6 +182,7 @@ impl Tracker {
             skipped_now: false,
             bias: None,
             starts: 0,
+            rejected_in_row: 0,
             losses: 0,
             keyframe: None,
             last_error: None,
@@ -316,6 +322,7 @@ impl Tracker {
         self.state = TrackState::Tracking;
         self.starts += 1;
         self.misses = 0;
+        self.rejected_in_row = 0;
         // The first keyframe: the size (which the auto-encoder barely sees) and the shape.
         self.refined_pose = None;
         self.extents = None;
@@ -458,6 +465,13 @@ impl Tracker {
                         self.skipped_now = true;
                     } else {
                         self.refine_keyframe(depth, detection_mask, &detections[i], false)?;
+                        let limit = self.params.lost.rejected_keyframes;
+                        if limit > 0 && self.rejected_in_row >= limit {
+                            // The depth has disagreed with the pose on every keyframe for a
+                            // while: start again from the next detection.
+                            self.state = TrackState::Lost;
+                            self.losses += 1;
+                        }
                     }
                 } else {
                     self.refined_pose = None;
@@ -539,8 +553,12 @@ impl Tracker {
             checks,
         });
         let Some(o) = outcome else {
+            if self.keyframe.is_some() {
+                self.rejected_in_row += 1;
+            }
             return Ok(());
         };
+        self.rejected_in_row = 0;
         self.refined_now = true;
         self.extents = Some(o.extents);
         let refined = o.pose;

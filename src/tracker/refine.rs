@@ -186,7 +186,13 @@ impl ShapeStage {
                 .iter()
                 // Outside the band (where the decoder learned nothing, judged at the pose's own
                 // size) a point costs the truncation: a shrunk object does not fit better.
-                .map(|v| if v.abs() < delta { v.abs() * scale } else { delta })
+                .map(|v| {
+                    if v.abs() < delta {
+                        v.abs() * scale
+                    } else {
+                        delta
+                    }
+                })
                 .sum::<f32>();
         }
         total / n as f32
