@@ -7,7 +7,10 @@
 #   2. tracking without refinement, whole sequences;
 #   3. tracking with refinement on every frame, first 60 frames of each sequence;
 #   4. the same without LatentNet (refined against the decoder's prior-mean shape);
-#   5. the single-frame mode (every frame initialised from its detection), first 20 frames.
+#   5. the single-frame mode (every frame initialised from its detection), first 20 frames;
+#   6. the default on two suites the configuration was never tuned on: synth275's recipe with
+#      another seed (UNSEEN_SEED, default 90817), and synth275's scenes with the objects of
+#      `scripts/make_meshes.py --variety` as targets (`icaps synth --meshes`).
 # (3)-(5) run on the start of each sequence to keep the run short; their tables say so. Table III
 # (the ablation) scores all four tracking runs on the first 60 frames, so its rows compare.
 # Runs (1) and (3)-(4) write each sequence's final shape, for Table II (Chamfer). Every run's
@@ -20,26 +23,38 @@ DATA="${DATA:-data/synth275}"
 OUT="${OUT:-out/results}"
 mkdir -p "$OUT" docs
 [ -f "$DATA/dataset.json" ] || "$ICAPS" synth --suite synth275 --out "$DATA"
+UNSEEN_SEED="${UNSEEN_SEED:-90817}"
+UNSEEN="${UNSEEN:-data/synth275_seed$UNSEEN_SEED}"
+MESHES="${MESHES:-data/meshes_variety}"
+MINE="${MINE:-data/synth275_meshes}"
 
-run() {  # name, max_frames ("" for all), extra track args...
-    local name="$1" max="$2"; shift 2
+run_on() {  # dataset, name, max_frames ("" for all), extra track args...
+    local data="$1" name="$2" max="$3"; shift 3
     local limit=()
     [ -n "$max" ] && limit=(--max-frames "$max")
-    "$ICAPS" track --dataset "$DATA" --out "$OUT/$name.jsonl" "${limit[@]}" "$@" > "$OUT/$name.log"
-    "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" "${limit[@]}" \
+    "$ICAPS" track --dataset "$data" --out "$OUT/$name.jsonl" "${limit[@]}" "$@" > "$OUT/$name.log"
+    "$ICAPS" eval --dataset "$data" --pred "$OUT/$name.jsonl" "${limit[@]}" \
         --failures "$OUT/$name.failures.md" > "$OUT/$name.md"
 }
+run() { run_on "$DATA" "$@"; }
 if [ -z "${REPORT_ONLY:-}" ]; then
 run track_k10 "" --shapes
 run track_norefine "" --refine-every 0
 run track_k1 60 --refine-every 1 --shapes
 run track_k1_nolatent 60 --refine-every 1 --no-latentnet --shapes
 run single_frame 20 --single-frame
+[ -f "$UNSEEN/dataset.json" ] || "$ICAPS" synth --suite synth275 --seed "$UNSEEN_SEED" --out "$UNSEEN"
+[ -d "$MESHES" ] || python3 scripts/make_meshes.py "$MESHES" --variety > /dev/null
+[ -f "$MINE/dataset.json" ] || "$ICAPS" synth --suite synth275 --meshes "$MESHES" --out "$MINE"
+run_on "$UNSEEN" unseen_k10 "" --shapes
+run_on "$MINE" meshes_k10 "" --shapes
 fi
 for name in track_k10 track_norefine; do
     "$ICAPS" eval --dataset "$DATA" --pred "$OUT/$name.jsonl" --max-frames 60 \
         --json "$OUT/$name.first60.eval.json" > /dev/null
 done
+"$ICAPS" eval --dataset "$DATA" --pred "$OUT/track_k10.jsonl" --max-frames 20 \
+    --json "$OUT/track_k10.first20.eval.json" > /dev/null
 
 # Table III from the JSON reports: overall accuracy on the first 60 frames, and frames per
 # second as 1000 / the mean per-frame time (initialisation and keyframes included).
@@ -70,6 +85,15 @@ PY
     echo "## Targets"
     echo
     python3 scripts/results_targets.py "$OUT"
+    echo
+    echo "## On suites it was never tuned on"
+    echo
+    python3 scripts/results_suites.py "$OUT"
+    echo
+    echo "Unseen seed: \`icaps synth --suite synth275 --seed $UNSEEN_SEED\` (new camera paths, placements,"
+    echo "noise and distractors; the same test instances). Your meshes: \`icaps synth --suite synth275"
+    echo "--meshes\` with the 18 objects \`scripts/make_meshes.py --variety\` models with numpy (not the"
+    echo "procedural generators). The default configuration, unchanged."
     echo
     echo "## Ablation (Table III): first 60 frames of every sequence"
     echo
