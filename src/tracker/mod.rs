@@ -499,6 +499,10 @@ impl Tracker {
         self.refined_now = false;
         self.skipped_now = false;
         self.keyframe = None;
+        // Afresh means without the past: this frame's refinement is the shape.
+        if let Some(stage) = self.shape.as_mut() {
+            stage.forget_shape();
+        }
         let started = self.initialise(depth, detection_mask, detection)?;
         self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
         Ok(started.then(|| self.output(true, Some(0))))

@@ -71,10 +71,13 @@ pub struct ShapeStage {
     y_symmetric: bool,
     /// The latent of the round in progress.
     latent: Box<[f32]>,
-    /// The latent of the last accepted refinement: the track's shape (a rejected round's
-    /// latent came from a pose the sanity limits turned down, and is dropped).
+    /// The track's shape: the mean of the latents of its accepted refinements, across its
+    /// restarts (a rejected round's latent came from a pose the sanity limits turned down, and
+    /// is dropped). Each keyframe sees the object from one side; the mean gathers the views, and
+    /// one refinement from a poor view (a restart's first, say) no longer replaces the shape.
     accepted_latent: Box<[f32]>,
-    has_latent: bool,
+    /// Latents in the mean.
+    latents_in_mean: u32,
     /// The eroded mask and the erosion's scratch, one byte per pixel.
     eroded: Box<[u8]>,
     scratch: Box<[u8]>,
@@ -137,7 +140,7 @@ impl ShapeStage {
             y_symmetric,
             latent: vec![0.0; mlp.latent_dim()].into(),
             accepted_latent: vec![0.0; mlp.latent_dim()].into(),
-            has_latent: false,
+            latents_in_mean: 0,
             eroded: vec![0; pixels].into(),
             scratch: vec![0; pixels].into(),
             cloud: vec![Point3::origin(); pixels].into(),
@@ -158,9 +161,9 @@ impl ShapeStage {
         &self.params
     }
 
-    /// The latent of the last accepted refinement, if any.
+    /// The track's shape latent (the mean of its accepted refinements' latents), if any.
     pub fn latent(&self) -> Option<&[f32]> {
-        self.has_latent.then_some(&self.accepted_latent[..])
+        (self.latents_in_mean > 0).then_some(&self.accepted_latent[..])
     }
 
     /// Mean truncated |SDF| of the sampled points at `pose`, in units of `reference_m` (the
@@ -347,14 +350,25 @@ impl ShapeStage {
             return Ok(None);
         }
         self.accepted += 1;
-        self.accepted_latent.copy_from_slice(&self.latent);
-        self.has_latent = true;
+        self.latents_in_mean += 1;
+        fold_into_mean(
+            &mut self.accepted_latent,
+            self.latents_in_mean,
+            &self.latent,
+        );
         Ok(Some(ShapeOutcome {
             pose,
             last,
             extents: [e.x, e.y, e.z],
             points: self.sampled.len(),
         }))
+    }
+
+    /// Forget the shape (the next accepted refinement starts the mean again): for a track that
+    /// must not use its past, as the single-frame mode.
+    pub fn forget_shape(&mut self) {
+        self.latents_in_mean = 0;
+        self.accepted_latent.fill(0.0);
     }
 
     /// The pose the last [`ShapeStage::refine`] proposed to the sanity limits (accepted or
@@ -366,11 +380,37 @@ impl ShapeStage {
     /// The decoded surface of the current latent at `resolution` (canonical frame), for PLY
     /// export and pictures. `None` before the first refinement. Allocates.
     pub fn surface(&mut self, resolution: usize) -> Option<crate::mesh::Mesh> {
-        if !self.has_latent {
+        if self.latents_in_mean == 0 {
             return None;
         }
         let mut evaluator = SdfEvaluator::new(&self.mlp);
         evaluator.set_latent(&self.accepted_latent).ok()?;
         Some(extract_surface(&mut evaluator, resolution))
+    }
+}
+
+/// Fold `z` into `mean`, the mean of `count - 1` vectors so far (it becomes the mean of
+/// `count`). Allocation-free.
+fn fold_into_mean(mean: &mut [f32], count: u32, z: &[f32]) {
+    let w = 1.0 / count.max(1) as f32;
+    for (m, z) in mean.iter_mut().zip(z) {
+        *m += w * (z - *m);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fold_into_mean;
+
+    #[test]
+    fn the_shape_is_the_mean_of_the_accepted_latents() {
+        let latents = [[1.0, -2.0, 0.5], [3.0, 2.0, 0.5], [-1.0, 3.0, 2.0]];
+        let mut mean = [7.0; 3]; // whatever was there: the first latent replaces it
+        for (i, z) in latents.iter().enumerate() {
+            fold_into_mean(&mut mean, i as u32 + 1, z);
+        }
+        for (m, want) in mean.iter().zip([1.0, 1.0, 1.0]) {
+            assert!((m - want).abs() < 1e-6, "{mean:?}");
+        }
     }
 }
