@@ -29,6 +29,10 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
+/// The most particles a tracker may have (`filter.particles`, and `--particles` on the command
+/// line): each carries a crop and a rotation distribution, preallocated at start-up.
+pub const MAX_PARTICLES: usize = 10_000;
+
 /// The shipped tracker defaults, compiled in.
 pub(crate) const SHIPPED_TRACKER: &str = include_str!("../firmware_config/tracker.toml");
 
@@ -243,7 +247,7 @@ impl Config {
 
 fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
     let f = &raw.filter;
-    let particles = c.range("filter.particles", f.particles, 1, 10_000)?;
+    let particles = c.range("filter.particles", f.particles, 1, MAX_PARTICLES)?;
     let gate_deg = c.range("filter.rotation_gate_deg", f.rotation_gate_deg, 0.1, 180.0)?;
     let sigma_deg = c.positive(
         "filter.rotation_weight_sigma_deg",
@@ -1046,12 +1050,12 @@ mod tests {
             case("fy = 590.16775", "fy = -1.0", "fy", "(0, 100000]"),
             case("cx = 322.525", "cx = 700.0", "cx", "[-0.5, 639.5]"),
             case("cy = 244.11084", "cy = -3.0", "cy", "[-0.5, 479.5]"),
-            case("width_px = 640", "width_px = 0", "width_px", "[1, 16384]"),
+            case("width_px = 640", "width_px = 0", "width_px", "[1, 4096]"),
             case(
                 "height_px = 480",
                 "height_px = 20000",
                 "height_px",
-                "[1, 16384]",
+                "[1, 4096]",
             ),
             case(
                 "depth_unit_mm = 1.0",

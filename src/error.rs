@@ -67,6 +67,12 @@ pub enum Error {
     /// The caller asked for something that does not exist (unknown suite, bad argument).
     #[error("{0}")]
     Usage(String),
+    /// A thread of the real-time pipeline panicked (a bug); the run was stopped cleanly.
+    #[error("the {thread} thread stopped on a panic: {message}")]
+    Panicked {
+        thread: &'static str,
+        message: String,
+    },
 }
 
 /// The crate's result type.
@@ -77,6 +83,9 @@ impl From<crate::pipeline::PipelineError> for Error {
         match e {
             crate::pipeline::PipelineError::Source(e) => Error::Source(e),
             crate::pipeline::PipelineError::Sink(e) => Error::Sink(e),
+            crate::pipeline::PipelineError::Panicked { thread, message } => {
+                Error::Panicked { thread, message }
+            }
         }
     }
 }

@@ -17,6 +17,12 @@ use std::time::Instant;
 /// NOCS-REAL275 frame about 10 objects).
 pub const MAX_DETECTIONS: usize = 32;
 
+/// The largest image side anything reads, pixels: camera files, intrinsics and image headers
+/// are checked against it before a buffer is sized (depth cameras give at most a few thousand;
+/// a frame set this size is some 100 MiB, a bound on what a corrupt header or a typo can make
+/// the process allocate).
+pub const MAX_IMAGE_SIDE_PX: u32 = 4096;
+
 /// Value of `detection_mask` where no detection covers the pixel (the NOCS convention).
 pub const NO_DETECTION: u8 = 255;
 

@@ -162,8 +162,8 @@ enum Command {
         /// Encoder precision.
         #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
         precision: PrecisionArg,
-        /// Particles.
-        #[arg(long)]
+        /// Particles (1 to 10000, as `filter.particles`).
+        #[arg(long, value_parser = particle_count)]
         particles: Option<usize>,
         /// Rotation grid level of the codebook (default: the config's).
         #[arg(long)]
@@ -207,7 +207,8 @@ enum Command {
         /// Replay at the recorded rate, latest frame wins (as a live sensor would).
         #[arg(long)]
         realtime: bool,
-        #[arg(long)]
+        /// Particles (1 to 10000, as `filter.particles`).
+        #[arg(long, value_parser = particle_count)]
         particles: Option<usize>,
         #[arg(long, default_value_t = 2)]
         threads: usize,
@@ -229,7 +230,7 @@ enum Command {
         #[arg(long, default_value = "data/synth275")]
         dataset: PathBuf,
         /// Particle counts (comma-separated).
-        #[arg(long, value_delimiter = ',', default_value = "100")]
+        #[arg(long, value_delimiter = ',', default_value = "100", value_parser = particle_count)]
         particles: Vec<usize>,
         /// Only the first N scenes.
         #[arg(long)]
@@ -430,6 +431,15 @@ enum ModelsCommand {
         #[arg(long, default_value = "models")]
         models: PathBuf,
     },
+}
+
+/// `--particles`: a count in the range the config file allows for `filter.particles`.
+fn particle_count(s: &str) -> Result<usize, String> {
+    let max = icaps::config::MAX_PARTICLES;
+    match s.parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!("a particle count from 1 to {max}, got `{s}`")),
+    }
 }
 
 /// Print what a streaming run did: telemetry, frame counts, outputs.

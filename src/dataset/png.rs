@@ -1,6 +1,7 @@
 //! PNG encoding and decoding of the dataset images, with errors that name the file.
 
 use super::DatasetError;
+use crate::frame::MAX_IMAGE_SIDE_PX as MAX_IMAGE_SIDE;
 use image::codecs::png::{CompressionType, FilterType, PngDecoder, PngEncoder};
 use image::{ColorType, ExtendedColorType, ImageDecoder, ImageEncoder};
 use std::io::BufReader;
@@ -46,7 +47,8 @@ pub(crate) struct Decoded {
     pub color: ColorType,
 }
 
-/// Decode the PNG at `path` into `bytes`; `what` names the image in a "missing" error.
+/// Decode the PNG at `path` into `bytes`; `what` names the image in a "missing" error. A header
+/// claiming more than [`MAX_IMAGE_SIDE`](crate::frame::MAX_IMAGE_SIDE_PX) a side is refused before anything is allocated.
 pub(crate) fn decode(
     path: &Path,
     what: &str,
@@ -59,6 +61,15 @@ pub(crate) fn decode(
     let decoder = PngDecoder::new(BufReader::new(file)).map_err(corrupt)?;
     let (width, height) = decoder.dimensions();
     let color = decoder.color_type();
+    // The header is checked before anything is allocated: a few bytes can claim any size.
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(DatasetError::invalid(
+            path,
+            format!(
+                "PNG ({what}) claims {width}×{height} pixels; at most {MAX_IMAGE_SIDE} a side is read"
+            ),
+        ));
+    }
     let len = usize::try_from(decoder.total_bytes())
         .map_err(|_| DatasetError::invalid(path, "PNG too large"))?;
     bytes.clear();
@@ -151,4 +162,72 @@ pub(crate) fn read_l8(
         ));
     }
     check_size(path, &d, width, height)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A PNG of a valid signature and IHDR that claims `width × height` 16-bit grey pixels,
+    /// with almost no data.
+    fn claiming(width: u32, height: u32) -> Vec<u8> {
+        fn chunk(kind: &[u8], data: &[u8]) -> Vec<u8> {
+            let mut c = (data.len() as u32).to_be_bytes().to_vec();
+            c.extend_from_slice(kind);
+            c.extend_from_slice(data);
+            c.extend_from_slice(&crc32(kind.iter().chain(data)).to_be_bytes());
+            c
+        }
+        /// PNG's CRC-32 (ISO 3309, reflected, polynomial 0xEDB88320).
+        fn crc32<'a>(bytes: impl Iterator<Item = &'a u8>) -> u32 {
+            let mut crc = !0u32;
+            for &b in bytes {
+                crc ^= b as u32;
+                for _ in 0..8 {
+                    crc = if crc & 1 == 1 {
+                        (crc >> 1) ^ 0xEDB8_8320
+                    } else {
+                        crc >> 1
+                    };
+                }
+            }
+            !crc
+        }
+        let mut ihdr = width.to_be_bytes().to_vec();
+        ihdr.extend_from_slice(&height.to_be_bytes());
+        ihdr.extend_from_slice(&[16, 0, 0, 0, 0]);
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        png.extend(chunk(b"IHDR", &ihdr));
+        png.extend(chunk(
+            b"IDAT",
+            &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+        ));
+        png.extend(chunk(b"IEND", &[]));
+        png
+    }
+
+    #[test]
+    fn a_header_claiming_a_huge_image_is_refused_before_allocating() {
+        let dir = std::env::temp_dir().join(format!("icaps_png_huge_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("0003_depth.png");
+        std::fs::write(&path, claiming(60000, 60000)).unwrap();
+        let mut bytes = Vec::new();
+        let err = decode(&path, "depth image", &mut bytes)
+            .err()
+            .expect("refused");
+        let text = err.to_string();
+        assert!(
+            text.contains("60000×60000") && text.contains("0003_depth.png"),
+            "{text}"
+        );
+        assert_eq!(bytes.capacity(), 0, "nothing allocated");
+        // A small image with the same (truncated) data is merely corrupt.
+        std::fs::write(&path, claiming(64, 48)).unwrap();
+        let err = decode(&path, "depth image", &mut bytes)
+            .err()
+            .expect("corrupt");
+        assert!(err.to_string().contains("corrupt or truncated"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -6,11 +6,10 @@ use crate::geometry::Intrinsics;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-/// Largest image side accepted, pixels.
-const MAX_SIDE_PX: u32 = 16_384;
+use crate::frame::MAX_IMAGE_SIDE_PX as MAX_SIDE_PX;
 
 /// Check intrinsics for sanity: positive finite focal lengths, the principal point inside the
-/// image, a size of 1..=16384 px a side.
+/// image, a size of 1..=[`MAX_IMAGE_SIDE_PX`](crate::frame::MAX_IMAGE_SIDE_PX) px a side.
 pub(crate) fn check_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), DatasetError> {
     let ok_side = |s: u32| (1..=MAX_SIDE_PX).contains(&s);
     let ok_f = |f: f32| f.is_finite() && f > 0.0;

@@ -14,7 +14,10 @@
 //! drains what is left (the newest frame under [`DropPolicy::LatestWins`], every frame in order
 //! under [`DropPolicy::Block`]). A transient source error skips the frame and goes on; a fatal
 //! one ends the stream the same way and [`run`] returns it after finishing the sinks. A sink
-//! error stops both threads at once.
+//! error stops both threads at once. A panic in either thread (a bug in a driver, a decoder or
+//! the processor) stops the other one too: the capture thread closes the exchange however it
+//! ends, the tracker side asks the capture side to stop, and [`run`] returns
+//! [`PipelineError::Panicked`] after finishing the sinks, instead of hanging.
 
 pub mod exchange;
 pub mod telemetry;
@@ -45,6 +48,39 @@ pub enum PipelineError {
     /// A sink could not write (both threads stopped).
     #[error(transparent)]
     Sink(#[from] SinkError),
+    /// A thread of the pipeline panicked (a bug): the other one was stopped, the sinks were
+    /// finished, and the run ends with this instead of hanging or aborting.
+    #[error("the {thread} thread stopped on a panic: {message}")]
+    Panicked {
+        /// `capture` or `tracker`.
+        thread: &'static str,
+        message: String,
+    },
+}
+
+/// The message a panic carried (`panic!`'s text, or a placeholder for other payloads).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "(no message)".to_string()
+    }
+}
+
+/// Closes the exchange when the capture thread ends, however it ends (a panic in a driver or a
+/// decoder included), so the tracker thread never waits for frames that will not come.
+struct CloseOnExit<'a> {
+    exchange: &'a FrameExchange,
+    tracker: &'a Thread,
+}
+
+impl Drop for CloseOnExit<'_> {
+    fn drop(&mut self) {
+        self.exchange.close();
+        self.tracker.unpark();
+    }
 }
 
 /// What happens when the tracker is slower than the source.
@@ -129,10 +165,8 @@ struct CaptureOutcome {
 /// # Errors
 /// [`PipelineError::Source`] when the source fails in a way that is not transient (the frames
 /// before it were processed and published); [`PipelineError::Sink`] when a sink fails (both
-/// threads stop at once).
-///
-/// # Panics
-/// Re-raises a panic of the capture thread (a bug in the source).
+/// threads stop at once); [`PipelineError::Panicked`] when the source or the processor panics
+/// (the other thread is stopped and the sinks are finished first).
 pub fn run<S, P>(
     source: &mut S,
     processor: &mut P,
@@ -159,23 +193,37 @@ where
     let (tracked, captured) = std::thread::scope(|scope| {
         let capture = scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread));
         let capture_thread = capture.thread().clone();
-        let tracked = track_loop(
-            &exchange,
-            processor,
-            sinks,
-            policy,
-            &mut telemetry,
-            &capture_thread,
-        );
-        if tracked.is_err() {
+        // A panicking processor must still stop the capture thread, or the scope would wait
+        // for it for ever.
+        let tracked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            track_loop(
+                &exchange,
+                &mut *processor,
+                &mut *sinks,
+                policy,
+                &mut telemetry,
+                &capture_thread,
+            )
+        }));
+        if !matches!(tracked, Ok(Ok(()))) {
             exchange.request_stop();
             capture_thread.unpark();
         }
         (tracked, capture.join())
     });
-    let captured = match captured {
-        Ok(c) => c,
-        Err(panic) => std::panic::resume_unwind(panic),
+    let tracked: Result<(), PipelineError> = match tracked {
+        Ok(r) => r.map_err(PipelineError::from),
+        Err(panic) => Err(PipelineError::Panicked {
+            thread: "tracker",
+            message: panic_message(&*panic),
+        }),
+    };
+    let captured: Result<CaptureOutcome, PipelineError> = match captured {
+        Ok(r) => r.map_err(PipelineError::from),
+        Err(panic) => Err(PipelineError::Panicked {
+            thread: "capture",
+            message: panic_message(&*panic),
+        }),
     };
 
     // Finish every sink, keeping the first error (a failed run's own error comes first).
@@ -212,6 +260,7 @@ fn capture_loop<S: DepthSource + ?Sized>(
     policy: DropPolicy,
     tracker: &Thread,
 ) -> Result<CaptureOutcome, SourceError> {
+    let _close = CloseOnExit { exchange, tracker };
     let mut outcome = CaptureOutcome::default();
     let result = loop {
         let acquired = wait_for(exchange, || match policy {
@@ -255,8 +304,6 @@ fn capture_loop<S: DepthSource + ?Sized>(
             break Ok(());
         }
     };
-    exchange.close();
-    tracker.unpark();
     result.map(|()| outcome)
 }
 
@@ -527,6 +574,102 @@ mod tests {
             queue_frames: 3,
             frame_budget_ms: 33.0,
             drop_policy: policy,
+        }
+    }
+
+    /// A source that panics on its `panic_at`-th frame (a bug in a driver or decoder); before
+    /// it, endless frames.
+    struct Panicking {
+        next: u64,
+        panic_at: u64,
+    }
+
+    impl DepthSource for Panicking {
+        fn intrinsics(&self) -> Intrinsics {
+            *DepthFrame::new(4, 4).intrinsics()
+        }
+        fn size(&self) -> (u32, u32) {
+            (4, 4)
+        }
+        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+            assert!(
+                self.next != self.panic_at,
+                "decoder bug at frame {}",
+                self.next
+            );
+            frame.index = self.next;
+            self.next += 1;
+            Ok(SourceStatus::Frame)
+        }
+    }
+
+    /// A processor that panics on frame `panic_at`.
+    struct PanickingProcessor {
+        panic_at: u64,
+    }
+
+    impl FrameProcessor for PanickingProcessor {
+        fn process(&mut self, frame: &DepthFrame, _: &mut PoseReport) {
+            assert!(
+                frame.index < self.panic_at,
+                "tracker bug at frame {}",
+                frame.index
+            );
+        }
+    }
+
+    /// Runs `f` on a thread and fails the test if it does not return within 20 s (a hang).
+    fn within_20_s<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(f());
+        });
+        rx.recv_timeout(Duration::from_secs(20))
+            .expect("the pipeline hung")
+    }
+
+    #[test]
+    fn a_panic_in_the_capture_thread_ends_the_run_with_an_error() {
+        for policy in [DropPolicy::Block, DropPolicy::LatestWins] {
+            let (result, finished) = within_20_s(move || {
+                let mut source = Panicking {
+                    next: 0,
+                    panic_at: 5,
+                };
+                let mut proc = Sleepy::new(Duration::ZERO);
+                let mut sink = MemorySink::new();
+                let r = run(&mut source, &mut proc, &mut [&mut sink], &config(policy));
+                (r.map(|_| ()).map_err(|e| e.to_string()), sink.is_finished())
+            });
+            let err = result.expect_err("a panic is an error");
+            assert!(
+                err.contains("capture thread") && err.contains("decoder bug at frame 5"),
+                "{policy:?}: {err}"
+            );
+            assert!(finished, "{policy:?}: the sinks are finished");
+        }
+    }
+
+    #[test]
+    fn a_panic_in_the_tracker_thread_stops_the_capture_thread() {
+        for policy in [DropPolicy::Block, DropPolicy::LatestWins] {
+            let (result, finished) = within_20_s(move || {
+                // An endless source: only the tracker's panic can end this run.
+                let mut source = Panicking {
+                    next: 0,
+                    panic_at: u64::MAX,
+                };
+                let mut proc = PanickingProcessor { panic_at: 3 };
+                let mut sink = MemorySink::new();
+                let r = run(&mut source, &mut proc, &mut [&mut sink], &config(policy));
+                (r.map(|_| ()).map_err(|e| e.to_string()), sink.is_finished())
+            });
+            let err = result.expect_err("a panic is an error");
+            assert!(
+                err.contains("tracker thread") && err.contains("tracker bug at frame"),
+                "{policy:?}: {err}"
+            );
+            assert!(finished, "{policy:?}: the sinks are finished");
         }
     }
 

@@ -11,12 +11,19 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// Writes [`Prediction`] JSON lines.
+/// Writes [`Prediction`] JSON lines. Every line reaches the buffered writer whole, and the
+/// writer empties its buffer only before a line that does not fit: the file never ends in a
+/// partial line, however the process stops.
 pub struct JsonlSink {
     path: PathBuf,
     sequence: String,
     out: BufWriter<File>,
+    /// The line being written (reused).
+    line: Vec<u8>,
 }
+
+/// The writer's buffer, bytes: many lines (a line with a 64-float latent is about 1.5 kB).
+const BUFFER_BYTES: usize = 1 << 16;
 
 impl JsonlSink {
     /// Create (or truncate) `path` and write the predictions of scene `sequence` to it.
@@ -48,7 +55,8 @@ impl JsonlSink {
         JsonlSink {
             path,
             sequence: sequence.to_string(),
-            out: BufWriter::new(file),
+            out: BufWriter::with_capacity(BUFFER_BYTES, file),
+            line: Vec::with_capacity(4096),
         }
     }
 }
@@ -70,8 +78,12 @@ impl PoseSink for JsonlSink {
         for o in &out.objects {
             let mut p = Prediction::of_object(&self.sequence, frame, o);
             p.latent = (!o.latent.is_empty()).then(|| o.latent.to_vec());
-            serde_json::to_writer(&mut self.out, &p).map_err(|e| io(&self.path, e.into()))?;
-            self.out.write_all(b"\n").map_err(|e| io(&self.path, e))?;
+            self.line.clear();
+            serde_json::to_writer(&mut self.line, &p).map_err(|e| io(&self.path, e.into()))?;
+            self.line.push(b'\n');
+            self.out
+                .write_all(&self.line)
+                .map_err(|e| io(&self.path, e))?;
         }
         Ok(())
     }

@@ -11,12 +11,15 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// Writes one TUM trajectory file per track id.
+/// Writes one TUM trajectory file per track id. Each line is formatted first and handed to
+/// the buffered writer whole, so a file never ends in a partial line.
 pub struct TumSink {
     dir: PathBuf,
     stem: String,
     /// Open files by track id, in order of appearance.
     files: Vec<(u32, PathBuf, BufWriter<File>)>,
+    /// The line being written (reused).
+    line: String,
 }
 
 impl TumSink {
@@ -34,6 +37,7 @@ impl TumSink {
             dir,
             stem: stem.to_string(),
             files: Vec::new(),
+            line: String::with_capacity(128),
         })
     }
 
@@ -66,19 +70,27 @@ impl TumSink {
 
 impl PoseSink for TumSink {
     fn publish(&mut self, out: &PoseReport) -> Result<(), SinkError> {
+        use std::fmt::Write as _;
         for o in &out.objects {
-            let (_, path, file) = self.file(o.track_id)?;
             let t = o.camera_from_object.translation_m;
             let q = o.camera_from_object.rotation.quaternion();
-            writeln!(
-                file,
+            let mut line = std::mem::take(&mut self.line);
+            line.clear();
+            // Writing into a String cannot fail.
+            let _ = writeln!(
+                line,
                 "{:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6}",
                 out.timestamp_s, t.x, t.y, t.z, q.i, q.j, q.k, q.w
-            )
-            .map_err(|source| SinkError::Io {
-                path: path.clone(),
-                source,
-            })?;
+            );
+            let (_, path, file) = self.file(o.track_id)?;
+            let written = file
+                .write_all(line.as_bytes())
+                .map_err(|source| SinkError::Io {
+                    path: path.clone(),
+                    source,
+                });
+            self.line = line;
+            written?;
         }
         Ok(())
     }

@@ -6,8 +6,7 @@ use crate::settings::{Checker, ConfigError, parse, read};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Largest image side accepted for a camera, pixels.
-const MAX_SIDE_PX: u32 = 16_384;
+use crate::frame::MAX_IMAGE_SIDE_PX as MAX_SIDE_PX;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -167,9 +167,22 @@ pub enum Pacing {
 pub(crate) struct Pacer {
     /// Wall seconds per recorded second (`None`: do not wait).
     time_scale: Option<f64>,
-    /// Wall time and recorded timestamp of the first frame.
+    /// Wall time and recorded timestamp of the frame the pacing counts from (the first frame,
+    /// or the frame after a clock jump).
     origin: Option<(Instant, f64)>,
+    /// The last finite timestamp seen.
+    previous_s: Option<f64>,
+    /// Timestamps that were not finite numbers (released at once).
+    pub(crate) bad_timestamps: u64,
+    /// Gaps between frames longer than [`MAX_PACED_GAP_S`] of wall time, either way (the
+    /// pacing restarted at the frame after each).
+    pub(crate) clock_jumps: u64,
 }
+
+/// The longest wall-clock wait between two consecutive frames the pacer keeps, seconds. A
+/// longer gap (or a step back in time as long) is a clock jump: the frame is released at once
+/// and the pacing counts from it, instead of sleeping for the gap.
+pub(crate) const MAX_PACED_GAP_S: f64 = 10.0;
 
 impl Pacer {
     /// A pacer for a stream recorded at `nominal_rate_hz`. A non-positive or non-finite `fps`
@@ -185,6 +198,9 @@ impl Pacer {
         Pacer {
             time_scale,
             origin: None,
+            previous_s: None,
+            bad_timestamps: 0,
+            clock_jumps: 0,
         }
     }
 
@@ -214,12 +230,40 @@ impl Pacer {
         Ok(SourceStatus::Frame)
     }
 
+    /// Any timestamp is survived: one that is not a finite number is released at once (and
+    /// counted, with a warning the first time); a jump of more than [`MAX_PACED_GAP_S`] of wall
+    /// time from the previous frame, forward or back, releases the frame at once and restarts
+    /// the pacing from it (counted, with a warning each time).
     pub(crate) fn wait_until_due(&mut self, timestamp_s: f64) {
         let Some(scale) = self.time_scale else {
             return;
         };
+        if !timestamp_s.is_finite() {
+            self.bad_timestamps += 1;
+            if self.bad_timestamps == 1 {
+                eprintln!(
+                    "warning: a frame's timestamp is {timestamp_s}: released without pacing \
+                     (further ones are counted)"
+                );
+            }
+            return;
+        }
+        let previous = self.previous_s.replace(timestamp_s);
+        if let Some(prev) = previous
+            && ((timestamp_s - prev) * scale).abs() > MAX_PACED_GAP_S
+        {
+            self.clock_jumps += 1;
+            eprintln!(
+                "warning: the recording's clock jumps by {:.3} s between two frames; the pacing \
+                 restarts at this frame",
+                timestamp_s - prev
+            );
+            self.origin = None;
+        }
         let (t0, ts0) = *self.origin.get_or_insert((Instant::now(), timestamp_s));
-        let due = Duration::from_secs_f64(((timestamp_s - ts0) * scale).max(0.0));
+        let Ok(due) = Duration::try_from_secs_f64(((timestamp_s - ts0) * scale).max(0.0)) else {
+            return;
+        };
         if let Some(wait) = due.checked_sub(t0.elapsed()) {
             std::thread::sleep(wait);
         }
@@ -295,5 +339,28 @@ mod tests {
         fast.wait_until_due(0.0);
         fast.wait_until_due(100.0);
         assert!(t1.elapsed() < Duration::from_millis(5));
+    }
+
+    #[test]
+    fn pacing_survives_any_timestamp() {
+        // Real time at 30 Hz: a huge, a non-finite, a backward and a 10⁹ s jump are each
+        // released at once, and the pacing goes on from the frame after a jump.
+        let mut p = Pacer::new(Pacing::Recorded { fps: 30.0 }, 30.0);
+        let t0 = Instant::now();
+        for ts in [1.0, 1e300, f64::NAN, f64::INFINITY, 1.0 + 1e9, -5.0] {
+            p.wait_until_due(ts);
+        }
+        assert!(
+            t0.elapsed() < Duration::from_millis(200),
+            "{:?}",
+            t0.elapsed()
+        );
+        assert_eq!(p.bad_timestamps, 2);
+        // 1 → 1e300, 1e300 → 1 + 1e9 and 1 + 1e9 → −5 are jumps.
+        assert_eq!(p.clock_jumps, 3);
+        let t1 = Instant::now();
+        p.wait_until_due(-4.95); // 50 ms after the last frame: paced again
+        let waited = t1.elapsed();
+        assert!(waited >= Duration::from_millis(40), "{waited:?}");
     }
 }
