@@ -21,7 +21,8 @@ def verdict(value, target, higher):
     if (value >= target) if higher else (value <= target):
         return "met"
     gap = (target - value) if higher else (value - target)
-    return f"**missed** by {gap:.2f}"
+    # A miss that rounds to 0.00 is still a miss: say by how much.
+    return f"**missed** by {gap:.2f}" if gap >= 0.005 else f"**missed** by {gap:.2g}"
 
 
 def main() -> int:
