@@ -628,20 +628,35 @@ mod tests {
             .expect("the pipeline hung")
     }
 
+    /// Run a source that panics on frame `source_panic_at` into a processor that panics on
+    /// frame `tracker_panic_at` (within 20 s): the run's error message, and whether the sink was
+    /// finished.
+    fn panicking_run(
+        policy: DropPolicy,
+        source_panic_at: u64,
+        tracker_panic_at: u64,
+    ) -> (String, bool) {
+        within_20_s(move || {
+            let mut source = Panicking {
+                next: 0,
+                panic_at: source_panic_at,
+            };
+            let mut proc = PanickingProcessor {
+                panic_at: tracker_panic_at,
+            };
+            let mut sink = MemorySink::new();
+            let r = run(&mut source, &mut proc, &mut [&mut sink], &config(policy));
+            (
+                r.expect_err("a panic is an error").to_string(),
+                sink.is_finished(),
+            )
+        })
+    }
+
     #[test]
     fn a_panic_in_the_capture_thread_ends_the_run_with_an_error() {
         for policy in [DropPolicy::Block, DropPolicy::LatestWins] {
-            let (result, finished) = within_20_s(move || {
-                let mut source = Panicking {
-                    next: 0,
-                    panic_at: 5,
-                };
-                let mut proc = Sleepy::new(Duration::ZERO);
-                let mut sink = MemorySink::new();
-                let r = run(&mut source, &mut proc, &mut [&mut sink], &config(policy));
-                (r.map(|_| ()).map_err(|e| e.to_string()), sink.is_finished())
-            });
-            let err = result.expect_err("a panic is an error");
+            let (err, finished) = panicking_run(policy, 5, u64::MAX);
             assert!(
                 err.contains("capture thread") && err.contains("decoder bug at frame 5"),
                 "{policy:?}: {err}"
@@ -653,18 +668,8 @@ mod tests {
     #[test]
     fn a_panic_in_the_tracker_thread_stops_the_capture_thread() {
         for policy in [DropPolicy::Block, DropPolicy::LatestWins] {
-            let (result, finished) = within_20_s(move || {
-                // An endless source: only the tracker's panic can end this run.
-                let mut source = Panicking {
-                    next: 0,
-                    panic_at: u64::MAX,
-                };
-                let mut proc = PanickingProcessor { panic_at: 3 };
-                let mut sink = MemorySink::new();
-                let r = run(&mut source, &mut proc, &mut [&mut sink], &config(policy));
-                (r.map(|_| ()).map_err(|e| e.to_string()), sink.is_finished())
-            });
-            let err = result.expect_err("a panic is an error");
+            // An endless source: only the tracker's panic can end this run.
+            let (err, finished) = panicking_run(policy, u64::MAX, 3);
             assert!(
                 err.contains("tracker thread") && err.contains("tracker bug at frame"),
                 "{policy:?}: {err}"
