@@ -42,7 +42,8 @@ fn particle_counts_outside_the_config_range_are_refused() {
         let (ok, stderr) = icaps(args);
         assert!(!ok, "{args:?} was accepted");
         assert!(
-            stderr.contains("a particle count from 1 to 10000") && stderr.contains(bad),
+            stderr.contains("a particle count from 1 to 10000")
+                && stderr.contains(&format!("got `{bad}`")),
             "{args:?}: {stderr}"
         );
     }

@@ -1,7 +1,7 @@
 //! PNG encoding and decoding of the dataset images, with errors that name the file.
 
 use super::DatasetError;
-use crate::frame::MAX_IMAGE_SIDE_PX as MAX_IMAGE_SIDE;
+use crate::frame::MAX_IMAGE_SIDE_PX;
 use image::codecs::png::{CompressionType, FilterType, PngDecoder, PngEncoder};
 use image::{ColorType, ExtendedColorType, ImageDecoder, ImageEncoder};
 use std::io::BufReader;
@@ -48,7 +48,7 @@ pub(crate) struct Decoded {
 }
 
 /// Decode the PNG at `path` into `bytes`; `what` names the image in a "missing" error. A header
-/// claiming more than [`MAX_IMAGE_SIDE`](crate::frame::MAX_IMAGE_SIDE_PX) a side is refused before anything is allocated.
+/// claiming more than [`MAX_IMAGE_SIDE_PX`] a side is refused before anything is allocated.
 pub(crate) fn decode(
     path: &Path,
     what: &str,
@@ -62,11 +62,11 @@ pub(crate) fn decode(
     let (width, height) = decoder.dimensions();
     let color = decoder.color_type();
     // The header is checked before anything is allocated: a few bytes can claim any size.
-    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+    if width > MAX_IMAGE_SIDE_PX || height > MAX_IMAGE_SIDE_PX {
         return Err(DatasetError::invalid(
             path,
             format!(
-                "PNG ({what}) claims {width}×{height} pixels; at most {MAX_IMAGE_SIDE} a side is read"
+                "PNG ({what}) claims {width}×{height} pixels; at most {MAX_IMAGE_SIDE_PX} a side is read"
             ),
         ));
     }

@@ -2,23 +2,22 @@
 
 use super::annotation::{DatasetInfo, FORMAT_VERSION, FrameAnnotation, FrameData, SceneInfo};
 use super::{DatasetError, frame_file, is_valid_name, meta, png, read_json, read_text};
+use crate::frame::MAX_IMAGE_SIDE_PX;
 use crate::geometry::Intrinsics;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use crate::frame::MAX_IMAGE_SIDE_PX as MAX_SIDE_PX;
-
 /// Check intrinsics for sanity: positive finite focal lengths, the principal point inside the
-/// image, a size of 1..=[`MAX_IMAGE_SIDE_PX`](crate::frame::MAX_IMAGE_SIDE_PX) px a side.
+/// image, a size of 1..=[`MAX_IMAGE_SIDE_PX`] px a side.
 pub(crate) fn check_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), DatasetError> {
-    let ok_side = |s: u32| (1..=MAX_SIDE_PX).contains(&s);
+    let ok_side = |s: u32| (1..=MAX_IMAGE_SIDE_PX).contains(&s);
     let ok_f = |f: f32| f.is_finite() && f > 0.0;
     let inside = |c: f32, side: u32| c.is_finite() && c >= -0.5 && c <= side as f32 - 0.5;
     if !(ok_side(k.width) && ok_side(k.height)) {
         return Err(DatasetError::invalid(
             path,
             format!(
-                "intrinsics: image size {}×{} out of 1..={MAX_SIDE_PX}",
+                "intrinsics: image size {}×{} out of 1..={MAX_IMAGE_SIDE_PX}",
                 k.width, k.height
             ),
         ));

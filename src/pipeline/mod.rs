@@ -58,15 +58,24 @@ pub enum PipelineError {
     },
 }
 
-/// The message a panic carried (`panic!`'s text, or a placeholder for other payloads).
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = payload.downcast_ref::<&str>() {
+/// What a pipeline thread ended with: its own result, or [`PipelineError::Panicked`] with the
+/// message its panic carried (`panic!`'s text, or a placeholder for other payloads).
+fn finished_thread<T, E: Into<PipelineError>>(
+    thread: &'static str,
+    ended: std::thread::Result<Result<T, E>>,
+) -> Result<T, PipelineError> {
+    let payload = match ended {
+        Ok(r) => return r.map_err(Into::into),
+        Err(payload) => payload,
+    };
+    let message = if let Some(s) = payload.downcast_ref::<&str>() {
         (*s).to_string()
     } else if let Some(s) = payload.downcast_ref::<String>() {
         s.clone()
     } else {
         "(no message)".to_string()
-    }
+    };
+    Err(PipelineError::Panicked { thread, message })
 }
 
 /// Closes the exchange when the capture thread ends, however it ends (a panic in a driver or a
@@ -211,20 +220,8 @@ where
         }
         (tracked, capture.join())
     });
-    let tracked: Result<(), PipelineError> = match tracked {
-        Ok(r) => r.map_err(PipelineError::from),
-        Err(panic) => Err(PipelineError::Panicked {
-            thread: "tracker",
-            message: panic_message(&*panic),
-        }),
-    };
-    let captured: Result<CaptureOutcome, PipelineError> = match captured {
-        Ok(r) => r.map_err(PipelineError::from),
-        Err(panic) => Err(PipelineError::Panicked {
-            thread: "capture",
-            message: panic_message(&*panic),
-        }),
-    };
+    let tracked = finished_thread("tracker", tracked);
+    let captured = finished_thread("capture", captured);
 
     // Finish every sink, keeping the first error (a failed run's own error comes first).
     let mut finished: Result<(), SinkError> = Ok(());
@@ -494,12 +491,13 @@ mod tests {
     }
 
     /// Frames 0..n of 4×4 pixels at once; a fatal error at `fail_at`, a transient one at
-    /// `skip_at`.
+    /// `skip_at`, a panic (a bug in a driver or decoder) at `panic_at`.
     struct Counter {
         n: u64,
         next: u64,
         fail_at: Option<u64>,
         skip_at: Option<u64>,
+        panic_at: Option<u64>,
     }
 
     impl Counter {
@@ -509,6 +507,7 @@ mod tests {
                 next: 0,
                 fail_at: None,
                 skip_at: None,
+                panic_at: None,
             }
         }
     }
@@ -524,6 +523,11 @@ mod tests {
             if self.next >= self.n {
                 return Ok(SourceStatus::EndOfStream);
             }
+            assert!(
+                Some(self.next) != self.panic_at,
+                "decoder bug at frame {}",
+                self.next
+            );
             let i = self.next;
             self.next += 1;
             let err = |path: &str| DatasetError::Missing {
@@ -577,32 +581,6 @@ mod tests {
         }
     }
 
-    /// A source that panics on its `panic_at`-th frame (a bug in a driver or decoder); before
-    /// it, endless frames.
-    struct Panicking {
-        next: u64,
-        panic_at: u64,
-    }
-
-    impl DepthSource for Panicking {
-        fn intrinsics(&self) -> Intrinsics {
-            *DepthFrame::new(4, 4).intrinsics()
-        }
-        fn size(&self) -> (u32, u32) {
-            (4, 4)
-        }
-        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
-            assert!(
-                self.next != self.panic_at,
-                "decoder bug at frame {}",
-                self.next
-            );
-            frame.index = self.next;
-            self.next += 1;
-            Ok(SourceStatus::Frame)
-        }
-    }
-
     /// A processor that panics on frame `panic_at`.
     struct PanickingProcessor {
         panic_at: u64,
@@ -637,10 +615,8 @@ mod tests {
         tracker_panic_at: u64,
     ) -> (String, bool) {
         within_20_s(move || {
-            let mut source = Panicking {
-                next: 0,
-                panic_at: source_panic_at,
-            };
+            let mut source = Counter::new(u64::MAX);
+            source.panic_at = Some(source_panic_at);
             let mut proc = PanickingProcessor {
                 panic_at: tracker_panic_at,
             };

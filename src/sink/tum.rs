@@ -46,10 +46,10 @@ impl TumSink {
         self.files.iter().map(|(id, p, _)| (*id, p.as_path()))
     }
 
-    /// The open file of `track_id`, created with its header on first use.
-    fn file(&mut self, track_id: u32) -> Result<&mut (u32, PathBuf, BufWriter<File>), SinkError> {
+    /// The index in `files` of `track_id`'s open file, created with its header on first use.
+    fn file(&mut self, track_id: u32) -> Result<usize, SinkError> {
         if let Some(i) = self.files.iter().position(|(id, _, _)| *id == track_id) {
-            return Ok(&mut self.files[i]);
+            return Ok(i);
         }
         let path = self.dir.join(format!("{}_track{track_id}.txt", self.stem));
         let io = |source| SinkError::Io {
@@ -63,8 +63,7 @@ impl TumSink {
         )
         .map_err(io)?;
         self.files.push((track_id, path, out));
-        let last = self.files.len() - 1;
-        Ok(&mut self.files[last])
+        Ok(self.files.len() - 1)
     }
 }
 
@@ -74,23 +73,20 @@ impl PoseSink for TumSink {
         for o in &out.objects {
             let t = o.camera_from_object.translation_m;
             let q = o.camera_from_object.rotation.quaternion();
-            let mut line = std::mem::take(&mut self.line);
-            line.clear();
+            self.line.clear();
             // Writing into a String cannot fail.
             let _ = writeln!(
-                line,
+                self.line,
                 "{:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6}",
                 out.timestamp_s, t.x, t.y, t.z, q.i, q.j, q.k, q.w
             );
-            let (_, path, file) = self.file(o.track_id)?;
-            let written = file
-                .write_all(line.as_bytes())
+            let i = self.file(o.track_id)?;
+            let (_, path, file) = &mut self.files[i];
+            file.write_all(self.line.as_bytes())
                 .map_err(|source| SinkError::Io {
                     path: path.clone(),
                     source,
-                });
-            self.line = line;
-            written?;
+                })?;
         }
         Ok(())
     }

@@ -1,12 +1,11 @@
 //! A depth camera's description (`firmware_config/cameras/*.toml`): its intrinsics and the
 //! unit of its raw depth values.
 
+use crate::frame::MAX_IMAGE_SIDE_PX;
 use crate::geometry::Intrinsics;
 use crate::settings::{Checker, ConfigError, parse, read};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-use crate::frame::MAX_IMAGE_SIDE_PX as MAX_SIDE_PX;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,8 +43,8 @@ impl CameraConfig {
     pub fn from_toml(text: &str, path: &Path) -> Result<CameraConfig, ConfigError> {
         let raw: CameraToml = parse(text, path)?;
         let c = Checker { path };
-        let width = c.range("width_px", raw.width_px, 1, MAX_SIDE_PX)?;
-        let height = c.range("height_px", raw.height_px, 1, MAX_SIDE_PX)?;
+        let width = c.range("width_px", raw.width_px, 1, MAX_IMAGE_SIDE_PX)?;
+        let height = c.range("height_px", raw.height_px, 1, MAX_IMAGE_SIDE_PX)?;
         let fx = c.positive("fx", raw.fx, 1e5)?;
         let fy = c.positive("fy", raw.fy, 1e5)?;
         let cx = c.range("cx", raw.cx, -0.5, width as f32 - 0.5)?;

@@ -175,7 +175,7 @@ pub(crate) struct Pacer {
     /// Timestamps that were not finite numbers (released at once).
     pub(crate) bad_timestamps: u64,
     /// Gaps between frames longer than [`MAX_PACED_GAP_S`] of wall time, either way (the
-    /// pacing restarted at the frame after each).
+    /// pacing restarted at the frame after each gap).
     pub(crate) clock_jumps: u64,
 }
 

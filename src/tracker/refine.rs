@@ -368,7 +368,6 @@ impl ShapeStage {
     /// must not use its past, as the single-frame mode.
     pub fn forget_shape(&mut self) {
         self.latents_in_mean = 0;
-        self.accepted_latent.fill(0.0);
     }
 
     /// The pose the last [`ShapeStage::refine`] proposed to the sanity limits (accepted or
