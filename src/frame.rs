@@ -104,6 +104,10 @@ pub struct DepthFrame {
     intrinsics: Intrinsics,
     /// The frame's detections (their `mask_id`s are the values in `detection_mask`).
     pub detections: heapless::Vec<FrameDetection, MAX_DETECTIONS>,
+    /// Detections the source had for this frame beyond [`MAX_DETECTIONS`], not kept (the
+    /// lowest-scoring go: [`DepthFrame::offer_detection`]). Reset by
+    /// [`DepthFrame::reset_detections`].
+    pub detections_dropped: u32,
     /// The source's sequence number (for a recording, the frame index in the scene).
     pub index: u64,
     /// Capture time in seconds from the start of the stream (recorded time for a replay).
@@ -136,6 +140,7 @@ impl DepthFrame {
                 height,
             },
             detections: heapless::Vec::new(),
+            detections_dropped: 0,
             index: 0,
             timestamp_s: 0.0,
             name: heapless::String::new(),
@@ -237,6 +242,36 @@ impl DepthFrame {
             .map_err(|_| FrameError::TooManyDetections {
                 capacity: MAX_DETECTIONS,
             })
+    }
+
+    /// Add a detection, keeping the frame's best [`MAX_DETECTIONS`] by score: when the frame is
+    /// full, the lowest-scoring of its detections and `detection` is dropped and counted in
+    /// [`DepthFrame::detections_dropped`] (a crowded frame keeps its most confident objects
+    /// instead of being skipped whole). Returns whether `detection` was kept. Allocation-free.
+    pub fn offer_detection(&mut self, detection: FrameDetection) -> bool {
+        let Err(detection) = self.detections.push(detection) else {
+            return true;
+        };
+        self.detections_dropped += 1;
+        let weakest = self
+            .detections
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
+            .map(|(i, d)| (i, d.score));
+        match weakest {
+            Some((i, score)) if detection.score > score => {
+                self.detections[i] = detection;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// No detections, none dropped (the detection mask is left as it is).
+    pub fn reset_detections(&mut self) {
+        self.detections.clear();
+        self.detections_dropped = 0;
     }
 
     /// Replace the name with `args`, truncated to [`NAME_CAPACITY`] bytes at a character
@@ -397,6 +432,30 @@ mod tests {
         assert_eq!(*f.intrinsics(), Intrinsics::NOCS_REAL);
         let mut g = DepthFrame::new(320, 240);
         assert!(g.set_intrinsics(Intrinsics::NOCS_REAL).is_err());
+    }
+
+    #[test]
+    fn a_crowded_frame_keeps_its_best_detections() {
+        let mut f = DepthFrame::new(1, 1);
+        let scored = |id: u8, score: f32| FrameDetection {
+            score,
+            ..detection(id)
+        };
+        for i in 0..MAX_DETECTIONS + 8 {
+            // Scores 0.5, 0.51, ... with two weak ones at the end.
+            f.offer_detection(scored(i as u8 + 1, 0.5 + 0.01 * i as f32));
+        }
+        assert!(!f.offer_detection(scored(100, 0.1)));
+        assert_eq!(f.detections.len(), MAX_DETECTIONS);
+        assert_eq!(f.detections_dropped, 9);
+        let lowest = f
+            .detections
+            .iter()
+            .map(|d| d.score)
+            .fold(f32::INFINITY, f32::min);
+        assert!((lowest - 0.58).abs() < 1e-6, "kept down to {lowest}");
+        f.reset_detections();
+        assert!(f.detections.is_empty() && f.detections_dropped == 0);
     }
 
     #[test]

@@ -442,6 +442,24 @@ fn particle_count(s: &str) -> Result<usize, String> {
     }
 }
 
+/// A run that processed frames but reported no object ends with an error (a non-zero exit), the
+/// counts that say why in it, and so does one whose every frame was unreadable: a robot's
+/// supervisor must not read "done" from a run that tracked nothing. An interrupted run, or an
+/// empty stream, is not an error.
+fn nothing_tracked(s: &icaps::pipeline::PipelineSummary) -> icaps::Result<()> {
+    let empty = s.frames_processed == 0 && s.frames_skipped == 0;
+    if s.telemetry.estimates > 0 || empty || s.interrupted {
+        return Ok(());
+    }
+    let f = &s.telemetry.faults;
+    Err(icaps::Error::Usage(format!(
+        "nothing tracked: {} frames processed, no object reported ({} frames skipped, {} \
+         detections dropped by the source, {} failed track steps); check that the detections \
+         carry the categories asked for",
+        s.frames_processed, s.frames_skipped, f.detections_dropped, f.step_errors
+    )))
+}
+
 /// Print what a streaming run did: telemetry, frame counts, outputs.
 fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
     let s = &r.pipeline;
@@ -457,6 +475,9 @@ fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
     );
     if let Some(first) = &s.first_skip {
         println!("first skipped frame: {first}");
+    }
+    for note in &r.sink_notes {
+        println!("{note}");
     }
     if r.pictures > 0 || !r.shapes.is_empty() {
         println!(
@@ -675,7 +696,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 };
                 let r = app::stream::run_source(source.as_mut(), &name, &run)?;
                 print_stream_report(&r, &out_dir);
-                return Ok(());
+                return nothing_tracked(&r.pipeline);
             };
             if let Some(dir) = out.parent() {
                 std::fs::create_dir_all(dir).map_err(|source| icaps::Error::Io {
@@ -700,10 +721,11 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
                 s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
             );
-            if s.step_errors > 0 || s.frames_skipped > 0 {
+            if s.step_errors > 0 || s.frames_skipped > 0 || s.detections_dropped > 0 {
                 println!(
-                    "faults: {} failed track steps, {} unreadable frames skipped",
-                    s.step_errors, s.frames_skipped
+                    "faults: {} failed track steps, {} unreadable frames skipped, {} detections \
+                     dropped by the source",
+                    s.step_errors, s.frames_skipped, s.detections_dropped
                 );
             }
             if opts.shapes {
@@ -719,6 +741,26 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "stage medians (ms): crop {:.2}, encode {:.2}, similarity {:.2}, filter {:.2}, total {:.2}",
                 t.crop_ms, t.encode_ms, t.similarity_ms, t.filter_ms, t.total_ms
             );
+            if let Some(first) = s.failed_scenes.first() {
+                return Err(icaps::Error::Usage(format!(
+                    "{} scenes failed part-way (their frames before the failure are in {}); \
+                     the first: {first}",
+                    s.failed_scenes.len(),
+                    out.display()
+                )));
+            }
+            if s.predictions == 0 && !s.interrupted {
+                return Err(icaps::Error::Usage(format!(
+                    "nothing tracked: {} frames of {} sequences gave no pose ({} frames \
+                     unreadable, {} detections dropped, {} failed steps); {} is empty",
+                    s.frames,
+                    s.sequences,
+                    s.frames_skipped,
+                    s.detections_dropped,
+                    s.step_errors,
+                    out.display()
+                )));
+            }
             Ok(())
         }
         Command::Stream {
@@ -749,7 +791,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             };
             let r = app::stream::run(&dataset, &opts)?;
             print_stream_report(&r, &out);
-            Ok(())
+            nothing_tracked(&r.pipeline)
         }
         #[cfg(feature = "world")]
         Command::Bench {
@@ -998,12 +1040,44 @@ enum DetectorArg {
     Tabletop,
 }
 
+/// Exit status after a stop request (128 + SIGINT, what shells report for Ctrl-C).
+const EXIT_INTERRUPTED: u8 = 130;
+
+/// The first SIGINT, SIGTERM or SIGHUP asks every pipeline to stop after the frame it is
+/// capturing (what was captured is still tracked and every output file is finished); a second
+/// one ends the process at once.
+fn install_stop_handler() {
+    let installed = ctrlc::set_handler(|| {
+        if icaps::pipeline::stop_requested() {
+            eprintln!("\nstopping now");
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        icaps::pipeline::request_stop();
+        eprintln!("\nstopping: finishing the frames already captured (again to quit at once)");
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: no clean stop on Ctrl-C ({e}); an interrupted run may cut its outputs");
+    }
+}
+
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    install_stop_handler();
+    let result = run(cli);
+    let interrupted = icaps::pipeline::stop_requested();
+    match result {
+        Ok(()) if interrupted => {
+            eprintln!("interrupted: the outputs hold every frame tracked before the stop");
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::FAILURE
+            if interrupted {
+                ExitCode::from(EXIT_INTERRUPTED)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

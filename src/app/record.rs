@@ -80,7 +80,11 @@ pub fn run(
         annotation: FrameAnnotation::empty(),
     };
     let (mut frames, mut bad_frames) = (0u32, 0u32);
-    while opts.frames.is_none_or(|max| u64::from(frames) < max) {
+    // A stop request (Ctrl-C) ends the recording after the frame in hand: the dataset is
+    // finished with every frame recorded so far.
+    while opts.frames.is_none_or(|max| u64::from(frames) < max)
+        && !crate::pipeline::stop_requested()
+    {
         match source.fill(&mut frame) {
             Ok(SourceStatus::EndOfStream) => break,
             Ok(SourceStatus::Frame) => {}

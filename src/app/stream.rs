@@ -46,6 +46,8 @@ pub struct StreamReport {
     pub pictures: u64,
     /// Reconstructed shapes written as PLY.
     pub shapes: Vec<PathBuf>,
+    /// What the extra sinks (UDP, Zenoh) reported: sends made, dropped, failed.
+    pub sink_notes: Vec<String>,
 }
 
 /// Options of `icaps stream`.
@@ -231,7 +233,9 @@ fn stream(
         pipeline,
         pictures: 0,
         shapes: Vec::new(),
+        sink_notes: Vec::new(),
     };
+    extra.notes(&mut report.sink_notes);
     if let Some(viz) = &mut viz {
         report.pictures = viz.finish()?;
         let dir = viz.dir().to_path_buf();

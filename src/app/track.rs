@@ -199,6 +199,8 @@ pub struct TrackSummary {
     pub step_errors: u64,
     /// Frames the source could not read (skipped; the first error is printed).
     pub frames_skipped: u64,
+    /// Detections the source could not keep (over a frame's capacity, or without a mask).
+    pub detections_dropped: u64,
     /// Sequences whose final shape was written (with `shapes`).
     pub shapes: usize,
     /// Keyframe refinements accepted and rejected (by the sanity limits).
@@ -208,6 +210,12 @@ pub struct TrackSummary {
     pub median_refine_ms: f32,
     /// Median milliseconds per stage over the tracking frames.
     pub stage_median_ms: StageTimings,
+    /// Scenes whose recording failed part-way (each with its error); their frames before the
+    /// failure are in the predictions.
+    pub failed_scenes: Vec<String>,
+    /// A stop request (Ctrl-C) ended the run early: the predictions hold every frame tracked
+    /// before it; the sequences after it were not started.
+    pub interrupted: bool,
 }
 
 fn percentile(v: &mut [f32], q: f32) -> f32 {
@@ -413,16 +421,28 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             log: &mut log,
             bar: &bar,
         };
-        let run = pipeline::run(
+        // A scene whose recording fails part-way keeps the frames tracked before the failure;
+        // the other scenes go on, and the run ends with the failures named.
+        let run = match pipeline::run(
             &mut source,
             &mut processor,
             &mut [&mut sink],
             &pipeline_config,
-        )?;
+        ) {
+            Ok(run) => run,
+            Err(e) => {
+                let why = format!("{scene}: {e}");
+                bar.suspend(|| eprintln!("{why}"));
+                summary.failed_scenes.push(why);
+                continue;
+            }
+        };
         summary.sequences += targets.len();
         summary.frames += targets.len() * run.frames_processed as usize;
         summary.frames_skipped += run.frames_skipped;
+        summary.detections_dropped += run.telemetry.faults.detections_dropped;
         summary.step_errors += run.telemetry.faults.step_errors;
+        summary.interrupted |= run.interrupted;
         if let Some(why) = &run.first_skip {
             bar.suspend(|| {
                 eprintln!(
@@ -443,6 +463,9 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             let (a, r) = track.tracker.refinement_counts();
             summary.refinements_accepted += a;
             summary.refinements_rejected += r;
+        }
+        if summary.interrupted {
+            break;
         }
     }
     bar.finish_and_clear();

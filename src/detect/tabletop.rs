@@ -526,7 +526,7 @@ impl TabletopDetector {
     ) -> Result<Outcome, DetectError> {
         let k = *frame.intrinsics();
         let result = self.propose(frame.depth_mm(), &k, frame.index);
-        frame.detections.clear();
+        frame.reset_detections();
         frame.detection_mask_mut().fill(NO_DETECTION);
         let outcome = result?;
         let (keep, category) = match selection {

@@ -18,6 +18,11 @@
 //! the processor) stops the other one too: the capture thread closes the exchange however it
 //! ends, the tracker side asks the capture side to stop, and [`run`] returns
 //! [`PipelineError::Panicked`] after finishing the sinks, instead of hanging.
+//!
+//! Stopping: a stop request ([`request_stop`], which the `icaps` binary's SIGINT/SIGTERM handler
+//! calls) ends capture at the next frame; the frames already captured are processed and
+//! published, the sinks are finished, and the summary says [`PipelineSummary::interrupted`]. A
+//! prediction file is never left with half a line.
 
 pub mod exchange;
 pub mod telemetry;
@@ -32,8 +37,24 @@ use crate::sink::{PoseSink, SinkError};
 use crate::source::{DepthSource, SourceError, SourceStatus};
 use crossbeam::utils::Backoff;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::Thread;
 use std::time::{Duration, Instant};
+
+/// The process's stop request: set once (by the binary's signal handler), read by every
+/// capture thread before each frame.
+static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+/// Ask every running (and later) [`run`] to stop after the frame it is capturing: what was
+/// captured is processed, the sinks are finished. Async-signal-safe (one atomic store).
+pub fn request_stop() {
+    STOP_REQUESTED.store(true, Ordering::SeqCst);
+}
+
+/// Whether [`request_stop`] was called.
+pub fn stop_requested() -> bool {
+    STOP_REQUESTED.load(Ordering::SeqCst)
+}
 
 /// How long a thread with nothing to do sleeps before looking again (it is woken earlier when
 /// the other side hands something over).
@@ -151,6 +172,9 @@ pub struct PipelineSummary {
     pub frames_skipped: u64,
     /// The error of the first skipped frame, if any (it names the frame and the file).
     pub first_skip: Option<String>,
+    /// The run was stopped by a stop request ([`request_stop`]) before the stream ended;
+    /// every frame captured until then was processed and published.
+    pub interrupted: bool,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     pub telemetry: TelemetryReport,
@@ -164,6 +188,8 @@ pub struct PipelineSummary {
 struct CaptureOutcome {
     skipped: u64,
     first_skip: Option<String>,
+    /// Capture ended on a stop request, not at the end of the stream.
+    interrupted: bool,
 }
 
 /// Run `source` through `processor` into `sinks` until the stream ends.
@@ -186,6 +212,25 @@ where
     S: DepthSource + ?Sized,
     P: FrameProcessor + ?Sized,
 {
+    run_until(source, processor, sinks, config, &STOP_REQUESTED)
+}
+
+/// [`run`], stopped by `stop` instead of the process's stop request (a caller's own flag: a
+/// test, or an embedding application's shutdown).
+///
+/// # Errors
+/// As [`run`].
+pub fn run_until<S, P>(
+    source: &mut S,
+    processor: &mut P,
+    sinks: &mut [&mut dyn PoseSink],
+    config: &PipelineConfig,
+    stop: &AtomicBool,
+) -> Result<PipelineSummary, PipelineError>
+where
+    S: DepthSource + ?Sized,
+    P: FrameProcessor + ?Sized,
+{
     let (width, height) = source.size();
     let exchange = FrameExchange::new(config.queue_frames, width, height);
     let mut telemetry = Telemetry::new();
@@ -200,7 +245,8 @@ where
     let start = Instant::now();
 
     let (tracked, captured) = std::thread::scope(|scope| {
-        let capture = scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread));
+        let capture =
+            scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread, stop));
         let capture_thread = capture.thread().clone();
         // A panicking processor must still stop the capture thread, or the scope would wait
         // for it for ever.
@@ -243,23 +289,29 @@ where
         frames_dropped: stats.dropped,
         frames_skipped: outcome.skipped,
         first_skip: outcome.first_skip,
+        interrupted: outcome.interrupted,
         wall_s: start.elapsed().as_secs_f64(),
         telemetry: telemetry.report(),
         histograms: telemetry,
     })
 }
 
-/// The capture thread: fill frames and publish them until the stream ends, the source fails or
-/// the tracker asks to stop; then close the exchange.
+/// The capture thread: fill frames and publish them until the stream ends, the source fails,
+/// the tracker asks to stop or `stop` is set; then close the exchange.
 fn capture_loop<S: DepthSource + ?Sized>(
     source: &mut S,
     exchange: &FrameExchange,
     policy: DropPolicy,
     tracker: &Thread,
+    stop: &AtomicBool,
 ) -> Result<CaptureOutcome, SourceError> {
     let _close = CloseOnExit { exchange, tracker };
     let mut outcome = CaptureOutcome::default();
     let result = loop {
+        if stop.load(Ordering::SeqCst) {
+            outcome.interrupted = true;
+            break Ok(());
+        }
         let acquired = wait_for(exchange, || match policy {
             DropPolicy::LatestWins => exchange.acquire(),
             DropPolicy::Block => exchange.try_acquire(),
@@ -391,6 +443,7 @@ fn track_loop<P: FrameProcessor + ?Sized>(
         let track = telemetry.record_since(Stage::Track, taken_at);
         report.track_ms = (track.as_secs_f64() * 1e3) as f32;
         record_objects(telemetry, &report);
+        telemetry.record_frame(report.objects.len(), frame.detections_dropped);
         exchange.recycle(frame);
         capture.unpark();
         let publish_start = Instant::now();
@@ -828,5 +881,61 @@ mod tests {
             "capture stopped after {} frames",
             source.next
         );
+    }
+
+    /// Processes like [`Sleepy`] and sets `stop` once it has seen frame `stop_after` or a later
+    /// one (latest wins may drop that very frame): a user's Ctrl-C in the middle of a stream.
+    struct StopAfter<'a> {
+        inner: Sleepy,
+        stop_after: u64,
+        stop: &'a AtomicBool,
+    }
+
+    impl FrameProcessor for StopAfter<'_> {
+        fn process(&mut self, frame: &DepthFrame, report: &mut PoseReport) {
+            self.inner.process(frame, report);
+            if frame.index >= self.stop_after {
+                self.stop.store(true, Ordering::SeqCst);
+            }
+        }
+    }
+
+    #[test]
+    fn a_stop_request_ends_the_run_with_every_captured_frame_published() {
+        for policy in [DropPolicy::Block, DropPolicy::LatestWins] {
+            let stop = AtomicBool::new(false);
+            let mut source = Counter::new(u64::MAX);
+            let mut proc = StopAfter {
+                inner: Sleepy::new(Duration::from_millis(1)),
+                stop_after: 10,
+                stop: &stop,
+            };
+            let mut sink = MemorySink::new();
+            let summary = run_until(
+                &mut source,
+                &mut proc,
+                &mut [&mut sink],
+                &config(policy),
+                &stop,
+            )
+            .unwrap();
+            assert!(summary.interrupted, "{policy:?}");
+            assert!(sink.is_finished());
+            let seen = &proc.inner.seen;
+            // Capture ends within a queue's worth of frames of the request.
+            let after = seen.iter().filter(|&&i| i >= 10).count();
+            assert!((1..=5).contains(&after), "{policy:?}: {seen:?}");
+            // Nothing captured is lost: every frame not dropped (latest wins) was processed
+            // and published, in order.
+            assert_eq!(
+                summary.frames_captured,
+                summary.frames_processed + summary.frames_dropped,
+                "{policy:?}"
+            );
+            assert_eq!(sink.reports().len() as u64, summary.frames_processed);
+            assert!(seen.windows(2).all(|w| w[0] < w[1]), "{policy:?}: {seen:?}");
+        }
+        // The process-wide request is not set by any of this.
+        assert!(!stop_requested());
     }
 }

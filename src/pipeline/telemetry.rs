@@ -84,6 +84,8 @@ pub struct Telemetry {
     stages: Box<[StageStats; Stage::COUNT]>,
     dropped: u64,
     faults: FaultCounts,
+    /// Objects reported, summed over the frames (one per track with a pose per frame).
+    estimates: u64,
 }
 
 /// Faults of a run that did not stop it, summed over the frames' [`FrameFaults`].
@@ -94,6 +96,10 @@ pub struct FaultCounts {
     pub step_errors: u64,
     /// Estimates that did not fit a report.
     pub overflow: u64,
+    /// Detections the source had but could not keep (over a frame's capacity, or without a
+    /// readable mask).
+    #[serde(default)]
+    pub detections_dropped: u64,
     /// The last failed step: its track id and why.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_step_error: Option<(u32, StepError)>,
@@ -112,6 +118,7 @@ impl Telemetry {
             stages: Box::new([const { StageStats::EMPTY }; Stage::COUNT]),
             dropped: 0,
             faults: FaultCounts::default(),
+            estimates: 0,
         }
     }
 
@@ -165,6 +172,17 @@ impl Telemetry {
         }
     }
 
+    /// Count a frame's reported objects and the detections its source dropped.
+    pub fn record_frame(&mut self, estimates: usize, detections_dropped: u32) {
+        self.estimates += estimates as u64;
+        self.faults.detections_dropped += u64::from(detections_dropped);
+    }
+
+    /// Objects reported so far, summed over the frames.
+    pub fn estimates(&self) -> u64 {
+        self.estimates
+    }
+
     /// The faults so far.
     pub fn faults(&self) -> FaultCounts {
         self.faults
@@ -192,6 +210,8 @@ impl Telemetry {
         self.dropped += other.dropped;
         self.faults.step_errors += other.faults.step_errors;
         self.faults.overflow += other.faults.overflow;
+        self.faults.detections_dropped += other.faults.detections_dropped;
+        self.estimates += other.estimates;
         if other.faults.last_step_error.is_some() {
             self.faults.last_step_error = other.faults.last_step_error;
         }
@@ -239,6 +259,7 @@ impl Telemetry {
         TelemetryReport {
             frames: self.stages[Stage::Total as usize].count,
             dropped: self.dropped,
+            estimates: self.estimates,
             faults: self.faults,
             stages,
         }
@@ -275,6 +296,9 @@ pub struct TelemetryReport {
     pub frames: u64,
     /// Frames dropped by the exchange (latest frame wins).
     pub dropped: u64,
+    /// Objects reported, summed over the frames.
+    #[serde(default)]
+    pub estimates: u64,
     /// Faults that did not stop the run.
     #[serde(default)]
     pub faults: FaultCounts,
@@ -286,15 +310,16 @@ impl fmt::Display for TelemetryReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "{} frames processed, {} dropped",
-            self.frames, self.dropped
+            "{} frames processed, {} dropped; {} estimates",
+            self.frames, self.dropped, self.estimates
         )?;
         let faults = &self.faults;
-        if faults.step_errors > 0 || faults.overflow > 0 {
+        if faults.step_errors > 0 || faults.overflow > 0 || faults.detections_dropped > 0 {
             write!(
                 f,
-                "faults: {} failed track steps, {} estimates over the report's capacity",
-                faults.step_errors, faults.overflow
+                "faults: {} failed track steps, {} estimates over the report's capacity, {} \
+                 detections dropped by the source",
+                faults.step_errors, faults.overflow, faults.detections_dropped
             )?;
             if let Some((track, error)) = faults.last_step_error {
                 write!(f, " (last: track {track}, {error})")?;

@@ -47,6 +47,12 @@ impl PoseSink for FanOut {
         }
         first
     }
+
+    fn notes(&self, out: &mut Vec<String>) {
+        for sink in &self.sinks {
+            sink.notes(out);
+        }
+    }
 }
 
 #[cfg(test)]

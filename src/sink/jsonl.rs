@@ -88,8 +88,10 @@ impl PoseSink for JsonlSink {
         Ok(())
     }
 
+    /// Flush, then sync the file to its disk: a robot powered off after the run keeps it.
     fn finish(&mut self) -> Result<(), SinkError> {
-        self.out.flush().map_err(|e| io(&self.path, e))
+        self.out.flush().map_err(|e| io(&self.path, e))?;
+        self.out.get_ref().sync_all().map_err(|e| io(&self.path, e))
     }
 }
 

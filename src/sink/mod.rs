@@ -84,4 +84,8 @@ pub trait PoseSink: Send {
     /// # Errors
     /// A [`SinkError`] when flushing fails.
     fn finish(&mut self) -> Result<(), SinkError>;
+
+    /// What the user should hear about this sink at the end of a run, one line each (sends
+    /// that failed or were dropped: they do not stop a run, so they are said here).
+    fn notes(&self, _out: &mut Vec<String>) {}
 }

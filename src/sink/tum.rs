@@ -91,12 +91,15 @@ impl PoseSink for TumSink {
         Ok(())
     }
 
+    /// Flush every trajectory, then sync each to its disk.
     fn finish(&mut self) -> Result<(), SinkError> {
         for (_, path, file) in &mut self.files {
-            file.flush().map_err(|source| SinkError::Io {
-                path: path.clone(),
-                source,
-            })?;
+            file.flush()
+                .and_then(|()| file.get_ref().sync_all())
+                .map_err(|source| SinkError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
         }
         Ok(())
     }

@@ -248,6 +248,18 @@ impl PoseSink for UdpSink {
     fn finish(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
+
+    fn notes(&self, out: &mut Vec<String>) {
+        let s = self.stats;
+        let mut line = format!(
+            "udp {}: {} datagrams sent, {} dropped (send buffer full), {} failed",
+            self.endpoint, s.sent, s.dropped, s.send_errors
+        );
+        if let Some(kind) = s.last_error {
+            line.push_str(&format!(" (last: {kind})"));
+        }
+        out.push(line);
+    }
 }
 
 #[cfg(test)]

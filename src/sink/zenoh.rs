@@ -287,6 +287,14 @@ impl PoseSink for ZenohSink {
     fn finish(&mut self) -> Result<(), SinkError> {
         self.stop()
     }
+
+    fn notes(&self, out: &mut Vec<String>) {
+        let s = self.stats();
+        out.push(format!(
+            "zenoh {}: {} samples put, {} frames dropped (publisher behind), {} failed puts",
+            self.endpoint, s.samples, s.dropped_frames, s.errors
+        ));
+    }
 }
 
 impl Drop for ZenohSink {

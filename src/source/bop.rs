@@ -35,7 +35,7 @@ use super::recorded::{DepthScale, png_size, read_depth_png};
 use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::Category;
 use crate::dataset::{DatasetError, png, read_json, write_atomically};
-use crate::frame::{DepthFrame, FrameDetection, NO_DETECTION};
+use crate::frame::{DepthFrame, FrameDetection, MAX_DETECTIONS, NO_DETECTION};
 use crate::geometry::{Intrinsics, ObjectPose};
 use image::ExtendedColorType;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -203,6 +203,8 @@ pub struct BopSource {
     bytes: Vec<u8>,
     mask: Vec<u8>,
     detection_mask: Vec<u8>,
+    /// Which of the frame's first [`MAX_DETECTIONS`] objects had a readable mask.
+    have_mask: [bool; MAX_DETECTIONS],
     pacer: Pacer,
 }
 
@@ -329,6 +331,7 @@ impl BopSource {
             bytes: Vec::new(),
             mask: Vec::with_capacity(n),
             detection_mask: vec![NO_DETECTION; n],
+            have_mask: [false; MAX_DETECTIONS],
             pacer: Pacer::new(pacing, rate_hz),
         })
     }
@@ -344,26 +347,27 @@ impl BopSource {
     }
 
     /// Assemble the detection mask of the `frame`-th frame (play order) in
-    /// `self.detection_mask` from its objects' visible masks.
-    ///
-    /// # Errors
-    /// [`SourceError::BadFrame`] (transient) for a missing, corrupt or wrongly sized mask.
-    fn read_masks(&mut self, frame: usize) -> Result<(), SourceError> {
+    /// `self.detection_mask` from its objects' visible masks, and note in `self.have_mask`
+    /// which could be read (a missing, corrupt or wrongly sized mask drops its object).
+    fn read_masks(&mut self, frame: usize) {
         let f = &self.frames[frame];
         self.detection_mask.fill(NO_DETECTION);
-        for d in &f.detections {
+        self.have_mask = [false; MAX_DETECTIONS];
+        for (d, have) in f.detections.iter().zip(self.have_mask.iter_mut()) {
             let path = mask_path(&self.dir, f.im_id, d.gt_index);
-            png::read_l8(
+            // A missing or unreadable mask loses its object on this frame, not the frame.
+            if png::read_l8(
                 &path,
                 "visible mask",
                 self.size.0,
                 self.size.1,
                 &mut self.mask,
             )
-            .map_err(|source| SourceError::BadFrame {
-                frame: f.im_id as u64,
-                source,
-            })?;
+            .is_err()
+            {
+                continue;
+            }
+            *have = true;
             let id = mask_id(d.gt_index);
             for (out, &m) in self.detection_mask.iter_mut().zip(&self.mask) {
                 if m != 0 {
@@ -371,7 +375,6 @@ impl BopSource {
                 }
             }
         }
-        Ok(())
     }
 }
 
@@ -470,12 +473,7 @@ impl DepthSource for BopSource {
             frame: index,
             source,
         };
-        if frame.detections.capacity() < self.frames[next].detections.len() {
-            return Err(does_not_fit(crate::frame::FrameError::TooManyDetections {
-                capacity: frame.detections.capacity(),
-            }));
-        }
-        self.read_masks(next)?;
+        self.read_masks(next);
         frame.set_intrinsics(k).map_err(does_not_fit)?;
         read_depth_png(
             &depth_path(&self.dir, im_id),
@@ -487,18 +485,23 @@ impl DepthSource for BopSource {
         frame
             .copy_detection_mask(&self.detection_mask)
             .map_err(does_not_fit)?;
-        frame.detections.clear();
-        for d in &self.frames[next].detections {
-            frame
-                .push_detection(FrameDetection {
+        // The first MAX_DETECTIONS objects with a mask; the others are counted as dropped.
+        frame.reset_detections();
+        let objects = &self.frames[next].detections;
+        for (d, &have) in objects.iter().zip(&self.have_mask) {
+            if have {
+                frame.offer_detection(FrameDetection {
                     category: d.category,
                     box_px: d.box_px,
                     score: 1.0,
                     mask_id: mask_id(d.gt_index),
                     track_hint: Some(d.gt_index + 1),
-                })
-                .map_err(does_not_fit)?;
+                });
+            } else {
+                frame.detections_dropped += 1;
+            }
         }
+        frame.detections_dropped += objects.len().saturating_sub(MAX_DETECTIONS) as u32;
         frame.index = index;
         frame.timestamp_s = im_id as f64 * (1.0 / self.rate_hz as f64);
         frame.set_name(format_args!("{}/{im_id:06}", self.name));
@@ -880,8 +883,9 @@ mod tests {
         let small = depth_path(&dir, ids[3]);
         png::write_l16(&small, 8, 8, &[0; 64], &mut Vec::new(), &mut Vec::new()).unwrap();
         let mut frame = DepthFrame::new(test_data::WIDTH, test_data::HEIGHT);
-        for (path, id) in [(&truncated, ids[0]), (&mask, ids[1]), (&missing, ids[2])] {
-            let err = src.fill(&mut frame).unwrap_err();
+        // An unreadable depth image skips its frame (transient, named) and leaves `frame` alone.
+        let skipped = |src: &mut BopSource, frame: &mut DepthFrame, path: &Path, id: u32| {
+            let err = src.fill(frame).unwrap_err();
             assert!(err.is_transient(), "{err}");
             assert!(matches!(err, SourceError::BadFrame { frame, .. } if frame == id as u64));
             assert!(
@@ -889,7 +893,21 @@ mod tests {
                 "{err}"
             );
             assert!(frame.depth_mm().iter().all(|&d| d == 0), "frame left alone");
-        }
+        };
+        skipped(&mut src, &mut frame, &truncated, ids[0]);
+        // A missing mask loses its object on that frame, not the frame: it is counted.
+        assert_eq!(src.fill(&mut frame).unwrap(), SourceStatus::Frame);
+        assert_eq!(frame.index, ids[1] as u64);
+        let lost = mask_id(0);
+        assert!(
+            frame.detections.iter().all(|d| d.mask_id != lost),
+            "{:?}",
+            frame.detections
+        );
+        assert_eq!(frame.detections_dropped, 1);
+        assert!(frame.detection_mask().iter().all(|&m| m != lost));
+        frame.depth_mm_mut().fill(0);
+        skipped(&mut src, &mut frame, &missing, ids[2]);
         let err = src.fill(&mut frame).unwrap_err();
         assert!(!err.is_transient());
         assert!(err.to_string().contains("8×8"), "{err}");

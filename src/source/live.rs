@@ -393,7 +393,7 @@ impl<C: Capture> DepthSource for LiveSource<C> {
                 frame: self.frames,
                 source,
             })?;
-        frame.detections.clear();
+        frame.reset_detections();
         frame.detection_mask_mut().fill(NO_DETECTION);
         frame.index = self.frames;
         let host_s = self.started.elapsed().as_secs_f64();

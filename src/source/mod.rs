@@ -276,9 +276,9 @@ impl Pacer {
 pub(crate) fn copy_observation(data: &FrameData, frame: &mut DepthFrame) -> Result<(), FrameError> {
     frame.copy_depth(&data.depth_mm)?;
     frame.copy_detection_mask(&data.detection_mask)?;
-    frame.detections.clear();
+    frame.reset_detections();
     for d in &data.annotation.detections {
-        frame.push_detection(*d)?;
+        frame.offer_detection(*d);
     }
     frame.index = data.annotation.frame as u64;
     frame.timestamp_s = data.annotation.timestamp_s;

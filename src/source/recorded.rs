@@ -121,7 +121,7 @@ pub(crate) fn png_size(path: &Path) -> Result<(u32, u32), DatasetError> {
 /// Allocation-free.
 pub(crate) fn clear_detections(frame: &mut DepthFrame) {
     frame.detection_mask_mut().fill(NO_DETECTION);
-    frame.detections.clear();
+    frame.reset_detections();
 }
 
 /// The nominal rate of a stream from its timestamps: one over the median spacing of successive

@@ -1,0 +1,158 @@
+//! The release binary on a broken or hostile smoke suite: a crowded frame keeps its best
+//! detections instead of being skipped, a run that tracks nothing says so with a non-zero exit,
+//! and Ctrl-C (SIGINT) stops a run with every line of its prediction file whole.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn icaps(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_icaps"))
+        .args(args)
+        .output()
+        .expect("run icaps")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// A fresh smoke suite (six scenes, one target each) with `frames` frames per scene.
+fn smoke(tag: &str, frames: u32) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("icaps-faults-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.join("data");
+    let out = icaps(&[
+        "synth",
+        "--suite",
+        "smoke",
+        "--frames",
+        &frames.to_string(),
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    data
+}
+
+/// Rewrite every frame's detections of `scene` with `edit`.
+fn edit_detections(data: &Path, scene: &str, edit: impl Fn(&mut Vec<serde_json::Value>)) {
+    let path = data.join(scene).join("annotations.json");
+    let mut frames: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for f in &mut frames {
+        edit(f["detections"].as_array_mut().unwrap());
+    }
+    std::fs::write(&path, serde_json::to_string(&frames).unwrap()).unwrap();
+}
+
+/// The prediction file's lines, each parsed (a cut line fails here).
+fn prediction_lines(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("cut line {l:?}: {e}")))
+        .collect()
+}
+
+#[test]
+fn a_crowded_frame_keeps_its_best_detections() {
+    let data = smoke("crowded", 6);
+    // 40 detections a frame: the object's own and 39 weak ones without pixels.
+    edit_detections(&data, "scene_4", |dets| {
+        let own = dets[0].clone();
+        for i in 0..39 {
+            let mut d = own.clone();
+            d["det_id"] = (i + 2).into();
+            d["track_id"] = (i + 100).into();
+            d["score"] = 0.05.into();
+            dets.push(d);
+        }
+    });
+    let pred = data.with_file_name("crowded.jsonl");
+    let out = icaps(&[
+        "track",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--categories",
+        "can",
+        "--out",
+        pred.to_str().unwrap(),
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
+    assert_eq!(prediction_lines(&pred).len(), 6, "{stdout}");
+    // 8 of 40 dropped on each of the 6 frames, and said.
+    assert!(
+        stdout.contains("0 unreadable frames skipped, 48 detections dropped"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn a_run_that_tracks_nothing_fails_and_says_why() {
+    let data = smoke("nothing", 4);
+    // The can's detections labelled as another category: the can track never starts.
+    edit_detections(&data, "scene_4", |dets| {
+        for d in dets {
+            d["category"] = "mug".into();
+        }
+    });
+    let pred = data.with_file_name("nothing.jsonl");
+    let out = icaps(&[
+        "track",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--categories",
+        "can",
+        "--out",
+        pred.to_str().unwrap(),
+    ]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("nothing tracked: 4 frames"), "{stderr}");
+    assert!(prediction_lines(&pred).is_empty());
+}
+
+#[cfg(unix)]
+#[test]
+fn sigint_stops_a_run_with_its_predictions_whole() {
+    // Six scenes of 40 frames: several seconds of tracking, the signal comes in the middle.
+    let data = smoke("sigint", 40);
+    let pred = data.with_file_name("sigint.jsonl");
+    let child = Command::new(env!("CARGO_BIN_EXE_icaps"))
+        .args(["track", "--dataset", data.to_str().unwrap(), "--out"])
+        .arg(&pred)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    let lines = prediction_lines(&pred);
+    assert!(
+        lines.len() < 240,
+        "{} predictions: not stopped",
+        lines.len()
+    );
+    // What was written scores: `icaps eval` reads the file whole. (On a slow machine the
+    // signal may come while the models load: then the file is empty, and still whole.)
+    if lines.is_empty() {
+        return;
+    }
+    let eval = icaps(&[
+        "eval",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(eval.status.success(), "{}", text(&eval.stderr));
+}
