@@ -4,6 +4,7 @@
 use crate::Category;
 use crate::nn::golden::{self, GoldenResult};
 use crate::nn::{CategoryModels, Precision};
+use crate::tracker::kit::CategoryKit;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -15,9 +16,11 @@ use std::path::Path;
 /// A file is missing, changed or unloadable ([`crate::nn::ModelError`], naming it), or a golden
 /// pair disagrees ([`crate::Error::Usage`] with the report).
 pub fn check(dir: &Path, category: Category) -> crate::Result<String> {
+    // What `track` loads, through its own code: a folder passing here loads there.
+    CategoryKit::check_models(dir, category, Precision::F32)?;
     let f32_models = CategoryModels::load(dir, category, Precision::F32)?;
     if f32_models.manifest.nets.encoder_int8.is_some() {
-        CategoryModels::load(dir, category, Precision::Int8)?;
+        CategoryKit::check_models(dir, category, Precision::Int8)?;
     }
     let results = golden::check_category(dir, category)?;
     let report = format_report(dir, category, &results);
@@ -80,4 +83,35 @@ pub fn write_canonical(root: &Path) -> crate::Result<Vec<std::path::PathBuf>> {
         written.push(path);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sha2::{Digest, Sha256};
+
+    #[test]
+    fn a_decoder_that_track_would_refuse_fails_the_check() {
+        let shipped = CategoryModels::dir_of(&CategoryModels::shipped_root(), Category::Mug);
+        let dir = std::env::temp_dir().join(format!("icaps-check-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for e in std::fs::read_dir(&shipped).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+        }
+        // Weights whose hash the manifest agrees with (a re-hashed edit) but that do not load.
+        let weights = dir.join("sdf_decoder.weights.json");
+        let old = format!("{:x}", Sha256::digest(std::fs::read(&weights).unwrap()));
+        let body = br#"{"format": "icaps-sdf-mlp", "version": 1, "layers": []}"#;
+        std::fs::write(&weights, body).unwrap();
+        let new = format!("{:x}", Sha256::digest(body));
+        let manifest = dir.join("manifest.toml");
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        assert!(text.contains(&old));
+        std::fs::write(&manifest, text.replace(&old, &new)).unwrap();
+        let err = check(&dir, Category::Mug).unwrap_err().to_string();
+        assert!(err.contains("sdf_decoder.weights.json"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

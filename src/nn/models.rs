@@ -186,15 +186,46 @@ fn load_net(dir: &Path, spec: &NetSpec) -> Result<Net, ModelError> {
     Net::load(&path, spec)
 }
 
+/// The environment variable that names the model root (`--models` still wins).
+pub const MODELS_ENV: &str = "ICAPS_MODELS";
+
+/// Whether `dir` looks like a model root: a category folder with a manifest.
+fn is_model_root(dir: &Path) -> bool {
+    Category::ALL
+        .iter()
+        .any(|c| dir.join(c.name()).join("manifest.toml").is_file())
+}
+
 impl CategoryModels {
     /// The model directory of `category` under `root` (`models/` of this crate by default).
     pub fn dir_of(root: &Path, category: Category) -> PathBuf {
         root.join(category.name())
     }
 
-    /// The models shipped with this crate.
+    /// Where the shipped models are looked for when no `--models` is given, first found wins:
+    /// `$ICAPS_MODELS`; a `models/` folder beside the executable or in one of its four parent
+    /// folders (an unpacked release, `target/release/` of a checkout), or
+    /// `share/icaps/models` under the executable's prefix (`/usr/local/bin/icaps` →
+    /// `/usr/local/share/icaps/models`); else `models` of the working directory. Never a path
+    /// fixed when the binary was built: a deployed binary finds the models deployed with it.
     pub fn shipped_root() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
+        if let Some(dir) = std::env::var_os(MODELS_ENV).filter(|d| !d.is_empty()) {
+            return PathBuf::from(dir);
+        }
+        let exe = std::env::current_exe().ok();
+        let found = exe.as_deref().and_then(|exe| {
+            let mut candidates = exe
+                .ancestors()
+                .skip(1)
+                .take(5)
+                .map(|dir| dir.join("models"))
+                .collect::<Vec<_>>();
+            if let Some(prefix) = exe.parent().and_then(Path::parent) {
+                candidates.push(prefix.join("share/icaps/models"));
+            }
+            candidates.into_iter().find(|d| is_model_root(d))
+        });
+        found.unwrap_or_else(|| PathBuf::from("models"))
     }
 
     /// Load and check a category's networks from `dir`.
@@ -259,5 +290,31 @@ impl CategoryModels {
             latentnet,
             sdf_weights,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_models_are_found_from_the_executable_not_the_build() {
+        // This test binary lives in target/<profile>/deps of the checkout: the checkout's
+        // models/ is among its parents' (unless ICAPS_MODELS names another root).
+        let root = CategoryModels::shipped_root();
+        assert!(is_model_root(&root), "{}", root.display());
+        if std::env::var_os(MODELS_ENV).is_none() {
+            let exe = std::env::current_exe().unwrap();
+            assert!(
+                exe.ancestors().any(|a| a.join("models") == root),
+                "{} is not beside {}",
+                root.display(),
+                exe.display()
+            );
+        }
+        let empty = std::env::temp_dir().join(format!("icaps-no-models-{}", std::process::id()));
+        std::fs::create_dir_all(empty.join("mug")).unwrap();
+        assert!(!is_model_root(&empty), "a folder without manifests");
+        std::fs::remove_dir_all(&empty).ok();
     }
 }

@@ -186,6 +186,33 @@ impl CategoryKit {
         })
     }
 
+    /// Load what a tracker of `category` reads from the model folder `dir`, with the code
+    /// [`CategoryKit::load`] and [`CategoryKit::tracker`] use, without building a codebook:
+    /// the networks at `precision` against their manifest, the canonical instance, and the SDF
+    /// decoder's weights, whose latent size must be LatentNet's (what a shape stage checks).
+    /// `icaps models check` runs it, so a folder it passes is one `track` loads.
+    ///
+    /// # Errors
+    /// As [`CategoryKit::load`] and [`CategoryKit::tracker`].
+    pub fn check_models(
+        dir: &Path,
+        category: Category,
+        precision: Precision,
+    ) -> Result<(), KitError> {
+        let models = CategoryModels::load(dir, category, precision)?;
+        canonical(category, dir)?;
+        let mlp = decoder(&models)?;
+        let (net, sdf) = (models.latentnet.latent_dim(), mlp.latent_dim());
+        if net != sdf {
+            return Err(ModelError::Shape {
+                path: models.sdf_weights.clone(),
+                message: format!("LatentNet gives {net} values, the SDF decoder takes {sdf}"),
+            }
+            .into());
+        }
+        Ok(())
+    }
+
     /// The 3D box extents (metres) of an object of box diagonal `size_m` shaped like the
     /// category's canonical instance.
     pub fn extents_m(&self, size_m: f32) -> [f32; 3] {
@@ -208,11 +235,7 @@ impl CategoryKit {
             encoders.push(Box::new(self.models.encoder.fork()?) as Box<dyn CropEncoder>);
         }
         let shape = if params.shape.refine_every_frames > 0 {
-            let path = &self.models.sdf_weights;
-            let mlp = SdfMlp::load(path).map_err(|e| ModelError::Manifest {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
+            let mlp = decoder(&self.models)?;
             Some(ShapeStage::new(
                 params.shape,
                 &k,
@@ -232,6 +255,15 @@ impl CategoryKit {
             shape,
         ))
     }
+}
+
+/// The SDF decoder's weights of `models`, loaded for the refinement.
+fn decoder(models: &CategoryModels) -> Result<SdfMlp, ModelError> {
+    let path = &models.sdf_weights;
+    SdfMlp::load(path).map_err(|e| ModelError::Manifest {
+        path: path.clone(),
+        message: e.to_string(),
+    })
 }
 
 #[cfg(all(test, feature = "world"))]
