@@ -10,19 +10,24 @@
 //! File (`<cache>/<category>.codebook`): the magic `ICAPSCB\0`, a little-endian `u32` format
 //! version, a `u32` header length and a JSON [`CodebookHeader`] (category, the SHA-256 of the
 //! encoder that made it, the grid spec, code size and crop geometry), then per rotation a `f32`
-//! scale and `code_dim` `i8` values (`code ≈ scale · q / 127`). The grid itself is rebuilt from
+//! scale and `code_dim` `i8` values (`code ≈ scale · q / 127`), and last the SHA-256 of those
+//! rows (a corrupt file is refused, and rebuilt). The grid itself is rebuilt from
 //! its spec (deterministic). A header whose encoder hash or grid differs from what the tracker
 //! runs is stale: the tracker rebuilds it.
 
 use crate::Category;
 use crate::geometry::rotation_grid::{GridSpec, RotationGrid};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"ICAPSCB\0";
 /// The codebook file format this code reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
+
+/// Bytes of the SHA-256 of the codes that ends a codebook file (format 2).
+const DIGEST_LEN: usize = 32;
 
 /// Version of how [`build`] renders and normalises the views. The cache names it beside the
 /// encoder's hash and the grid, so a codebook built by an older renderer is never reused (the
@@ -218,6 +223,10 @@ impl Codebook {
                     .map(|v| ((v / scale * 127.0).round().clamp(-127.0, 127.0) as i8) as u8),
             );
         }
+        // The body's SHA-256 closes the file: a flipped byte is found, not tracked with.
+        let body_start = 16 + header.len();
+        let digest = Sha256::digest(&bytes[body_start..]);
+        bytes.extend_from_slice(&digest);
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
@@ -269,14 +278,21 @@ impl Codebook {
             });
         }
         let d = header.code_dim;
-        let body = &bytes[16 + hlen..];
-        if body.len() != header.count * (4 + d) {
+        let rest = &bytes[16 + hlen..];
+        let need = header.count.checked_mul(4 + d).unwrap_or(usize::MAX);
+        if rest.len() != need.saturating_add(DIGEST_LEN) {
             return Err(format(format!(
-                "{} rotations of {d} codes need {} bytes, the file has {}",
+                "{} rotations of {d} codes need {need} bytes and a {DIGEST_LEN}-byte checksum, \
+                 the file has {}",
                 header.count,
-                header.count * (4 + d),
-                body.len()
+                rest.len()
             )));
+        }
+        let (body, digest) = rest.split_at(need);
+        if Sha256::digest(body).as_slice() != digest {
+            return Err(format(
+                "the codes do not match their checksum (the file is corrupt)".into(),
+            ));
         }
         let grid = RotationGrid::new(header.grid);
         if grid.len() != header.count {
@@ -443,6 +459,13 @@ mod tests {
             Err(CodebookError::Stale { .. })
         ));
         let bytes = std::fs::read(&path).unwrap();
+        // One flipped bit in the middle of the codes.
+        let mut flipped = bytes.clone();
+        let middle = flipped.len() / 2;
+        flipped[middle] ^= 0x10;
+        std::fs::write(&path, &flipped).unwrap();
+        let err = Codebook::load(&path, &book.header).unwrap_err();
+        assert!(err.to_string().contains("checksum"), "{err}");
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         let err = Codebook::load(&path, &book.header).unwrap_err();
         assert!(err.to_string().contains("bytes"), "{err}");

@@ -104,6 +104,8 @@ struct ShapeToml {
     max_turn_deg: f32,
     max_size_change: f32,
     min_inlier_fraction: f32,
+    anchor_to_mask: bool,
+    ramp_keyframes: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -360,6 +362,8 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
             0.0,
             1.0,
         )?,
+        anchor_to_mask: s.anchor_to_mask,
+        ramp_keyframes: s.ramp_keyframes,
     };
 
     let l = &raw.lost;

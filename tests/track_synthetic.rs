@@ -201,3 +201,121 @@ fn the_dataset_path_and_the_stream_path_give_identical_poses() {
     assert_eq!(a, b);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Between keyframes the reported centre follows the detection's mask (`shape.anchor_to_mask`):
+/// on the smoke bottle, bowl, camera and can it is nearer the truth than the filter's centre
+/// corrected by the last keyframe. Measured with the shipped models: 4.9 cm summed over the
+/// four against 7.4 cm without (this test with `--nocapture` prints each). An anchor
+/// measured in the wrong frame, or with its offset's sign turned, is centimetres off and fails.
+#[test]
+fn the_centre_between_keyframes_follows_the_mask() {
+    let dir = temp_dir("anchor");
+    let data = dir.join("data");
+    synth::run(
+        &synth::SynthOptions {
+            suite: "smoke".into(),
+            seed: None,
+            frames: Some(30),
+            show_progress: false,
+            meshes: None,
+        },
+        &data,
+    )
+    .expect("synth smoke");
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
+    )
+    .unwrap();
+    assert!(shipped.contains("\nanchor_to_mask = true\n"));
+    let off = dir.join("no_anchor.toml");
+    std::fs::write(
+        &off,
+        shipped.replace("\nanchor_to_mask = true\n", "\nanchor_to_mask = false\n"),
+    )
+    .unwrap();
+    let mut total_cm = [0.0; 2];
+    for (i, config) in [None, Some(off)].into_iter().enumerate() {
+        let mut opts = track::TrackOptions::with_config(config).unwrap();
+        opts.cache = dir.join("cache");
+        opts.show_progress = false;
+        let tracked = [
+            Category::Bottle,
+            Category::Bowl,
+            Category::Camera,
+            Category::Can,
+        ];
+        opts.categories = Some(tracked.to_vec());
+        let pred = dir.join(format!("pred{i}.jsonl"));
+        track::run(&data, &pred, &opts).expect("track");
+        let report = eval::evaluate_files(&data, &pred).expect("eval");
+        for c in report
+            .categories
+            .iter()
+            .filter(|c| tracked.contains(&c.category))
+        {
+            let t = c.summary.trans_err_m_all.expect("translation error") * 100.0;
+            eprintln!("anchor {}: {} T {t:.2} cm", i == 0, c.category.name());
+            total_cm[i] += t;
+        }
+    }
+    let [anchored, filtered] = total_cm;
+    assert!(
+        anchored < 0.8 * filtered,
+        "anchored {anchored:.2} cm against {filtered:.2} cm"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The keyframe schedule a user sees in the prediction file: with `shape.ramp_keyframes` (the
+/// shipped default) a track's keyframes come at frames 0, 1, 3, 7, 15 of its start and then
+/// every `refine_every_frames` (10); without, at 0, 10, 20. Checked on the smoke can, which is
+/// tracked from its first frame and never lost.
+#[test]
+fn keyframes_ramp_up_after_a_start() {
+    let dir = temp_dir("ramp");
+    let data = dir.join("data");
+    synth::run(
+        &synth::SynthOptions {
+            suite: "smoke".into(),
+            seed: None,
+            frames: Some(30),
+            show_progress: false,
+            meshes: None,
+        },
+        &data,
+    )
+    .expect("synth smoke");
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
+    )
+    .unwrap();
+    let flat = dir.join("no_ramp.toml");
+    std::fs::write(
+        &flat,
+        shipped.replace("\nramp_keyframes = true\n", "\nramp_keyframes = false\n"),
+    )
+    .unwrap();
+    for (config, want) in [
+        (None, vec![0, 1, 3, 7, 15, 25]),
+        (Some(flat), vec![0, 10, 20]),
+    ] {
+        let mut opts = track::TrackOptions::with_config(config).unwrap();
+        opts.cache = dir.join("cache");
+        opts.show_progress = false;
+        opts.categories = Some(vec![Category::Can]);
+        let pred = dir.join("pred.jsonl");
+        track::run(&data, &pred, &opts).expect("track");
+        let preds: Vec<Prediction> = read_predictions(&pred).unwrap();
+        assert!(
+            preds.iter().all(|p| p.starts == Some(1)),
+            "the can was lost"
+        );
+        let keyframes: Vec<u32> = preds
+            .iter()
+            .filter(|p| p.keyframe.is_some())
+            .map(|p| p.frame)
+            .collect();
+        assert_eq!(keyframes, want);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -43,6 +43,7 @@ pub use annotation::{
 pub use meta::MetaLine;
 pub use nocs::{NOCS_RATE_HZ, NocsReal, NocsScene};
 pub use reader::Dataset;
+pub(crate) use reader::check_intrinsics;
 pub use writer::DatasetWriter;
 
 use std::path::{Path, PathBuf};

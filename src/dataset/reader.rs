@@ -115,7 +115,9 @@ pub(crate) fn check_info(path: &Path, info: &DatasetInfo) -> Result<(), DatasetE
 }
 
 /// Check a scene's annotations against its [`SceneInfo`]: frames 0..n in order, objects that
-/// the scene has (same category and model), unique detection ids in 1..=254.
+/// the scene has (same category and model) with positive extents and a visible fraction in
+/// [0, 1], finite timestamps, unique detection ids in 1..=254 with ordered finite boxes and
+/// scores in [0, 1].
 pub(crate) fn check_scene_annotations(
     path: &Path,
     scene: &SceneInfo,
@@ -154,6 +156,22 @@ pub(crate) fn check_scene_annotations(
                     o.instance_id, o.category, o.model, so.category, so.model
                 ));
             }
+            // The pose itself was checked when read (a unit quaternion, a finite place).
+            if !o.extents_m.iter().all(|&e| e > 0.0 && e <= 1000.0) {
+                return bad(format!(
+                    "instance {} has extents_m {:?}: each must be in (0, 1000] m",
+                    o.instance_id, o.extents_m
+                ));
+            }
+            if !(0.0..=1.0).contains(&o.visible_fraction) {
+                return bad(format!(
+                    "instance {} has visible_fraction {}: it must be in [0, 1]",
+                    o.instance_id, o.visible_fraction
+                ));
+            }
+        }
+        if !a.timestamp_s.is_finite() {
+            return bad(format!("timestamp_s {} is not finite", a.timestamp_s));
         }
         let mut ids = HashSet::new();
         for d in &a.detections {
@@ -161,6 +179,19 @@ pub(crate) fn check_scene_annotations(
                 return bad(format!(
                     "detection id {} repeated or outside 1..=254",
                     d.mask_id
+                ));
+            }
+            let [x0, y0, x1, y1] = d.box_px;
+            if !(d.box_px.iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1) {
+                return bad(format!(
+                    "detection {} has bbox_px {:?}: it must be finite with x0 < x1 and y0 < y1",
+                    d.mask_id, d.box_px
+                ));
+            }
+            if !(0.0..=1.0).contains(&d.score) {
+                return bad(format!(
+                    "detection {} has score {}: it must be in [0, 1]",
+                    d.mask_id, d.score
                 ));
             }
         }

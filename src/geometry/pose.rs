@@ -8,9 +8,11 @@ use serde::{Deserialize, Serialize};
 /// `p_camera = rotation · (size_m · p_object) + translation_m`, where `p_object` is in the NOCS
 /// canonical frame (box centred, y up, box diagonal 1) and `size_m` is the box diagonal in metres.
 ///
-/// In JSON it reads `{"rotation_wxyz": [w, x, y, z], "translation_m": [x, y, z], "size_m": s}`.
+/// In JSON it reads `{"rotation_wxyz": [w, x, y, z], "translation_m": [x, y, z], "size_m": s}`;
+/// reading refuses what no pose is ([`POSE_LIMITS`]): a quaternion that is not unit, a
+/// translation or size that is not finite, a size that is not positive.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(from = "PoseJson", into = "PoseJson")]
+#[serde(try_from = "PoseJson", into = "PoseJson")]
 pub struct ObjectPose {
     pub rotation: UnitQuaternion<f32>,
     pub translation_m: Vector3<f32>,
@@ -26,14 +28,41 @@ struct PoseJson {
     size_m: f32,
 }
 
-impl From<PoseJson> for ObjectPose {
-    fn from(j: PoseJson) -> Self {
+/// What a pose read from a file must satisfy: `|‖q‖ − 1| ≤ 1e-3` (written quaternions are unit
+/// to float precision; a zero or garbage one is not a rotation), `|t|` finite and at most
+/// 1000 m in each axis, `0 < size ≤ 1000` m.
+pub const POSE_LIMITS: &str = "unit quaternion (within 1e-3), finite translation within 1000 m, \
+                               size in (0, 1000] m";
+
+impl TryFrom<PoseJson> for ObjectPose {
+    type Error = String;
+
+    fn try_from(j: PoseJson) -> Result<Self, String> {
         let [w, x, y, z] = j.rotation_wxyz;
-        ObjectPose {
+        let norm = (w * w + x * x + y * y + z * z).sqrt();
+        if !((norm - 1.0).abs() <= 1e-3) {
+            return Err(format!(
+                "rotation_wxyz {:?} is not a unit quaternion (norm {norm}); a pose needs a {POSE_LIMITS}",
+                j.rotation_wxyz
+            ));
+        }
+        if !j.translation_m.iter().all(|t| t.abs() <= 1000.0) {
+            return Err(format!(
+                "translation_m {:?} is not a place; a pose needs a {POSE_LIMITS}",
+                j.translation_m
+            ));
+        }
+        if !(j.size_m > 0.0 && j.size_m <= 1000.0) {
+            return Err(format!(
+                "size_m {} is not a size; a pose needs a {POSE_LIMITS}",
+                j.size_m
+            ));
+        }
+        Ok(ObjectPose {
             rotation: UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
             translation_m: Vector3::from(j.translation_m),
             size_m: j.size_m,
-        }
+        })
     }
 }
 
@@ -82,6 +111,25 @@ impl ObjectPose {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pose_that_is_no_pose_is_refused_when_read() {
+        let read = |q: &str, t: &str, s: &str| {
+            let text = format!(r#"{{"rotation_wxyz": {q}, "translation_m": {t}, "size_m": {s}}}"#);
+            serde_json::from_str::<ObjectPose>(&text).map_err(|e| e.to_string())
+        };
+        assert!(read("[1, 0, 0, 0]", "[0.1, 0, 0.8]", "0.2").is_ok());
+        for (q, t, s, needle) in [
+            ("[0, 0, 0, 0]", "[0, 0, 1]", "0.2", "not a unit quaternion"),
+            ("[2, 0, 0, 0]", "[0, 0, 1]", "0.2", "not a unit quaternion"),
+            ("[1, 0, 0, 0]", "[0, 0, 1e30]", "0.2", "not a place"),
+            ("[1, 0, 0, 0]", "[0, 0, 1]", "-0.2", "not a size"),
+            ("[1, 0, 0, 0]", "[0, 0, 1]", "0", "not a size"),
+        ] {
+            let err = read(q, t, s).unwrap_err();
+            assert!(err.contains(needle), "{q} {t} {s}: {err}");
+        }
+    }
 
     #[test]
     fn transform_and_inverse_round_trip() {

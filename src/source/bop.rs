@@ -286,14 +286,18 @@ impl BopSource {
                 ))
             };
             let [fx, _, cx, _, fy, cy, ..] = c.cam_k.map(|v| v as f32);
-            if !(fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0) {
-                return Err(bad(format!(
-                    "cam_K focal lengths {fx}, {fy} must be positive"
-                )));
-            }
-            if !(cx.is_finite() && cy.is_finite()) {
-                return Err(bad("cam_K principal point is not finite".into()));
-            }
+            let intrinsics = Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: size.0,
+                height: size.1,
+            };
+            // The checks a dataset's camera gets: a principal point far off the image (a typo,
+            // a unit slip) would put every pose kilometres away.
+            crate::dataset::check_intrinsics(&camera_path, &intrinsics)
+                .map_err(|e| bad(format!("cam_K: {e}")))?;
             let scale = DepthScale {
                 mm_per_unit: c.depth_scale,
             };
@@ -305,14 +309,7 @@ impl BopSource {
             }
             frames.push(BopFrame {
                 im_id,
-                intrinsics: Intrinsics {
-                    fx,
-                    fy,
-                    cx,
-                    cy,
-                    width: size.0,
-                    height: size.1,
-                },
+                intrinsics,
                 scale,
                 detections: by_image.remove(&im_id).unwrap_or_default(),
             });
@@ -847,6 +844,14 @@ mod tests {
         edit_json(&camera, |v| v["0"]["depth_scale"] = 0.0.into());
         let msg = open(&dir, &BopDetections::None).err().unwrap().to_string();
         assert!(msg.contains("image 0: depth_scale 0"), "{msg}");
+        std::fs::write(&camera, &backup).unwrap();
+        // A principal point far off the image would put every pose kilometres away.
+        edit_json(&camera, |v| v["0"]["cam_K"][2] = (-1e30).into());
+        let msg = open(&dir, &BopDetections::None).err().unwrap().to_string();
+        assert!(
+            msg.contains("image 0: cam_K") && msg.contains("principal point"),
+            "{msg}"
+        );
         std::fs::write(&camera, &backup).unwrap();
         // The mask detections need scene_gt.json's entry for every image.
         let gt = dir.join("scene_gt.json");

@@ -17,6 +17,7 @@ use crate::codebook::Codebook;
 use crate::filter::crop::DepthView;
 use crate::filter::{DetectionEvidence, Estimate, FilterParams, Rbpf, ShapePrior};
 use crate::frame::FrameDetection;
+use crate::geometry::rotation::viewing_ray_rotation;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::ModelError;
 pub use crate::report::{KeyframeRecord, StageTimings, StepError, TrackState};
@@ -105,6 +106,9 @@ pub struct Tracker {
     size_floor_m: f32,
     shape: Option<ShapeStage>,
     frames_since_refine: u32,
+    /// Keyframes refined since the track's last (re)start, the start's own not counted: with
+    /// `shape.ramp_keyframes` the gap before the next is `min(2^n, refine_every_frames)`.
+    keyframes_since_start: u32,
     /// The refined pose of the last keyframe, reported until the filter moves on.
     refined_pose: Option<ObjectPose>,
     extents: Option<[f32; 3]>,
@@ -118,6 +122,15 @@ pub struct Tracker {
     /// slowly with the view, so the output between keyframes is the filter's corrected by it.
     /// With it, the size that keyframe measured.
     bias: Option<KeyframeBias>,
+    /// This frame's mask anchor: the associated detection's mask centroid back-projected at
+    /// the mask's median depth (camera frame, m); `None` without a detection with depth.
+    anchor_m: Option<nalgebra::Vector3<f32>>,
+    /// Where the last accepted keyframe put the centre relative to that frame's anchor, in the
+    /// anchor's viewing-ray frame ([`crate::geometry::rotation::viewing_ray_rotation`]): the
+    /// centre reported between keyframes is this frame's anchor plus this offset (with
+    /// `shape.anchor_to_mask`). The mask moves with the object on every frame; the offset from
+    /// its visible surface to the centre changes only with the view.
+    anchor_offset_m: Option<nalgebra::Vector3<f32>>,
     /// Times the track was started (the first start and every re-initialisation).
     starts: u32,
     /// Keyframe refinements turned down in a row since the last accepted one.
@@ -175,12 +188,15 @@ impl Tracker {
             size_floor_m: 0.0,
             shape,
             frames_since_refine: 0,
+            keyframes_since_start: 0,
             refined_pose: None,
             extents: None,
             refine_cost_ms: 0.0,
             refined_now: false,
             skipped_now: false,
             bias: None,
+            anchor_m: None,
+            anchor_offset_m: None,
             starts: 0,
             rejected_in_row: 0,
             losses: 0,
@@ -293,6 +309,8 @@ impl Tracker {
             return Ok(false);
         };
         let p = self.params;
+        self.anchor_m = Some(self.anchor_of(&stats));
+        self.anchor_offset_m = None;
         self.size_floor_m = stats.width_m.hypot(stats.height_m);
         self.filter.set_size_window(
             self.size_floor_m,
@@ -327,6 +345,7 @@ impl Tracker {
         self.refined_pose = None;
         self.extents = None;
         self.bias = None;
+        self.keyframes_since_start = 0;
         self.refine_keyframe(depth, detection_mask, detection, true)?;
         Ok(true)
     }
@@ -397,6 +416,7 @@ impl Tracker {
         self.refined_now = false;
         self.skipped_now = false;
         self.keyframe = None;
+        self.anchor_m = None;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
                 // The detection overlapping the last estimate, else the nearest to it (the
@@ -434,6 +454,7 @@ impl Tracker {
                         box_px: detections[i].box_px,
                         surface_z_m: stats.median_z,
                     });
+                    self.anchor_m = Some(self.anchor_of(&stats));
                 }
                 let e = self.filter_step(depth, evidence.as_ref())?;
                 // A miss: the codes no longer match, the estimate left the image, or no
@@ -453,7 +474,7 @@ impl Tracker {
                     self.losses += 1;
                 }
                 self.frames_since_refine += 1;
-                let k_every = self.params.shape.refine_every_frames;
+                let k_every = self.keyframe_gap();
                 if let Some(i) = used
                     && k_every > 0
                     && self.frames_since_refine >= k_every
@@ -465,6 +486,7 @@ impl Tracker {
                         self.skipped_now = true;
                     } else {
                         self.refine_keyframe(depth, detection_mask, &detections[i], false)?;
+                        self.keyframes_since_start += 1;
                         let limit = self.params.lost.rejected_keyframes;
                         if limit > 0 && self.rejected_in_row >= limit {
                             // The depth has disagreed with the pose on every keyframe for a
@@ -508,6 +530,19 @@ impl Tracker {
         Ok(started.then(|| self.output(true, Some(0))))
     }
 
+    /// Frames from one keyframe to the next: `refine_every_frames` (0: never), or, with
+    /// `shape.ramp_keyframes`, 1, 2, 4, 8, … frames after a (re)start until that. A new track
+    /// has its size and shape from one view and its correction from one refinement; the first
+    /// frames are where more views pay most.
+    fn keyframe_gap(&self) -> u32 {
+        let every = self.params.shape.refine_every_frames;
+        if !self.params.shape.ramp_keyframes || every == 0 {
+            return every;
+        }
+        1u32.checked_shl(self.keyframes_since_start)
+            .map_or(every, |ramp| ramp.min(every))
+    }
+
     /// Refine the current estimate against `detection`'s points and feed an accepted result
     /// back: the particles take the refined size (when the size is refined), and the offset of
     /// the refined pose from the filter's becomes the correction of the poses reported until the
@@ -527,6 +562,9 @@ impl Tracker {
             return Ok(());
         };
         let t0 = std::time::Instant::now();
+        // From the filter's own estimate, not the corrected one: started from the correction,
+        // the keyframes compound their errors (synth275, k = 10: 59.1 % 5°5cm and 1.85 cm
+        // against 61.8 % and 1.68 cm from the filter's).
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
         let outcome = stage
             .refine(
@@ -577,6 +615,9 @@ impl Tracker {
             translation_m: refined.translation_m - e.translation_m,
             size_m: refined.size_m,
         });
+        self.anchor_offset_m = self.anchor_m.map(|a| {
+            viewing_ray_rotation(&a).inverse_transform_vector(&(refined.translation_m - a))
+        });
         self.refined_pose = Some(refined);
         Ok(())
     }
@@ -616,17 +657,34 @@ impl Tracker {
         self.refined_pose.or(self.last.map(|e| self.corrected(&e)))
     }
 
+    /// The mask anchor of `stats`: its centroid at its median depth, camera frame.
+    fn anchor_of(&self, stats: &init::MaskStats) -> nalgebra::Vector3<f32> {
+        self.k
+            .backproject(stats.cu, stats.cv, stats.median_z)
+            .coords
+    }
+
     /// The filter's estimate `e` with the last accepted keyframe's correction (as it is
-    /// reported between keyframes).
+    /// reported between keyframes): its rotation and size, and its centre, which follows this
+    /// frame's mask anchor when there is one (`shape.anchor_to_mask`) and the anchored centre
+    /// stays within `shape.max_shift_sizes` of the filter's corrected one (an occluded or
+    /// clipped mask moves its centroid: the filter is trusted then).
     fn corrected(&self, e: &Estimate) -> ObjectPose {
-        match self.bias {
-            Some(b) => ObjectPose::new(
-                b.rotation * e.rotation,
-                e.translation_m + b.translation_m,
-                b.size_m,
-            ),
-            None => ObjectPose::new(e.rotation, e.translation_m, e.mean.s),
-        }
+        let Some(b) = self.bias else {
+            return ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
+        };
+        let filtered = e.translation_m + b.translation_m;
+        let anchored = match (self.anchor_m, self.anchor_offset_m) {
+            (Some(a), Some(o)) if self.params.shape.anchor_to_mask => {
+                Some(a + viewing_ray_rotation(&a) * o)
+            }
+            _ => None,
+        };
+        let limit = self.params.shape.max_shift_sizes * b.size_m;
+        let translation = anchored
+            .filter(|t| (t - filtered).norm() <= limit)
+            .unwrap_or(filtered);
+        ObjectPose::new(b.rotation * e.rotation, translation, b.size_m)
     }
 
     fn output(&self, initialised: bool, detection: Option<usize>) -> TrackOutput {

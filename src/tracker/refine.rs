@@ -40,6 +40,13 @@ pub struct ShapeParams {
     pub max_turn_deg: f32,
     pub max_size_change: f32,
     pub min_inlier_fraction: f32,
+    /// Between keyframes the reported centre follows the detection's mask: this frame's mask
+    /// anchor plus the offset the last accepted keyframe measured from its own anchor
+    /// ([`crate::tracker::Tracker`]); off, it is the filter's centre plus the keyframe's bias.
+    pub anchor_to_mask: bool,
+    /// After a (re)start the keyframes come 1, 2, 4, 8, … frames apart until
+    /// `refine_every_frames` ([`crate::tracker::Tracker`]).
+    pub ramp_keyframes: bool,
 }
 
 /// Size factors tried on the first keyframe of a track, before the refinement (the filter's
