@@ -214,6 +214,8 @@ pub fn read_predictions(path: &Path) -> Result<Vec<Prediction>, PredictionError>
         line,
         what,
     };
+    // A byte-order mark (editors on some systems write one) is not part of the first line.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut out = Vec::new();
     let mut seen: HashMap<(String, u32, u32), usize> = HashMap::new();
     for (i, raw) in text.lines().enumerate() {
@@ -306,6 +308,10 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(text.lines().count(), 2);
         assert!(!text.lines().next().unwrap().contains("latent"), "{text}");
+        let back = read_predictions(&path).unwrap();
+        assert_eq!(back, vec![a.clone(), b.clone()]);
+        // The same file with a byte-order mark reads the same.
+        std::fs::write(&path, format!("\u{feff}{text}")).unwrap();
         let back = read_predictions(&path).unwrap();
         std::fs::remove_file(&path).ok();
         assert_eq!(back, vec![a, b]);
