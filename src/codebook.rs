@@ -279,7 +279,7 @@ impl Codebook {
         }
         let d = header.code_dim;
         let rest = &bytes[16 + hlen..];
-        let need = header.count.checked_mul(4 + d).unwrap_or(usize::MAX);
+        let need = header.count.saturating_mul(4 + d);
         if rest.len() != need.saturating_add(DIGEST_LEN) {
             return Err(format(format!(
                 "{} rotations of {d} codes need {need} bytes and a {DIGEST_LEN}-byte checksum, \

@@ -40,7 +40,9 @@ impl TryFrom<PoseJson> for ObjectPose {
     fn try_from(j: PoseJson) -> Result<Self, String> {
         let [w, x, y, z] = j.rotation_wxyz;
         let norm = (w * w + x * x + y * y + z * z).sqrt();
-        if !((norm - 1.0).abs() <= 1e-3) {
+        // NaN fails the test too.
+        let unit = (norm - 1.0).abs() <= 1e-3;
+        if !unit {
             return Err(format!(
                 "rotation_wxyz {:?} is not a unit quaternion (norm {norm}); a pose needs a {POSE_LIMITS}",
                 j.rotation_wxyz
