@@ -476,6 +476,14 @@ fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
     if let Some(first) = &s.first_skip {
         println!("first skipped frame: {first}");
     }
+    let p = s.pacing;
+    if p.bad_timestamps > 0 || p.clock_jumps > 0 {
+        println!(
+            "pacing: {} timestamps that were no numbers (released at once), {} clock jumps \
+             (the pacing restarted)",
+            p.bad_timestamps, p.clock_jumps
+        );
+    }
     for note in &r.sink_notes {
         println!("{note}");
     }

@@ -59,6 +59,18 @@ impl<S: DepthSource> DepthSource for DetectingSource<S> {
         self.inner.size()
     }
 
+    fn frames_hint(&self) -> Option<u64> {
+        self.inner.frames_hint()
+    }
+
+    fn nominal_rate_hz(&self) -> Option<f32> {
+        self.inner.nominal_rate_hz()
+    }
+
+    fn pacing_faults(&self) -> crate::source::PacingFaults {
+        self.inner.pacing_faults()
+    }
+
     /// Fill the frame from the inner source, then replace its detections with the detector's.
     /// The detector's time counts into `capture_ms`. Allocation-free past the inner source.
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {

@@ -175,6 +175,9 @@ pub struct PipelineSummary {
     /// The run was stopped by a stop request ([`request_stop`]) before the stream ended;
     /// every frame captured until then was processed and published.
     pub interrupted: bool,
+    /// What the source's pacing corrected (timestamps that were no numbers, clock jumps).
+    #[serde(default)]
+    pub pacing: crate::source::PacingFaults,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     pub telemetry: TelemetryReport,
@@ -290,6 +293,7 @@ where
         frames_skipped: outcome.skipped,
         first_skip: outcome.first_skip,
         interrupted: outcome.interrupted,
+        pacing: source.pacing_faults(),
         wall_s: start.elapsed().as_secs_f64(),
         telemetry: telemetry.report(),
         histograms: telemetry,
@@ -832,6 +836,32 @@ mod tests {
         assert_eq!((summary.frames_captured, summary.frames_skipped), (4, 1));
         let first = summary.first_skip.unwrap();
         assert!(first.contains(&bad.display().to_string()), "{first}");
+    }
+
+    #[test]
+    fn the_pacing_corrections_reach_the_summary() {
+        // A timestamp 10^300 s on: a clock jump, released at once and counted.
+        let root = test_data::dataset("pipeline_clock_jump", 4);
+        let path = root.join("scene_1").join("annotations.json");
+        let mut frames: Vec<serde_json::Value> =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        frames[2]["timestamp_s"] = 1e300.into();
+        std::fs::write(&path, serde_json::to_string(&frames).unwrap()).unwrap();
+        let pacing = Pacing::Recorded { fps: 30.0 };
+        let mut source = ReplaySource::open(&root, "scene_1", pacing).unwrap();
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let start = Instant::now();
+        let summary = run(&mut source, &mut proc, &mut [], &config(DropPolicy::Block)).unwrap();
+        std::fs::remove_dir_all(&root).ok();
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "{:?}",
+            start.elapsed()
+        );
+        assert_eq!(summary.frames_processed, 4);
+        // Into 10^300 and back out of it.
+        assert_eq!(summary.pacing.clock_jumps, 2, "{:?}", summary.pacing);
+        assert_eq!(summary.pacing.bad_timestamps, 0);
     }
 
     #[test]

@@ -437,6 +437,10 @@ fn mask_detections(
 }
 
 impl DepthSource for BopSource {
+    fn pacing_faults(&self) -> super::PacingFaults {
+        self.pacer.faults()
+    }
+
     /// The first frame's camera (BOP may give every image its own `cam_K`; each frame carries
     /// its own).
     fn intrinsics(&self) -> Intrinsics {

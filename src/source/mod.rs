@@ -117,6 +117,12 @@ pub trait DepthSource: Send {
         None
     }
 
+    /// What the source's pacing had to correct so far (timestamps that were no numbers, clock
+    /// jumps); nothing for a source that does not pace.
+    fn pacing_faults(&self) -> PacingFaults {
+        PacingFaults::default()
+    }
+
     /// Fill `frame` (preallocated at [`DepthSource::size`]) with the next frame: depth,
     /// detections and detection mask, camera, index, timestamp, name and `capture_ms`. A paced
     /// source returns no earlier than the frame is due.
@@ -146,6 +152,10 @@ impl<S: DepthSource + ?Sized> DepthSource for Box<S> {
         (**self).nominal_rate_hz()
     }
 
+    fn pacing_faults(&self) -> PacingFaults {
+        (**self).pacing_faults()
+    }
+
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
         (**self).fill(frame)
     }
@@ -160,6 +170,16 @@ pub enum Pacing {
     /// that the stream's nominal frame interval becomes `1 / fps`: the stream's own rate plays
     /// in real time, twice it at double speed.
     Recorded { fps: f32 },
+}
+
+/// What a [`Pacer`] corrected: counted, said once when it first happens, and reported at the end
+/// of a run ([`crate::pipeline::PipelineSummary::pacing`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct PacingFaults {
+    /// Timestamps that were not finite numbers (the frame was released at once).
+    pub bad_timestamps: u64,
+    /// Gaps between frames longer than [`MAX_PACED_GAP_S`], either way (the pacing restarted).
+    pub clock_jumps: u64,
 }
 
 /// Releases frames on time according to a [`Pacing`].
@@ -185,6 +205,14 @@ pub(crate) struct Pacer {
 pub(crate) const MAX_PACED_GAP_S: f64 = 10.0;
 
 impl Pacer {
+    /// What this pacer corrected so far.
+    pub(crate) fn faults(&self) -> PacingFaults {
+        PacingFaults {
+            bad_timestamps: self.bad_timestamps,
+            clock_jumps: self.clock_jumps,
+        }
+    }
+
     /// A pacer for a stream recorded at `nominal_rate_hz`. A non-positive or non-finite `fps`
     /// plays as fast as possible.
     pub(crate) fn new(pacing: Pacing, nominal_rate_hz: f32) -> Self {

@@ -104,6 +104,10 @@ impl RawSource {
 }
 
 impl DepthSource for RawSource {
+    fn pacing_faults(&self) -> super::PacingFaults {
+        self.pacer.faults()
+    }
+
     fn intrinsics(&self) -> Intrinsics {
         self.format.intrinsics
     }

@@ -84,6 +84,10 @@ impl ReplaySource {
 }
 
 impl DepthSource for ReplaySource {
+    fn pacing_faults(&self) -> super::PacingFaults {
+        self.pacer.faults()
+    }
+
     fn intrinsics(&self) -> Intrinsics {
         self.dataset.intrinsics()
     }

@@ -66,6 +66,10 @@ impl SyntheticSource {
 }
 
 impl DepthSource for SyntheticSource {
+    fn pacing_faults(&self) -> super::PacingFaults {
+        self.pacer.faults()
+    }
+
     fn intrinsics(&self) -> Intrinsics {
         self.intrinsics
     }

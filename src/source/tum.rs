@@ -165,6 +165,10 @@ impl TumSource {
 }
 
 impl DepthSource for TumSource {
+    fn pacing_faults(&self) -> super::PacingFaults {
+        self.pacer.faults()
+    }
+
     fn intrinsics(&self) -> Intrinsics {
         self.intrinsics
     }
