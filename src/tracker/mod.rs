@@ -563,8 +563,9 @@ impl Tracker {
         };
         let t0 = std::time::Instant::now();
         // From the filter's own estimate, not the corrected one: started from the correction,
-        // the keyframes compound their errors (synth275, k = 10: 59.1 % 5°5cm and 1.85 cm
-        // against 61.8 % and 1.68 cm from the filter's).
+        // the keyframes compound their errors (`icaps track --dataset <synth275>` and `icaps
+        // eval`, shipped defaults then: 59.1 % 5°5cm and 1.85 cm against 61.8 % and 1.68 cm
+        // from the filter's; docs/FAILURES.md, "tried and left out").
         let pose = ObjectPose::new(e.rotation, e.translation_m, e.mean.s);
         let outcome = stage
             .refine(
