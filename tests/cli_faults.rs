@@ -45,6 +45,19 @@ fn edit_detections(data: &Path, scene: &str, edit: impl Fn(&mut Vec<serde_json::
     std::fs::write(&path, serde_json::to_string(&frames).unwrap()).unwrap();
 }
 
+/// `icaps track --dataset data --categories can --out pred`.
+fn track_cans(data: &Path, pred: &Path) -> Output {
+    icaps(&[
+        "track",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--categories",
+        "can",
+        "--out",
+        pred.to_str().unwrap(),
+    ])
+}
+
 /// The prediction file's lines, each parsed (a cut line fails here).
 fn prediction_lines(path: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(path)
@@ -69,15 +82,7 @@ fn a_crowded_frame_keeps_its_best_detections() {
         }
     });
     let pred = data.with_file_name("crowded.jsonl");
-    let out = icaps(&[
-        "track",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--categories",
-        "can",
-        "--out",
-        pred.to_str().unwrap(),
-    ]);
+    let out = track_cans(&data, &pred);
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
     assert_eq!(prediction_lines(&pred).len(), 6, "{stdout}");
@@ -98,15 +103,7 @@ fn a_run_that_tracks_nothing_fails_and_says_why() {
         }
     });
     let pred = data.with_file_name("nothing.jsonl");
-    let out = icaps(&[
-        "track",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--categories",
-        "can",
-        "--out",
-        pred.to_str().unwrap(),
-    ]);
+    let out = track_cans(&data, &pred);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("nothing tracked: 4 frames"), "{stderr}");

@@ -7,12 +7,46 @@
 use icaps::Category;
 use icaps::app::{eval, stream, synth, track};
 use icaps::dataset::prediction::{Prediction, read_predictions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("icaps-test-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     dir
+}
+
+/// The `smoke` suite with `frames` frames per scene, written to `dir/data`.
+fn smoke(dir: &Path, frames: u32) -> PathBuf {
+    let data = dir.join("data");
+    synth::run(
+        &synth::SynthOptions {
+            suite: "smoke".into(),
+            seed: None,
+            frames: Some(frames),
+            show_progress: false,
+            meshes: None,
+        },
+        &data,
+    )
+    .expect("synth smoke");
+    data
+}
+
+/// The shipped tracker configuration with `key = true` turned to false, written to
+/// `dir/<key>_off.toml`.
+fn shipped_config_without(dir: &Path, key: &str) -> PathBuf {
+    let shipped = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
+    )
+    .unwrap();
+    let on = format!("\n{key} = true\n");
+    assert!(
+        shipped.contains(&on),
+        "the shipped config has no `{key} = true`"
+    );
+    let path = dir.join(format!("{key}_off.toml"));
+    std::fs::write(&path, shipped.replace(&on, &format!("\n{key} = false\n"))).unwrap();
+    path
 }
 
 /// Bounds per category: least legacy IoU25 (%), largest mean translation (cm) and rotation (°)
@@ -32,18 +66,7 @@ fn bounds(category: Category) -> (f64, f64, f64) {
 #[test]
 fn every_category_is_tracked_from_its_first_detection() {
     let dir = temp_dir("track");
-    let data = dir.join("data");
-    synth::run(
-        &synth::SynthOptions {
-            suite: "smoke".into(),
-            seed: None,
-            frames: Some(30),
-            show_progress: false,
-            meshes: None,
-        },
-        &data,
-    )
-    .expect("synth smoke");
+    let data = smoke(&dir, 30);
     let mut opts = track::TrackOptions::new();
     opts.cache = dir.join("cache");
     opts.show_progress = false;
@@ -210,29 +233,8 @@ fn the_dataset_path_and_the_stream_path_give_identical_poses() {
 #[test]
 fn the_centre_between_keyframes_follows_the_mask() {
     let dir = temp_dir("anchor");
-    let data = dir.join("data");
-    synth::run(
-        &synth::SynthOptions {
-            suite: "smoke".into(),
-            seed: None,
-            frames: Some(30),
-            show_progress: false,
-            meshes: None,
-        },
-        &data,
-    )
-    .expect("synth smoke");
-    let shipped = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
-    )
-    .unwrap();
-    assert!(shipped.contains("\nanchor_to_mask = true\n"));
-    let off = dir.join("no_anchor.toml");
-    std::fs::write(
-        &off,
-        shipped.replace("\nanchor_to_mask = true\n", "\nanchor_to_mask = false\n"),
-    )
-    .unwrap();
+    let data = smoke(&dir, 30);
+    let off = shipped_config_without(&dir, "anchor_to_mask");
     let mut total_cm = [0.0; 2];
     for (i, config) in [None, Some(off)].into_iter().enumerate() {
         let mut opts = track::TrackOptions::with_config(config).unwrap();
@@ -273,28 +275,8 @@ fn the_centre_between_keyframes_follows_the_mask() {
 #[test]
 fn keyframes_ramp_up_after_a_start() {
     let dir = temp_dir("ramp");
-    let data = dir.join("data");
-    synth::run(
-        &synth::SynthOptions {
-            suite: "smoke".into(),
-            seed: None,
-            frames: Some(30),
-            show_progress: false,
-            meshes: None,
-        },
-        &data,
-    )
-    .expect("synth smoke");
-    let shipped = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
-    )
-    .unwrap();
-    let flat = dir.join("no_ramp.toml");
-    std::fs::write(
-        &flat,
-        shipped.replace("\nramp_keyframes = true\n", "\nramp_keyframes = false\n"),
-    )
-    .unwrap();
+    let data = smoke(&dir, 30);
+    let flat = shipped_config_without(&dir, "ramp_keyframes");
     for (config, want) in [
         (None, vec![0, 1, 3, 7, 15, 25]),
         (Some(flat), vec![0, 10, 20]),

@@ -17,8 +17,7 @@ use std::path::Path;
 /// pair disagrees ([`crate::Error::Usage`] with the report).
 pub fn check(dir: &Path, category: Category) -> crate::Result<String> {
     // What `track` loads, through its own code: a folder passing here loads there.
-    CategoryKit::check_models(dir, category, Precision::F32)?;
-    let f32_models = CategoryModels::load(dir, category, Precision::F32)?;
+    let f32_models = CategoryKit::check_models(dir, category, Precision::F32)?;
     if f32_models.manifest.nets.encoder_int8.is_some() {
         CategoryKit::check_models(dir, category, Precision::Int8)?;
     }

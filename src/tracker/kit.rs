@@ -190,7 +190,8 @@ impl CategoryKit {
     /// [`CategoryKit::load`] and [`CategoryKit::tracker`] use, without building a codebook:
     /// the networks at `precision` against their manifest, the canonical instance, and the SDF
     /// decoder's weights, whose latent size must be LatentNet's (what a shape stage checks).
-    /// `icaps models check` runs it, so a folder it passes is one `track` loads.
+    /// `icaps models check` runs it, so a folder it passes is one `track` loads. Returns the
+    /// loaded networks.
     ///
     /// # Errors
     /// As [`CategoryKit::load`] and [`CategoryKit::tracker`].
@@ -198,7 +199,7 @@ impl CategoryKit {
         dir: &Path,
         category: Category,
         precision: Precision,
-    ) -> Result<(), KitError> {
+    ) -> Result<CategoryModels, KitError> {
         let models = CategoryModels::load(dir, category, precision)?;
         canonical(category, dir)?;
         let mlp = decoder(&models)?;
@@ -210,7 +211,7 @@ impl CategoryKit {
             }
             .into());
         }
-        Ok(())
+        Ok(models)
     }
 
     /// The 3D box extents (metres) of an object of box diagonal `size_m` shaped like the
