@@ -2,8 +2,8 @@
 //! tract and compare every golden pair. The training smoke test runs it on what it exported.
 
 use crate::Category;
+use crate::nn::Precision;
 use crate::nn::golden::{self, GoldenResult};
-use crate::nn::{CategoryModels, Precision};
 use crate::tracker::kit::CategoryKit;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -70,7 +70,7 @@ fn format_report(dir: &Path, category: Category, results: &[GoldenResult]) -> St
 pub fn write_canonical(root: &Path) -> crate::Result<Vec<std::path::PathBuf>> {
     let mut written = Vec::new();
     for category in Category::ALL {
-        let dir = CategoryModels::dir_of(root, category);
+        let dir = crate::nn::CategoryModels::dir_of(root, category);
         std::fs::create_dir_all(&dir).map_err(|source| crate::Error::Io {
             path: dir.clone(),
             source,
@@ -87,6 +87,7 @@ pub fn write_canonical(root: &Path) -> crate::Result<Vec<std::path::PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::CategoryModels;
     use sha2::{Digest, Sha256};
 
     #[test]
