@@ -128,6 +128,7 @@ struct BudgetToml {
 struct PipelineToml {
     queue_frames: usize,
     drop_policy: DropPolicy,
+    stall_after_ms: u32,
 }
 
 #[derive(Debug, Deserialize)]
@@ -383,6 +384,12 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         queue_frames: c.range("pipeline.queue_frames", raw.pipeline.queue_frames, 1, 64)?,
         frame_budget_ms: frame_ms,
         drop_policy: raw.pipeline.drop_policy,
+        stall_after_ms: c.range(
+            "pipeline.stall_after_ms",
+            raw.pipeline.stall_after_ms,
+            0,
+            3_600_000,
+        )?,
     };
 
     let d = &raw.device;
@@ -870,6 +877,12 @@ mod tests {
                 "queue_frames = 0",
                 "pipeline.queue_frames",
                 "[1, 64]",
+            ),
+            case(
+                "stall_after_ms = 5000",
+                "stall_after_ms = 4000000",
+                "pipeline.stall_after_ms",
+                "[0, 3600000]",
             ),
             case(
                 "size_min_mm = 165",

@@ -484,6 +484,14 @@ fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
             p.bad_timestamps, p.clock_jumps
         );
     }
+    let w = s.stalls;
+    if w.capture > 0 || w.tracker > 0 {
+        println!(
+            "watchdog: {} source reads and {} frames took longer than pipeline.stall_after_ms \
+             (the longest {:.1} s)",
+            w.capture, w.tracker, w.longest_s
+        );
+    }
     for note in &r.sink_notes {
         println!("{note}");
     }
@@ -729,11 +737,12 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
                 s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
             );
-            if s.step_errors > 0 || s.frames_skipped > 0 || s.detections_dropped > 0 {
+            if s.step_errors > 0 || s.frames_skipped > 0 || s.detections_dropped > 0 || s.stalls > 0
+            {
                 println!(
                     "faults: {} failed track steps, {} unreadable frames skipped, {} detections \
-                     dropped by the source",
-                    s.step_errors, s.frames_skipped, s.detections_dropped
+                     dropped by the source, {} stalls seen by the watchdog",
+                    s.step_errors, s.frames_skipped, s.detections_dropped, s.stalls
                 );
             }
             if opts.shapes {

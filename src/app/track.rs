@@ -201,6 +201,9 @@ pub struct TrackSummary {
     pub frames_skipped: u64,
     /// Detections the source could not keep (over a frame's capacity, or without a mask).
     pub detections_dropped: u64,
+    /// Calls of a stage (the recording's reader, or the tracker on one frame) the watchdog saw
+    /// take longer than `pipeline.stall_after_ms`.
+    pub stalls: u64,
     /// Sequences whose final shape was written (with `shapes`).
     pub shapes: usize,
     /// Keyframe refinements accepted and rejected (by the sanity limits).
@@ -442,6 +445,7 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
         summary.frames_skipped += run.frames_skipped;
         summary.detections_dropped += run.telemetry.faults.detections_dropped;
         summary.step_errors += run.telemetry.faults.step_errors;
+        summary.stalls += run.stalls.capture + run.stalls.tracker;
         summary.interrupted |= run.interrupted;
         if let Some(why) = &run.first_skip {
             bar.suspend(|| {

@@ -23,13 +23,20 @@
 //! calls) ends capture at the next frame; the frames already captured are processed and
 //! published, the sinks are finished, and the summary says [`PipelineSummary::interrupted`]. A
 //! prediction file is never left with half a line.
+//!
+//! Watching: a third thread ([`watchdog`]) reports a stage that stays inside one call (the
+//! source's `fill`, or the processor and the sinks on one frame) longer than
+//! [`PipelineConfig::stall_after_ms`], on stderr as it happens and in
+//! [`PipelineSummary::stalls`].
 
 pub mod exchange;
 pub mod telemetry;
+pub mod watchdog;
 
 pub use crate::report::FrameProcessor;
 pub use exchange::{ExchangeStats, FrameExchange};
 pub use telemetry::{FaultCounts, Stage, Telemetry, TelemetryReport};
+pub use watchdog::StallCounts;
 
 use crate::frame::DepthFrame;
 use crate::report::{PoseReport, StageTimings};
@@ -40,6 +47,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::Thread;
 use std::time::{Duration, Instant};
+use watchdog::{StageClocks, Watched};
 
 /// The process's stop request: set once (by the binary's signal handler), read by every
 /// capture thread before each frame.
@@ -145,15 +153,20 @@ pub struct PipelineConfig {
     /// frame over it counts as an overrun of [`Stage::Total`].
     pub frame_budget_ms: f32,
     pub drop_policy: DropPolicy,
+    /// A stage inside one call for longer than this is reported by the watchdog,
+    /// milliseconds (0: no watchdog).
+    pub stall_after_ms: u32,
 }
 
 impl Default for PipelineConfig {
-    /// The shipped defaults (`firmware_config/tracker.toml`): 3 frames, 33 ms, latest wins.
+    /// The shipped defaults (`firmware_config/tracker.toml`): 3 frames, 33 ms, latest wins, a
+    /// stall after 5 s.
     fn default() -> Self {
         PipelineConfig {
             queue_frames: 3,
             frame_budget_ms: 33.0,
             drop_policy: DropPolicy::LatestWins,
+            stall_after_ms: 5000,
         }
     }
 }
@@ -178,6 +191,9 @@ pub struct PipelineSummary {
     /// What the source's pacing corrected (timestamps that were no numbers, clock jumps).
     #[serde(default)]
     pub pacing: crate::source::PacingFaults,
+    /// The calls the watchdog saw overstay [`PipelineConfig::stall_after_ms`].
+    #[serde(default)]
+    pub stalls: StallCounts,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     pub telemetry: TelemetryReport,
@@ -246,10 +262,14 @@ where
     let policy = config.drop_policy;
     let tracker_thread = std::thread::current();
     let start = Instant::now();
+    let clocks = StageClocks::new();
+    let stall_after = Duration::from_millis(config.stall_after_ms.into());
 
-    let (tracked, captured) = std::thread::scope(|scope| {
+    let (tracked, captured, stalls) = std::thread::scope(|scope| {
+        let watchdog = (config.stall_after_ms > 0)
+            .then(|| scope.spawn(|| watchdog::watch(&clocks, stall_after)));
         let capture =
-            scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread, stop));
+            scope.spawn(|| capture_loop(source, &exchange, policy, &tracker_thread, stop, &clocks));
         let capture_thread = capture.thread().clone();
         // A panicking processor must still stop the capture thread, or the scope would wait
         // for it for ever.
@@ -261,13 +281,21 @@ where
                 policy,
                 &mut telemetry,
                 &capture_thread,
+                &clocks,
             )
         }));
         if !matches!(tracked, Ok(Ok(()))) {
             exchange.request_stop();
             capture_thread.unpark();
         }
-        (tracked, capture.join())
+        let captured = capture.join();
+        clocks.finish();
+        // The watchdog only reads atomics and prints: it has nothing to panic on.
+        let stalls = watchdog.map_or_else(StallCounts::default, |w| {
+            w.thread().unpark();
+            w.join().unwrap_or_default()
+        });
+        (tracked, captured, stalls)
     });
     let tracked = finished_thread("tracker", tracked);
     let captured = finished_thread("capture", captured);
@@ -294,6 +322,7 @@ where
         first_skip: outcome.first_skip,
         interrupted: outcome.interrupted,
         pacing: source.pacing_faults(),
+        stalls,
         wall_s: start.elapsed().as_secs_f64(),
         telemetry: telemetry.report(),
         histograms: telemetry,
@@ -308,6 +337,7 @@ fn capture_loop<S: DepthSource + ?Sized>(
     policy: DropPolicy,
     tracker: &Thread,
     stop: &AtomicBool,
+    clocks: &StageClocks,
 ) -> Result<CaptureOutcome, SourceError> {
     let _close = CloseOnExit { exchange, tracker };
     let mut outcome = CaptureOutcome::default();
@@ -323,7 +353,10 @@ fn capture_loop<S: DepthSource + ?Sized>(
         let Some(mut frame) = acquired else {
             break Ok(()); // stop requested
         };
-        match source.fill(&mut frame) {
+        clocks.enter(Watched::Capture, Instant::now());
+        let filled = source.fill(&mut frame);
+        clocks.leave(Watched::Capture);
+        match filled {
             Ok(SourceStatus::Frame) => {
                 let published = match policy {
                     DropPolicy::LatestWins => {
@@ -411,6 +444,7 @@ fn track_loop<P: FrameProcessor + ?Sized>(
     policy: DropPolicy,
     telemetry: &mut Telemetry,
     capture: &Thread,
+    clocks: &StageClocks,
 ) -> Result<(), SinkError> {
     let backoff = Backoff::new();
     // One report for the whole stream, reset for each frame (fixed capacity: no allocation).
@@ -433,6 +467,7 @@ fn track_loop<P: FrameProcessor + ?Sized>(
         backoff.reset();
         capture.unpark();
         let taken_at = Instant::now();
+        clocks.enter(Watched::Tracker, taken_at);
         if let Ok(capture_time) = Duration::try_from_secs_f32(frame.capture_ms / 1e3) {
             telemetry.record(Stage::Capture, capture_time);
         }
@@ -454,6 +489,7 @@ fn track_loop<P: FrameProcessor + ?Sized>(
         for sink in sinks.iter_mut() {
             sink.publish(&report)?;
         }
+        clocks.leave(Watched::Tracker);
         telemetry.record_since(Stage::Publish, publish_start);
         telemetry.record_since(Stage::Total, taken_at);
         telemetry.set_dropped(exchange.stats().dropped);
@@ -635,6 +671,7 @@ mod tests {
             queue_frames: 3,
             frame_budget_ms: 33.0,
             drop_policy: policy,
+            stall_after_ms: 5000,
         }
     }
 
@@ -805,6 +842,72 @@ mod tests {
         );
         assert_eq!(proc.seen.last(), Some(&5));
         assert!(sink.reports().iter().all(|r| r.name.starts_with("live/")));
+    }
+
+    /// A source that takes `stall` to read frame `stall_at`, as a camera whose driver hangs.
+    struct Stalling {
+        inner: Counter,
+        stall_at: u64,
+        stall: Duration,
+    }
+
+    impl DepthSource for Stalling {
+        fn intrinsics(&self) -> Intrinsics {
+            self.inner.intrinsics()
+        }
+        fn size(&self) -> (u32, u32) {
+            self.inner.size()
+        }
+        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
+            if self.inner.next == self.stall_at {
+                std::thread::sleep(self.stall);
+            }
+            self.inner.fill(frame)
+        }
+    }
+
+    #[test]
+    fn the_watchdog_reports_a_source_or_a_tracker_stuck_in_one_call() {
+        let watched = PipelineConfig {
+            stall_after_ms: 60,
+            ..config(DropPolicy::Block)
+        };
+        // The source hangs 400 ms on one frame; the tracker is quick.
+        let mut source = Stalling {
+            inner: Counter::new(6),
+            stall_at: 3,
+            stall: Duration::from_millis(400),
+        };
+        let mut proc = Sleepy::new(Duration::ZERO);
+        let s = run(&mut source, &mut proc, &mut [], &watched).unwrap();
+        assert_eq!(s.frames_processed, 6, "the run goes on after the stall");
+        assert_eq!(
+            (s.stalls.capture, s.stalls.tracker),
+            (1, 0),
+            "{:?}",
+            s.stalls
+        );
+        assert!((0.35..5.0).contains(&s.stalls.longest_s), "{:?}", s.stalls);
+
+        // The tracker takes 150 ms on each of 3 frames: each is reported; the source, waiting
+        // for room meanwhile, is not.
+        let mut proc = Sleepy::new(Duration::from_millis(150));
+        let s = run(&mut Counter::new(3), &mut proc, &mut [], &watched).unwrap();
+        assert_eq!(
+            (s.stalls.capture, s.stalls.tracker),
+            (0, 3),
+            "{:?}",
+            s.stalls
+        );
+
+        // Switched off: nothing is watched.
+        let off = PipelineConfig {
+            stall_after_ms: 0,
+            ..watched
+        };
+        let mut proc = Sleepy::new(Duration::from_millis(100));
+        let s = run(&mut Counter::new(2), &mut proc, &mut [], &off).unwrap();
+        assert_eq!(s.stalls, StallCounts::default());
     }
 
     #[test]
