@@ -399,7 +399,12 @@ impl SourceArgs {
                 icaps::app::source_spec::Playback::AsFastAsPossible
             },
         })?;
-        Ok((source, spec.to_string()))
+        // A recording with ground truth names its sequence as that does (so its predictions
+        // evaluate as they are); any other stream by its spec.
+        let name = source
+            .sequence()
+            .map_or_else(|| spec.to_string(), str::to_string);
+        Ok((source, name))
     }
 }
 

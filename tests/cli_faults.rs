@@ -1,6 +1,7 @@
 //! The release binary on a broken or hostile smoke suite: a crowded frame keeps its best
 //! detections instead of being skipped, a run that tracks nothing says so with a non-zero exit,
-//! and Ctrl-C (SIGINT) stops a run with every line of its prediction file whole.
+//! Ctrl-C (SIGINT) stops a run with every line of its prediction file whole, and a recording
+//! tracked as a `--source` writes predictions that evaluate against it.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -152,4 +153,59 @@ fn sigint_stops_a_run_with_its_predictions_whole() {
         pred.to_str().unwrap(),
     ]);
     assert!(eval.status.success(), "{}", text(&eval.stderr));
+}
+
+#[test]
+fn a_recording_tracked_as_a_source_evaluates_as_it_is() {
+    let data = smoke("as-source", 6);
+    let dir = data.parent().unwrap().join("as-source");
+    let pred = dir.join("predictions.jsonl");
+    let source = format!("dataset:{}#scene_4", data.display());
+    let out = icaps(&[
+        "track",
+        "--source",
+        &source,
+        "--categories",
+        "can",
+        "--out",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    // Named as the recording names its sequence and object, the way `--dataset` names them.
+    let reference = data.with_file_name("as-dataset.jsonl");
+    assert!(track_cans(&data, &reference).status.success());
+    let keys = |path: &Path| -> Vec<(String, u64, u64)> {
+        prediction_lines(path)
+            .iter()
+            .map(|l| {
+                (
+                    l["sequence"].as_str().unwrap().to_string(),
+                    l["frame"].as_u64().unwrap(),
+                    l["track_id"].as_u64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    assert_eq!(keys(&pred), keys(&reference));
+    let json = dir.join("eval.json");
+    let eval = icaps(&[
+        "eval",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(eval.status.success(), "{}", text(&eval.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["unmatched_predictions"], 0, "{report}");
+    let can = report["sequences"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["scene"] == "scene_4")
+        .expect("scene_4 scored");
+    assert_eq!(can["summary"]["missing_frames"], 0, "{can}");
 }

@@ -123,6 +123,13 @@ pub trait DepthSource: Send {
         PacingFaults::default()
     }
 
+    /// The name the recording's own ground truth gives the sequence (a dataset's scene), for
+    /// the outputs: a prediction file written from it then evaluates against that recording.
+    /// `None` for a source without one (a camera; the caller names the stream).
+    fn sequence(&self) -> Option<&str> {
+        None
+    }
+
     /// Fill `frame` (preallocated at [`DepthSource::size`]) with the next frame: depth,
     /// detections and detection mask, camera, index, timestamp, name and `capture_ms`. A paced
     /// source returns no earlier than the frame is due.
@@ -154,6 +161,10 @@ impl<S: DepthSource + ?Sized> DepthSource for Box<S> {
 
     fn pacing_faults(&self) -> PacingFaults {
         (**self).pacing_faults()
+    }
+
+    fn sequence(&self) -> Option<&str> {
+        (**self).sequence()
     }
 
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {

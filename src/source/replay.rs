@@ -96,6 +96,10 @@ impl DepthSource for ReplaySource {
         Some(self.dataset.info().rate_hz)
     }
 
+    fn sequence(&self) -> Option<&str> {
+        Some(&self.scene)
+    }
+
     fn frames_hint(&self) -> Option<u64> {
         Some(self.frames as u64)
     }

@@ -9,6 +9,11 @@
 //! track picks its own detection by box overlap. The tracks are created up front (a fixed pool
 //! of at most [`MAX_TRACKS`], as many as a report holds: no allocation while streaming); a lost
 //! track returns to the pool and restarts on the next unclaimed detection.
+//!
+//! Output ids: a track started on its hint reports that hint. A pool track takes its id when it
+//! starts ([`pool_id`]): the detector's track id of the detection it starts on, so that a
+//! recording's own output names its objects as its annotations do, unless another running track
+//! holds that id; otherwise it keeps its own, or takes the smallest free one.
 
 use super::{TrackOutput, TrackState, Tracker};
 use crate::filter::crop::DepthView;
@@ -102,6 +107,17 @@ fn eligible(d: &FrameDetection, claimed: bool, state: TrackState, start: StartOn
     }
 }
 
+/// The id a pool track reports after (re)starting on a detection with detector track id `hint`:
+/// `hint` unless another started track holds it, else its `own` id unless one holds that, else
+/// the smallest id no other started track holds. `held` lists the ids of the other tracks that
+/// have started.
+fn pool_id(hint: Option<u32>, own: u32, held: &[u32]) -> u32 {
+    let free = |id: &u32| !held.contains(id);
+    hint.filter(free)
+        .or(Some(own).filter(free))
+        .unwrap_or_else(|| (0..).find(free).unwrap_or(own))
+}
+
 impl FrameProcessor for StreamTracker {
     /// Step every track on `frame` and report each estimate. A failed step is counted in the
     /// report's faults and the other tracks go on.
@@ -180,7 +196,19 @@ impl FrameProcessor for StreamTracker {
             };
             if let Some(&di) = out.detection.and_then(|i| index.get(i)) {
                 claimed[di] = true;
+                if out.initialised && track.start == StartOn::Unclaimed {
+                    let hint = frame.detections[di].track_hint;
+                    let mut held: heapless::Vec<u32, MAX_TRACKS> = heapless::Vec::new();
+                    for (j, other) in self.tracks.iter().enumerate() {
+                        if j != ti && other.tracker.starts() > 0 {
+                            let _ = held.push(other.track_id);
+                        }
+                    }
+                    let own = self.tracks[ti].track_id;
+                    self.tracks[ti].track_id = pool_id(hint, own, &held);
+                }
             }
+            let track = &mut self.tracks[ti];
             let Some(pose) = out.pose else { continue };
             let extents = out.extents.unwrap_or(track.default_extents);
             let mut latent = heapless::Vec::new();
@@ -332,6 +360,19 @@ mod tests {
             .unwrap();
         }
         f
+    }
+
+    #[test]
+    fn a_pool_track_takes_its_detections_id_unless_another_track_holds_it() {
+        // The detector's id when free.
+        assert_eq!(pool_id(Some(7), 0, &[]), 7);
+        assert_eq!(pool_id(Some(7), 0, &[1, 2]), 7);
+        // Held by another running track: its own id, else the smallest free one.
+        assert_eq!(pool_id(Some(1), 0, &[1]), 0);
+        assert_eq!(pool_id(Some(1), 0, &[1, 0]), 2);
+        // A detector without ids: the track keeps its own unless it is taken.
+        assert_eq!(pool_id(None, 3, &[0, 1]), 3);
+        assert_eq!(pool_id(None, 1, &[0, 1]), 2);
     }
 
     #[test]
