@@ -44,6 +44,7 @@ pub mod error;
 pub mod eval;
 pub mod filter;
 pub mod frame;
+pub mod fuzz;
 pub mod geometry;
 pub mod mesh;
 pub mod nn;

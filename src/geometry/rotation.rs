@@ -208,6 +208,64 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
+    /// A rotation vector of any angle up to (just under) a half turn.
+    fn rotation_vector() -> impl proptest::strategy::Strategy<Value = Vector3<f32>> {
+        use proptest::prelude::*;
+        (
+            -1.0..1.0f32,
+            -1.0..1.0f32,
+            -1.0..1.0f32,
+            0.0..std::f32::consts::PI - 1e-3,
+        )
+            .prop_map(|(x, y, z, angle)| {
+                let v = Vector3::new(x, y, z);
+                if v.norm() < 1e-3 {
+                    Vector3::zeros()
+                } else {
+                    v.normalize() * angle
+                }
+            })
+    }
+
+    proptest::proptest! {
+        /// exp and log invert each other below a half turn; the angle between two rotations is
+        /// a metric (zero on itself, symmetric, the triangle inequality) and is the angle of
+        /// their relative rotation.
+        #[test]
+        fn exp_log_and_the_rotation_angle_behave_as_the_group_does(
+            a in rotation_vector(),
+            b in rotation_vector(),
+            c in rotation_vector(),
+        ) {
+            let (qa, qb, qc) = (so3_exp(&a), so3_exp(&b), so3_exp(&c));
+            proptest::prop_assert!((so3_log(&qa) - a).norm() < 1e-3, "{a:?} -> {:?}", so3_log(&qa));
+            proptest::prop_assert!((qa.norm() - 1.0).abs() < 1e-5);
+            let (ab, ba) = (rotation_angle_deg(&qa, &qb), rotation_angle_deg(&qb, &qa));
+            proptest::prop_assert!(rotation_angle_deg(&qa, &qa) < 0.05);
+            proptest::prop_assert!((ab - ba).abs() < 1e-3);
+            proptest::prop_assert!((0.0..=180.0 + 1e-3).contains(&ab));
+            let via = rotation_angle_deg(&qa, &qc) + rotation_angle_deg(&qc, &qb);
+            proptest::prop_assert!(ab <= via + 0.05, "{ab} > {via}");
+            let relative = so3_log(&(qa.inverse() * qb)).norm().to_degrees() as f64;
+            proptest::prop_assert!((ab - relative).abs() < 0.05, "{ab} vs {relative}");
+        }
+
+        /// Allocentric and egocentric rotations convert both ways for any centre in front of
+        /// the camera.
+        #[test]
+        fn allocentric_and_egocentric_round_trip(
+            r in rotation_vector(),
+            x in -1.0..1.0f32,
+            y in -1.0..1.0f32,
+            z in 0.2..3.0f32,
+        ) {
+            let t = Vector3::new(x, y, z);
+            let q = so3_exp(&r);
+            let back = egocentric_from_allocentric(&allocentric_from_egocentric(&q, &t), &t);
+            proptest::prop_assert!(rotation_angle_deg(&q, &back) < 0.05);
+        }
+    }
+
     fn random_rotation(rng: &mut Rng) -> UnitQuaternion<f32> {
         let [w, x, y, z] = rng.unit_quaternion();
         UnitQuaternion::new_normalize(Quaternion::new(w as f32, x as f32, y as f32, z as f32))

@@ -304,4 +304,139 @@ mod tests {
         ex.request_stop();
         assert!(ex.is_closed() && ex.stop_requested());
     }
+
+    /// One step of a random schedule of both sides' calls.
+    #[derive(Debug, Clone, Copy)]
+    enum Op {
+        Acquire,
+        TryAcquire,
+        Publish,
+        TryPublish,
+        TakeNewest,
+        TakeOldest,
+        RecycleHeld,
+    }
+
+    fn op() -> impl proptest::strategy::Strategy<Value = Op> {
+        use proptest::prelude::*;
+        prop_oneof![
+            Just(Op::Acquire),
+            Just(Op::TryAcquire),
+            Just(Op::Publish),
+            Just(Op::TryPublish),
+            Just(Op::TakeNewest),
+            Just(Op::TakeOldest),
+            Just(Op::RecycleHeld),
+        ]
+    }
+
+    proptest::proptest! {
+        /// Any schedule of calls against a model of the two queues: no frame is lost or made
+        /// (an acquire fails only when every frame is held), frames come out oldest-first or
+        /// newest-only as documented, and the counters add up.
+        #[test]
+        fn any_schedule_keeps_every_frame_and_the_counts(
+            capacity in 1usize..5,
+            ops in proptest::collection::vec(op(), 0..200),
+        ) {
+            use std::collections::VecDeque;
+            let ex = FrameExchange::new(capacity, 2, 2);
+            let frames = ex.frame_count();
+            // Frames in the callers' hands: acquired (to publish) and taken (to recycle).
+            let mut acquired: Vec<Box<DepthFrame>> = Vec::new();
+            let mut taken: Vec<Box<DepthFrame>> = Vec::new();
+            let mut filled: VecDeque<u64> = VecDeque::new();
+            let (mut next, mut published, mut dropped, mut handed) = (0u64, 0u64, 0u64, 0u64);
+            for op in ops {
+                let held = acquired.len() + taken.len();
+                match op {
+                    Op::Acquire => match ex.acquire() {
+                        Some(f) => {
+                            if held + filled.len() == frames {
+                                // No free frame: the oldest published one was taken back.
+                                proptest::prop_assert_eq!(filled.pop_front(), Some(f.index));
+                                dropped += 1;
+                            }
+                            acquired.push(f);
+                        }
+                        None => proptest::prop_assert_eq!(held, frames),
+                    },
+                    Op::TryAcquire => match ex.try_acquire() {
+                        Some(f) => acquired.push(f),
+                        None => proptest::prop_assert_eq!(held + filled.len(), frames),
+                    },
+                    Op::Publish => {
+                        if let Some(mut f) = acquired.pop() {
+                            f.index = next;
+                            next += 1;
+                            ex.publish(f);
+                            published += 1;
+                            filled.push_back(next - 1);
+                            if filled.len() > capacity {
+                                filled.pop_front();
+                                dropped += 1;
+                            }
+                        }
+                    }
+                    Op::TryPublish => {
+                        if let Some(mut f) = acquired.pop() {
+                            f.index = next;
+                            match ex.try_publish(f) {
+                                Ok(()) => {
+                                    proptest::prop_assert!(filled.len() < capacity);
+                                    filled.push_back(next);
+                                    next += 1;
+                                    published += 1;
+                                }
+                                Err(f) => {
+                                    proptest::prop_assert_eq!(filled.len(), capacity);
+                                    acquired.push(f);
+                                }
+                            }
+                        }
+                    }
+                    Op::TakeNewest => match ex.take_newest() {
+                        Some(f) => {
+                            proptest::prop_assert_eq!(filled.back().copied(), Some(f.index));
+                            dropped += filled.len() as u64 - 1;
+                            filled.clear();
+                            handed += 1;
+                            taken.push(f);
+                        }
+                        None => proptest::prop_assert!(filled.is_empty()),
+                    },
+                    Op::TakeOldest => match ex.take_oldest() {
+                        Some(f) => {
+                            proptest::prop_assert_eq!(filled.pop_front(), Some(f.index));
+                            handed += 1;
+                            taken.push(f);
+                        }
+                        None => proptest::prop_assert!(filled.is_empty()),
+                    },
+                    Op::RecycleHeld => {
+                        if let Some(f) = taken.pop().or_else(|| acquired.pop()) {
+                            ex.recycle(f);
+                        }
+                    }
+                }
+                let stats = ex.stats();
+                proptest::prop_assert_eq!(
+                    (stats.published, stats.taken, stats.dropped),
+                    (published, handed, dropped)
+                );
+            }
+            // Everything handed back: every frame is free again.
+            for f in acquired.drain(..).chain(taken.drain(..)) {
+                ex.recycle(f);
+            }
+            while let Some(f) = ex.take_oldest() {
+                ex.recycle(f);
+            }
+            let mut all = Vec::new();
+            while let Some(f) = ex.try_acquire() {
+                all.push(f);
+            }
+            proptest::prop_assert_eq!(all.len(), frames);
+        }
+    }
 }

@@ -328,6 +328,51 @@ pub(crate) fn copy_observation(data: &FrameData, frame: &mut DepthFrame) -> Resu
 mod tests {
     use super::*;
 
+    /// The gap from one frame's timestamp to the next: a frame interval, a step back, a jump
+    /// past the pacer's limit either way, or no number at all.
+    fn gap() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            4 => 0.0..0.05f64,
+            1 => -0.05..0.0f64,
+            1 => Just(1e7),
+            1 => Just(-1e7),
+            1 => Just(1e300),
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        /// Any run of timestamps, however broken: no panic, no wait past the pacer's limit
+        /// (at this speed, 1e-5 of recorded time, a few milliseconds of frame intervals), and
+        /// every timestamp that is no number counted.
+        #[test]
+        fn the_pacer_survives_any_timestamps(
+            start in proptest::prop_oneof![proptest::num::f64::ANY, -1e9..1e9f64],
+            gaps in proptest::collection::vec(gap(), 1..60),
+        ) {
+            let mut pacer = Pacer::new(Pacing::Recorded { fps: 3e6 }, 30.0);
+            let mut t = start;
+            let mut bad = u64::from(!start.is_finite());
+            pacer.wait_until_due(t);
+            for g in gaps {
+                // A gap that is no number stands for a frame whose timestamp is none.
+                let next = if g.is_finite() { t + g } else { g };
+                bad += u64::from(!next.is_finite());
+                let before = Instant::now();
+                pacer.wait_until_due(next);
+                proptest::prop_assert!(before.elapsed() < Duration::from_millis(500));
+                if next.is_finite() {
+                    t = next;
+                }
+            }
+            proptest::prop_assert_eq!(pacer.faults().bad_timestamps, bad);
+        }
+    }
+
     #[test]
     fn transient_errors_are_the_per_frame_ones() {
         let bad = SourceError::BadFrame {
