@@ -353,7 +353,7 @@ enum Command {
 struct SourceArgs {
     /// synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, or a camera:
     /// v4l:/dev/videoN, v4l:NAME, openni:, openni:URI, openni:FILE.oni (with --camera).
-    #[arg(long)]
+    #[arg(long, value_parser = SourceSpecParser)]
     source: Option<icaps::app::source_spec::SourceSpec>,
     /// Camera file for tum:, raw: (default: camera.toml in the recording's folder) and cameras.
     #[arg(long)]
@@ -373,6 +373,27 @@ struct SourceArgs {
     /// Play at the recorded rate instead of as fast as possible.
     #[arg(long)]
     realtime: bool,
+}
+
+/// `--source` as the OS gives it, so a recording's path need not be UTF-8 (as `--dataset`'s
+/// need not).
+#[derive(Clone)]
+struct SourceSpecParser;
+
+impl clap::builder::TypedValueParser for SourceSpecParser {
+    type Value = icaps::app::source_spec::SourceSpec;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        _arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<Self::Value, clap::Error> {
+        icaps::app::source_spec::SourceSpec::from_os_str(value).map_err(|e| {
+            clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("{e}\n"))
+                .with_cmd(cmd)
+        })
+    }
 }
 
 impl SourceArgs {

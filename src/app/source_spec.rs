@@ -114,6 +114,58 @@ impl FromStr for SourceSpec {
     }
 }
 
+impl SourceSpec {
+    /// Parse a spec whose path need not be UTF-8 (a command-line argument as the OS gives it):
+    /// the kind, and a dataset's or BOP recording's scene, must be text; the path is kept
+    /// byte for byte.
+    ///
+    /// # Errors
+    /// As [`FromStr`], and for a kind or scene that is not UTF-8, or a path that is not UTF-8
+    /// on a system whose paths are not bytes.
+    pub fn from_os_str(s: &std::ffi::OsStr) -> Result<Self, SpecError> {
+        if let Some(text) = s.to_str() {
+            return text.parse();
+        }
+        let bad = |reason: &str| SpecError {
+            spec: s.to_string_lossy().into_owned(),
+            reason: reason.to_string(),
+        };
+        #[cfg(unix)]
+        {
+            use std::os::unix::ffi::OsStrExt;
+            let bytes = s.as_bytes();
+            let colon = bytes.iter().position(|&b| b == b':');
+            let (scheme, rest) = match colon {
+                Some(at) => (&bytes[..at], &bytes[at + 1..]),
+                None => return Err(bad("the kind is not UTF-8")),
+            };
+            let scheme = std::str::from_utf8(scheme).map_err(|_| bad("the kind is not UTF-8"))?;
+            let (path, scene) = match scheme {
+                "dataset" | "bop" => match rest.iter().rposition(|&b| b == b'#') {
+                    Some(at) => (&rest[..at], &rest[at..]),
+                    None => (rest, &rest[rest.len()..]),
+                },
+                "tum" | "raw" => (rest, &rest[rest.len()..]),
+                _ => return Err(bad("only a recording's path may be other than UTF-8")),
+            };
+            let scene = std::str::from_utf8(scene).map_err(|_| bad("the scene is not UTF-8"))?;
+            // The spec's own checks, on a stand-in path; then the path itself.
+            let mut spec: SourceSpec = format!("{scheme}:_{scene}").parse()?;
+            let real = PathBuf::from(std::ffi::OsStr::from_bytes(path));
+            match &mut spec {
+                SourceSpec::Dataset { root: p, .. }
+                | SourceSpec::Bop { dir: p, .. }
+                | SourceSpec::Tum { dir: p }
+                | SourceSpec::Raw { file: p } => *p = real,
+                SourceSpec::Synthetic { .. } | SourceSpec::Live { .. } => {}
+            }
+            Ok(spec)
+        }
+        #[cfg(not(unix))]
+        Err(bad("the spec is not valid Unicode"))
+    }
+}
+
 impl std::fmt::Display for SourceSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let scene = |s: &Option<String>| s.as_ref().map_or(String::new(), |s| format!("#{s}"));
@@ -391,6 +443,47 @@ mod tests {
             assert_eq!(text.parse::<SourceSpec>().unwrap(), spec, "{text}");
             assert_eq!(spec.to_string(), text);
         }
+    }
+
+    #[test]
+    #[cfg(unix)]
+    fn a_recording_path_that_is_not_utf8_is_kept_byte_for_byte() {
+        use std::ffi::OsStr;
+        use std::os::unix::ffi::OsStrExt;
+        let dir = OsStr::from_bytes(b"/data/caf\xe9");
+        let spec = |b: &[u8]| SourceSpec::from_os_str(OsStr::from_bytes(b));
+        assert_eq!(
+            spec(b"tum:/data/caf\xe9").unwrap(),
+            SourceSpec::Tum { dir: dir.into() }
+        );
+        assert_eq!(
+            spec(b"dataset:/data/caf\xe9#scene_2").unwrap(),
+            SourceSpec::Dataset {
+                root: dir.into(),
+                scene: Some("scene_2".into())
+            }
+        );
+        assert_eq!(
+            spec(b"raw:/data/caf\xe9").unwrap(),
+            SourceSpec::Raw { file: dir.into() }
+        );
+        for (b, why) in [
+            (
+                &b"dataset:/data/caf\xe9#"[..],
+                "the scene after `#` is empty",
+            ),
+            (b"bop:/d#sc\xe9ne", "the scene is not UTF-8"),
+            (b"v4l:/dev/vid\xe9o0", "only a recording's path"),
+            (b"caf\xe9", "the kind is not UTF-8"),
+        ] {
+            let e = spec(b).unwrap_err().to_string();
+            assert!(e.contains(why), "{e}");
+        }
+        // Text specs parse as before.
+        assert_eq!(
+            spec(b"synthetic:3").unwrap(),
+            SourceSpec::Synthetic { seed: Some(3) }
+        );
     }
 
     #[test]
