@@ -222,6 +222,25 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         viz_every: u64,
     },
+    /// The live path for a given time under injected faults (dropped, corrupt and stalled
+    /// frames, a camera that disconnects and comes back, a UDP peer that goes away, the object
+    /// leaving the view): prints the resident memory over time, what was injected, what was
+    /// seen and recovered. Exits 1 when memory grew or a fault was not recovered.
+    #[cfg(feature = "world")]
+    Soak {
+        /// How long, minutes.
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        /// One memory sample every this many seconds.
+        #[arg(long, default_value_t = 30.0)]
+        sample_s: f64,
+        /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Outputs (predictions, trajectories).
+        #[arg(long, default_value = "out/soak")]
+        out: PathBuf,
+    },
     /// The timing-budget benchmark: every target of a dataset through the pipeline at each
     /// particle count; prints per-stage p50/p99, FPS, accuracy and peak memory.
     #[cfg(feature = "world")]
@@ -484,6 +503,53 @@ fn nothing_tracked(s: &icaps::pipeline::PipelineSummary) -> icaps::Result<()> {
          carry the categories asked for",
         s.frames_processed, s.frames_skipped, f.detections_dropped, f.step_errors
     )))
+}
+
+/// Print what a soak did: the stream's report, the faults injected against those seen and
+/// recovered, and the memory verdict.
+#[cfg(feature = "world")]
+fn print_soak_report(r: &app::soak::SoakReport, out: &std::path::Path) {
+    print_stream_report(&r.stream, out);
+    let i = r.injected;
+    let s = r.seen;
+    println!(
+        "injected: {} dropped frames, {} corrupt frames, {} stalls, {} disconnections, {} times \
+         the object out of view, {} UDP peer outages",
+        i.dropped_frames, i.corrupt_frames, i.stalls, i.disconnections, i.removals, i.peer_outages
+    );
+    println!(
+        "seen by the source: {} timeouts, {} bad buffers, {} reconnections, {} other errors",
+        s.timeouts, s.bad_buffers, s.reconnections, s.other
+    );
+    let mut frames: Vec<u64> = r.reacquired.iter().flatten().copied().collect();
+    frames.sort_unstable();
+    println!(
+        "object back in view {} times: tracked again after a median of {} frames, at most {} \
+         ({} never)",
+        r.reacquired.len(),
+        frames
+            .get(frames.len() / 2)
+            .map_or("-".into(), u64::to_string),
+        frames.last().map_or("-".into(), u64::to_string),
+        r.reacquired.iter().filter(|f| f.is_none()).count()
+    );
+    println!(
+        "while out of view (past lost.frames_to_lose): reported on {} of {} frames",
+        r.tracked_while_away, r.away_frames
+    );
+    println!(
+        "UDP peer: datagrams received in each window it was there: {:?}",
+        r.peer_windows
+    );
+    match (r.warm(), r.samples.last(), r.rss_growth_mib()) {
+        (Some(w), Some(last), Some(g)) => println!(
+            "resident memory: {:.2} MiB after the warm-up ({:.0} s), {:.2} MiB at the end, \
+             at most {:.2} MiB above the warm-up",
+            w.rss_mib, w.t_s, last.rss_mib, g
+        ),
+        _ => println!("resident memory: too few samples"),
+    }
+    println!("{:.0} s in all", r.wall_s);
 }
 
 /// Print what a streaming run did: telemetry, frame counts, outputs.
@@ -835,6 +901,50 @@ fn run(cli: Cli) -> icaps::Result<()> {
             let r = app::stream::run(&dataset, &opts)?;
             print_stream_report(&r, &out);
             nothing_tracked(&r.pipeline)
+        }
+        #[cfg(feature = "world")]
+        Command::Soak {
+            minutes,
+            sample_s,
+            config,
+            out,
+        } => {
+            let seconds = |s: f64, what: &str| {
+                std::time::Duration::try_from_secs_f64(s)
+                    .ok()
+                    .filter(|d| !d.is_zero())
+                    .ok_or_else(|| icaps::Error::Usage(format!("{what} must be positive, got {s}")))
+            };
+            let mut track = app::track::TrackOptions::with_config(config)?;
+            track.show_progress = false;
+            track.frame_budget = true;
+            let opts = app::soak::SoakOptions {
+                duration: seconds(minutes * 60.0, "--minutes")?,
+                sample_every: seconds(sample_s, "--sample-s")?,
+                out: out.clone(),
+                track,
+            };
+            println!(
+                "soak: {minutes} min of the live path under faults; outputs in {}",
+                out.display()
+            );
+            println!("{:>8}  {:>9}  {:>8}", "time s", "RSS MiB", "frames");
+            let r = app::soak::run(&opts, |s| {
+                println!("{:>8.0}  {:>9.2}  {:>8}", s.t_s, s.rss_mib, s.frames);
+            })?;
+            print_soak_report(&r, &out);
+            let problems = r.problems();
+            for p in &problems {
+                eprintln!("soak: {p}");
+            }
+            if problems.is_empty() {
+                Ok(())
+            } else {
+                Err(icaps::Error::Usage(format!(
+                    "soak: {} checks failed",
+                    problems.len()
+                )))
+            }
         }
         #[cfg(feature = "world")]
         Command::Bench {

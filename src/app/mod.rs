@@ -20,6 +20,8 @@ pub mod models;
 pub mod oracle;
 pub mod progress;
 pub mod record;
+#[cfg(feature = "world")]
+pub mod soak;
 pub mod source_spec;
 pub mod stream;
 #[cfg(feature = "world")]
