@@ -8,13 +8,13 @@
 //! The frames are not allocation-free, and this test says by how much. Measured (`cargo test
 //! --test frame_alloc -- --nocapture`, the smoke suite's can scene): an ordinary frame makes
 //! 2,612 allocations of 55.9 MB in all (from 2,564 / 53.7 MB to 2,660 / 58.2 MB), a keyframe
-//! 3,462 to 3,510 of 58.5 to 60.8 MB (two runs). Almost all of the bytes are tract's: it allocates every intermediate
-//! tensor of every run of the encoder (100 particles in batches, each batch's activations
-//! several MB) and frees it after; the PNG decoder, the refinement's point sets and Jacobians
-//! and the sinks' lines are the rest. What the test holds is that the cost is fixed: every frame
-//! of one kind allocates within 10 % of its kind's median, so nothing grows with the stream's
-//! length, and the medians stay under bounds 15 % over the measurement. Running tract's plans
-//! on preallocated tensors is what would bring it to zero.
+//! 3,462 to 3,510 of 58.5 to 60.8 MB (two runs). Almost all of the bytes are tract's: it
+//! allocates every intermediate tensor of every run of the encoder (100 particles in batches,
+//! each batch's activations several MB) and frees it after; the PNG decoder, the refinement's
+//! point sets and Jacobians and the sinks' lines are the rest. What the test holds is that the
+//! cost is fixed: every frame of one kind allocates within 10 % of its kind's median, so nothing
+//! grows with the stream's length, and the medians stay under bounds about 15 % over the
+//! measurement. Running tract's plans on preallocated tensors is what would bring it to zero.
 
 use icaps::Category;
 use icaps::app::track::{self, TrackOptions};
