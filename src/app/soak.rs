@@ -402,8 +402,8 @@ impl<S: DepthSource> DepthSource for Ledger<S> {
     }
 }
 
-/// The scene the camera shows: the first synth275 scene with a can, the can alone on the table, taken
-/// out of view and put back in every loop.
+/// The scene the camera shows: the first synth275 scene with a can, the can alone on the
+/// table, taken out of view and put back in every loop.
 fn soak_scene() -> crate::Result<SceneSpec> {
     let mut suite = SuiteSpec::named("synth275")
         .ok_or_else(|| crate::Error::Usage("the synth275 suite is missing".into()))?;
