@@ -10,7 +10,7 @@ FULL="$1"
 ROBOT="$2"
 ARM="${3:-}"
 WORLD_ONLY=(src/world src/eval src/datagen src/app/bench.rs src/app/datagen.rs src/app/demo.rs
-            src/app/eval.rs src/app/gates.rs src/app/synth.rs src/source/synthetic.rs
+            src/app/eval.rs src/app/gates.rs src/app/soak.rs src/app/synth.rs src/source/synthetic.rs
             src/source/test_data.rs)
 for f in "${WORLD_ONLY[@]}"; do
     [ -e "$f" ] || { echo "FAIL: $f (a world-only file) is missing: update this list"; exit 1; }
