@@ -93,7 +93,7 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
         /// Only the first this many frames of every sequence (for runs that tracked fewer).
-        #[arg(long)]
+        #[arg(long, value_parser = ranged(1u32, u32::MAX))]
         max_frames: Option<u32>,
         /// Also write the failure report: every frame failing IoU25 or 5°5cm, classified, per
         /// category and per track (Markdown here, JSON beside it as `.json`).
@@ -151,7 +151,7 @@ enum Command {
         #[arg(long = "sink")]
         sinks: Vec<icaps::sink::SinkSpec>,
         /// One overlay picture every this many frames.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = ranged(1u64, 1_000_000))]
         viz_every: u64,
         /// Output prediction file (JSON lines); with --source, all outputs go to its folder.
         #[arg(long, default_value = "out/track/predictions.jsonl")]
@@ -166,13 +166,13 @@ enum Command {
         #[arg(long, value_parser = particle_count)]
         particles: Option<usize>,
         /// Rotation grid level of the codebook (default: the config's).
-        #[arg(long)]
+        #[arg(long, value_parser = ranged(0u32, 6))]
         grid_level: Option<u32>,
         /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Encoder threads (1 or 2).
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = ranged(1usize, 2))]
         threads: usize,
         /// Start every frame afresh from its detection (the paper's single-frame mode).
         #[arg(long)]
@@ -181,10 +181,10 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         categories: Option<Vec<icaps::Category>>,
         /// At most this many frames per sequence.
-        #[arg(long)]
+        #[arg(long, value_parser = ranged(1u32, u32::MAX))]
         max_frames: Option<u32>,
         /// Refine shape and pose every this many frames (0: never; default 10).
-        #[arg(long)]
+        #[arg(long, value_parser = ranged(0u32, 10_000))]
         refine_every: Option<u32>,
         /// Refine against the SDF decoder's prior-mean shape instead of LatentNet's (the
         /// paper's "w/o LatentNet" ablation).
@@ -210,7 +210,7 @@ enum Command {
         /// Particles (1 to 10000, as `filter.particles`).
         #[arg(long, value_parser = particle_count)]
         particles: Option<usize>,
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = ranged(1usize, 2))]
         threads: usize,
         /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
         #[arg(long)]
@@ -219,7 +219,7 @@ enum Command {
         #[arg(long)]
         viz: Option<PathBuf>,
         /// One overlay picture every this many frames.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = ranged(1u64, 1_000_000))]
         viz_every: u64,
     },
     /// The live path for a given time under injected faults (dropped, corrupt and stalled
@@ -255,13 +255,13 @@ enum Command {
         #[arg(long)]
         scenes: Option<usize>,
         /// Refine every this many frames (0: never; default: the config's).
-        #[arg(long)]
+        #[arg(long, value_parser = ranged(0u32, 10_000))]
         refine_every: Option<u32>,
         /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Encoder threads (1 or 2).
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = ranged(1usize, 2))]
         threads: usize,
         /// Outputs (per-run predictions, bench.json, bench.md).
         #[arg(long, default_value = "out/bench")]
@@ -298,7 +298,7 @@ enum Command {
         /// Model root (default: the shipped models/).
         #[arg(long)]
         models: Option<PathBuf>,
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = ranged(0u32, 6))]
         grid_level: u32,
     },
     /// Measure the auto-encoder gate: rotation retrieval of held-out instances against the
@@ -313,7 +313,7 @@ enum Command {
         /// Encoder precision.
         #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
         precision: PrecisionArg,
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = ranged(0u32, 6))]
         grid_level: u32,
         /// Model root (default: the shipped models/), e.g. a training run's output to gate
         /// before it replaces the shipped one.
@@ -378,16 +378,16 @@ struct SourceArgs {
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Millimetres per raw depth unit (default: TUM's 0.2 for tum:, the camera's for raw:).
-    #[arg(long)]
+    #[arg(long, value_parser = ranged(0.001f64, 1000.0))]
     depth_unit_mm: Option<f64>,
     /// Frame rate of bop: and raw: streams, which record none (default 30).
-    #[arg(long)]
+    #[arg(long, value_parser = ranged(0.1f32, 1000.0))]
     rate_hz: Option<f32>,
     /// bop: detections from the visible masks of these objects, e.g. 1=mug,5=bowl.
     #[arg(long)]
     bop_categories: Option<icaps::source::bop::BopCategoryMap>,
     /// Frames of the synthetic scene (default 300).
-    #[arg(long)]
+    #[arg(long, value_parser = ranged(1u32, 10_000_000))]
     synthetic_frames: Option<u32>,
     /// Play at the recorded rate instead of as fast as possible.
     #[arg(long)]
@@ -476,6 +476,18 @@ enum ModelsCommand {
         #[arg(long, default_value = "models")]
         models: PathBuf,
     },
+}
+
+/// A flag's value: a number in `[lo, hi]`, the range the config file (or the code behind the
+/// flag) allows for it; NaN is none.
+fn ranged<T>(lo: T, hi: T) -> impl Fn(&str) -> Result<T, String> + Clone + Send + Sync + 'static
+where
+    T: std::str::FromStr + PartialOrd + std::fmt::Display + Copy + Send + Sync + 'static,
+{
+    move |s| match s.parse::<T>() {
+        Ok(v) if v >= lo && v <= hi => Ok(v),
+        _ => Err(format!("a number from {lo} to {hi}, got `{s}`")),
+    }
 }
 
 /// `--particles`: a count in the range the config file allows for `filter.particles`.

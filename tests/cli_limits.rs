@@ -48,3 +48,37 @@ fn particle_counts_outside_the_config_range_are_refused() {
         );
     }
 }
+
+#[test]
+fn every_numeric_flag_is_held_to_its_range() {
+    let track = |flag: &str, value: &str| -> Vec<String> {
+        ["track", "--dataset", "nowhere", flag, value]
+            .map(String::from)
+            .to_vec()
+    };
+    for (args, range) in [
+        (track("--threads", "100"), "from 1 to 2"),
+        (track("--threads", "0"), "from 1 to 2"),
+        (track("--grid-level", "9"), "from 0 to 6"),
+        (track("--refine-every", "4000000000"), "from 0 to 10000"),
+        (track("--max-frames", "0"), "from 1 to"),
+        (track("--viz-every", "0"), "from 1 to 1000000"),
+        (track("--rate-hz", "nan"), "from 0.1 to 1000"),
+        (track("--depth-unit-mm", "1e30"), "from 0.001 to 1000"),
+        (track("--synthetic-frames", "0"), "from 1 to 10000000"),
+        (
+            ["codebook", "--category", "mug", "--grid-level", "7"]
+                .map(String::from)
+                .to_vec(),
+            "from 0 to 6",
+        ),
+    ] {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, stderr) = icaps(&args);
+        assert!(!ok, "{args:?} was accepted");
+        assert!(
+            stderr.contains("invalid value") && stderr.contains(range),
+            "{args:?}: {stderr}"
+        );
+    }
+}
