@@ -50,6 +50,9 @@ pub struct CodebookHeader {
     pub side_per_size: f32,
 }
 
+/// The longest header (JSON) a codebook file may have.
+const MAX_HEADER_BYTES: u64 = 64 << 10;
+
 /// Problems with a codebook file.
 #[derive(Debug, thiserror::Error)]
 pub enum CodebookError {
@@ -245,10 +248,28 @@ impl Codebook {
     /// A missing, truncated or foreign file ([`CodebookError::Format`]/`Io`), or one built for
     /// something else ([`CodebookError::Stale`], which the tracker answers by rebuilding).
     pub fn load(path: &Path, expected: &CodebookHeader) -> Result<Codebook, CodebookError> {
-        let bytes = std::fs::read(path).map_err(|source| CodebookError::Io {
+        let io = |source| CodebookError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
+        };
+        // No more than a codebook of the expected grid can be (at most every spiral sample kept):
+        // a larger file is refused unread.
+        let rotations = expected.grid.full_count as u64;
+        let most = (16 + MAX_HEADER_BYTES + DIGEST_LEN as u64)
+            .saturating_add(rotations.saturating_mul(4 + expected.code_dim as u64));
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        if len > most {
+            return Err(CodebookError::Format {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{len} bytes; a codebook of at most {rotations} rotations is at most {most}"
+                ),
+            });
+        }
+        let mut bytes = Vec::with_capacity(len as usize);
+        std::io::Read::read_to_end(&mut std::io::Read::take(file, most + 1), &mut bytes)
+            .map_err(io)?;
         let format = |message: String| CodebookError::Format {
             path: path.to_path_buf(),
             message,
@@ -474,6 +495,16 @@ mod tests {
             Codebook::load(&path, &book.header),
             Err(CodebookError::Format { .. })
         ));
+        // A (sparse) file far larger than any codebook of the grid is refused unread.
+        std::fs::File::create(&path)
+            .unwrap()
+            .set_len(1 << 34)
+            .unwrap();
+        let err = Codebook::load(&path, &book.header).unwrap_err().to_string();
+        assert!(
+            err.contains("17179869184 bytes; a codebook of at most"),
+            "{err}"
+        );
         std::fs::remove_file(&path).ok();
     }
 }

@@ -103,10 +103,40 @@ pub(crate) fn frame_file(dir: &Path, frame: u32, kind: &str) -> PathBuf {
 
 /// Read a whole file; a missing file is [`DatasetError::Missing`] with `what`.
 pub(crate) fn read_text(path: &Path, what: &str) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e, what))
+    use std::io::Read as _;
+    let too_large = |bytes: String| {
+        DatasetError::invalid(
+            path,
+            format!(
+                "{bytes} bytes; at most {} MiB of {what} is read",
+                MAX_TEXT_BYTES >> 20
+            ),
+        )
+    };
+    let file = std::fs::File::open(path).map_err(|e| DatasetError::io(path, e, what))?;
+    // The size on disk first (a sparse or huge file is refused unread), then a bounded read
+    // (a file that grows, or a device that never ends).
+    if let Ok(m) = file.metadata()
+        && m.len() > MAX_TEXT_BYTES
+    {
+        return Err(too_large(m.len().to_string()));
+    }
+    let mut text = String::new();
+    file.take(MAX_TEXT_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(|e| DatasetError::io(path, e, what))?;
+    if text.len() as u64 > MAX_TEXT_BYTES {
+        return Err(too_large("over".into()));
+    }
+    Ok(text)
 }
 
-/// Parse JSON from a file; errors name the file and serde's line and column.
+/// The largest text file (JSON, `meta.txt`, `depth.txt`) a reader takes: far more than any
+/// annotation file of a long recording, far less than memory.
+pub(crate) const MAX_TEXT_BYTES: u64 = 256 << 20;
+
+/// Parse JSON from a file (at most [`MAX_TEXT_BYTES`]); errors name the file and serde's line
+/// and column.
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
     path: &Path,
     what: &str,
@@ -131,4 +161,30 @@ pub(crate) fn is_valid_name(name: &str) -> bool {
         && name
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_text_file_larger_than_any_annotation_file_is_refused_unread() {
+        let dir = std::env::temp_dir().join(format!("icaps-read-text-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("annotations.json");
+        // Sparse: 300 MiB on paper, nothing on disk.
+        let f = std::fs::File::create(&path).unwrap();
+        f.set_len(300 << 20).unwrap();
+        drop(f);
+        let e = read_json::<Vec<u32>>(&path, "scene annotations")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("314572800 bytes; at most 256 MiB of scene annotations is read"),
+            "{e}"
+        );
+        std::fs::write(&path, b"[1, 2]").unwrap();
+        assert_eq!(read_json::<Vec<u32>>(&path, "x").unwrap(), vec![1, 2]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

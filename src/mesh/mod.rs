@@ -180,14 +180,27 @@ fn malformed(path: &Path, what: impl Into<String>) -> MeshError {
 }
 
 /// Read all of `reader`, naming `path` in the error.
-fn read_all(mut reader: impl Read, path: &Path) -> Result<Vec<u8>, MeshError> {
+fn read_all(reader: impl Read, path: &Path) -> Result<Vec<u8>, MeshError> {
+    read_at_most(reader, path, MAX_MESH_BYTES)
+}
+
+/// The largest mesh file read: a scan of tens of millions of triangles, far less than memory.
+const MAX_MESH_BYTES: u64 = 1 << 30;
+
+/// All of `reader`, unless it holds more than `cap` bytes (a device that never ends, a file
+/// that keeps growing): then an error, after reading at most one byte past the cap.
+fn read_at_most(reader: impl Read, path: &Path, cap: u64) -> Result<Vec<u8>, MeshError> {
     let mut bytes = Vec::new();
     reader
+        .take(cap + 1)
         .read_to_end(&mut bytes)
         .map_err(|source| MeshError::Io {
             path: path.to_path_buf(),
             source,
         })?;
+    if bytes.len() as u64 > cap {
+        return Err(malformed(path, format!("over {} MiB: not read", cap >> 20)));
+    }
     Ok(bytes)
 }
 
@@ -861,6 +874,14 @@ mod tests {
             };
             assert_eq!(canon(m), canon(&meshes[0]), "{name}");
         }
+    }
+
+    #[test]
+    fn a_mesh_stream_that_never_ends_is_cut_at_the_cap() {
+        let e = read_at_most(std::io::repeat(b'v'), &mem_path(), 4 << 20).unwrap_err();
+        assert!(e.to_string().contains("over 4 MiB: not read"), "{e}");
+        let ok = read_at_most(&b"ply"[..], &mem_path(), 4 << 20).unwrap();
+        assert_eq!(ok, b"ply");
     }
 
     /// Every reader on every prefix, on byte corruptions and on random garbage: an error or a
