@@ -46,15 +46,36 @@ impl ConfigError {
 // ---------------------------------------------------------------------------------------------
 // Stage 1: the file as written.
 
-/// The text of the file at `path`.
+/// The largest configuration file read (the shipped tracker file is 9 KB).
+pub(crate) const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The text of the file at `path`, at most [`MAX_CONFIG_BYTES`] of it.
 ///
 /// # Errors
-/// [`ConfigError::Io`] naming the file.
+/// [`ConfigError::Io`] naming the file, also for one over the limit (a device that never ends
+/// included).
 pub(crate) fn read(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    read_small_text(path, MAX_CONFIG_BYTES).map_err(|source| ConfigError::Io {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// The text of a small file (a configuration, a model manifest): at most `cap` bytes are read,
+/// and a longer file (or a device that never ends) is an error.
+pub(crate) fn read_small_text(path: &Path, cap: u64) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(cap + 1)
+        .read_to_string(&mut text)?;
+    if text.len() as u64 > cap {
+        return Err(std::io::Error::other(format!(
+            "over {} KiB: too large for this file",
+            cap >> 10
+        )));
+    }
+    Ok(text)
 }
 
 /// Deserialize `text`, turning serde's error into one that names the file, line and key.
@@ -158,5 +179,19 @@ impl Checker<'_> {
         } else {
             Err(self.invalid(key, format!("must be in [0, 1), got {value}")))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[cfg(unix)]
+    fn a_file_that_never_ends_is_no_configuration() {
+        let e = read(Path::new("/dev/zero")).unwrap_err().to_string();
+        assert!(e.contains("/dev/zero") && e.contains("over 1024 KiB"), "{e}");
+        let e = read_small_text(Path::new("/dev/zero"), 10).unwrap_err().to_string();
+        assert!(e.contains("too large"), "{e}");
     }
 }

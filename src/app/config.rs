@@ -1,7 +1,7 @@
 //! `icaps config check FILE`: load and validate a tracker or camera configuration and print the
 //! resolved values (SI units).
 
-use crate::config::{CameraConfig, Config, ConfigError};
+use crate::config::{CameraConfig, Config};
 use std::path::Path;
 
 /// Load `path` as a camera file when it has a top-level `fx` key (see
@@ -11,10 +11,7 @@ use std::path::Path;
 /// # Errors
 /// The [`ConfigError`] that names the file and the key (as [`crate::Error::Config`]).
 pub fn check(path: &Path) -> crate::Result<String> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = crate::settings::read(path)?;
     let is_camera = toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.contains_key("fx"));
     let resolved = if is_camera {
         CameraConfig::from_toml(&text, path)?.to_toml()

@@ -109,10 +109,11 @@ impl Manifest {
     /// A missing or unparsable file, another format version, or another category.
     pub fn load(dir: &Path, category: Category) -> Result<Manifest, ModelError> {
         let path = dir.join("manifest.toml");
-        let text = std::fs::read_to_string(&path).map_err(|source| ModelError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        let text = crate::settings::read_small_text(&path, crate::settings::MAX_CONFIG_BYTES)
+            .map_err(|source| ModelError::Io {
+                path: path.clone(),
+                source,
+            })?;
         let manifest: Manifest = toml::from_str(&text).map_err(|e| ModelError::Manifest {
             path: path.clone(),
             message: e.to_string(),
