@@ -88,7 +88,7 @@ mod layers {
             ],
         ),
         ("world", &["world", "eval"]),
-        ("cli", &["app", "datagen", "error"]),
+        ("cli", &["app", "datagen", "error", "fuzz"]),
     ];
 
     /// Uses of a higher layer that only the default (`world`) build compiles, each behind
