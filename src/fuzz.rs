@@ -72,12 +72,14 @@ pub enum Target {
     CodebookCache,
     /// `--source` and `--sink` specs, one per line.
     Specs,
+    /// A `--detections` file (JSON lines of boxes and RLE masks).
+    DetectionFile,
     /// A ROS 2 `PoseStamped` CDR message (what the Zenoh sink's peers decode).
     CdrPose,
 }
 
 impl Target {
-    pub const ALL: [Target; 17] = [
+    pub const ALL: [Target; 18] = [
         Target::Png,
         Target::MeshPly,
         Target::MeshObj,
@@ -94,6 +96,7 @@ impl Target {
         Target::ModelManifest,
         Target::CodebookCache,
         Target::Specs,
+        Target::DetectionFile,
         Target::CdrPose,
     ];
 
@@ -116,6 +119,7 @@ impl Target {
             Target::ModelManifest => "model_manifest",
             Target::CodebookCache => "codebook_cache",
             Target::Specs => "specs",
+            Target::DetectionFile => "detection_file",
             Target::CdrPose => "cdr_pose",
         }
     }
@@ -209,6 +213,10 @@ pub fn run(target: Target, data: &[u8]) -> bool {
                 any |= line.parse::<crate::sink::SinkSpec>().is_ok();
             }
             any
+        }
+        Target::DetectionFile => {
+            let path = scratch_file(target, "detections.jsonl", data);
+            crate::detect::file::DetectionFile::read(&path).is_ok()
         }
         Target::CdrPose => crate::sink::ros2::decode_pose_stamped(data).is_ok(),
     }
@@ -373,6 +381,12 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
         Target::Specs => vec![text(
             "synthetic:7\ndataset:out/smoke#scene_2\ntum:rec\nbop:b#000001\nraw:f.raw\nv4l:/dev/video0\nopenni:\nudp:127.0.0.1:9870\njsonl:p.jsonl\ntum:dir\nzenoh:tcp/127.0.0.1:7447\n",
         )],
+        Target::DetectionFile => vec![text(concat!(
+            r#"{"frame":0,"timestamp_s":0.0,"detections":[{"category":"mug","score":0.9,"bbox_px":[1,0,3,2],"track_id":4,"mask_rle":{"size":[2,4],"counts":[2,2,4]}}]}"#,
+            "\n",
+            r#"{"frame":1,"detections":[{"category":"can","score":0.5,"bbox_px":[0,0,2,2],"mask_rle":{"size":[2,4],"counts":"224"}},{"category":"can","score":0.5,"bbox_px":[0,0,2,2],"mask_png":"m.png"}]}"#,
+            "\n"
+        ))],
         Target::CdrPose => {
             let pose = crate::sink::ros2::PoseStamped {
                 stamp: crate::sink::ros2::RosTime {

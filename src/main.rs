@@ -130,6 +130,11 @@ enum Command {
         /// --categories is tracked through the real-time pipeline.
         #[command(flatten)]
         input: SourceArgs,
+        /// With --source: the detections from this file (JSON lines of boxes and masks per
+        /// frame, from your own detector; see "Detections from your detector" in the README)
+        /// instead of the recording's own.
+        #[arg(long)]
+        detections: Option<PathBuf>,
         /// With --source: at most this many objects of each category at once.
         #[arg(long, default_value_t = 1)]
         objects: usize,
@@ -596,7 +601,7 @@ fn print_stream_report(r: &app::stream::StreamReport, out: &std::path::Path) {
             w.capture, w.tracker, w.longest_s
         );
     }
-    for note in &r.sink_notes {
+    for note in r.source_notes.iter().chain(&r.sink_notes) {
         println!("{note}");
     }
     if r.pictures > 0 || !r.shapes.is_empty() {
@@ -737,6 +742,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
         Command::Track {
             dataset,
             input,
+            detections,
             objects,
             detector,
             cluster,
@@ -776,9 +782,20 @@ fn run(cli: Cli) -> icaps::Result<()> {
             let Some(dataset) = dataset else {
                 // A source through the pipeline.
                 let (source, name) = input.open(opts.load_config()?.device)?;
-                let mut source: Box<dyn icaps::source::DepthSource> = match detector {
-                    DetectorArg::Source => source,
-                    DetectorArg::Tabletop => {
+                let mut source: Box<dyn icaps::source::DepthSource> = match (detector, detections) {
+                    (DetectorArg::Source, None) => source,
+                    (DetectorArg::Source, Some(file)) => {
+                        let file = icaps::detect::file::DetectionFile::read(&file)?;
+                        Box::new(icaps::detect::file::FileDetections::new(source, file))
+                    }
+                    (DetectorArg::Tabletop, Some(_)) => {
+                        return Err(icaps::Error::Usage(
+                            "--detections and --detector tabletop both give the detections: \
+                             choose one"
+                                .into(),
+                        ));
+                    }
+                    (DetectorArg::Tabletop, None) => {
                         let category = match opts.categories.as_deref() {
                             Some([only]) => *only,
                             _ => {

@@ -190,8 +190,13 @@ mod tests {
     #[cfg(unix)]
     fn a_file_that_never_ends_is_no_configuration() {
         let e = read(Path::new("/dev/zero")).unwrap_err().to_string();
-        assert!(e.contains("/dev/zero") && e.contains("over 1024 KiB"), "{e}");
-        let e = read_small_text(Path::new("/dev/zero"), 10).unwrap_err().to_string();
+        assert!(
+            e.contains("/dev/zero") && e.contains("over 1024 KiB"),
+            "{e}"
+        );
+        let e = read_small_text(Path::new("/dev/zero"), 10)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("too large"), "{e}");
     }
 }

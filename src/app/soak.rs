@@ -636,6 +636,7 @@ mod tests {
                 pictures: 0,
                 shapes: Vec::new(),
                 sink_notes: Vec::new(),
+                source_notes: Vec::new(),
             },
             reacquired,
             tracked_while_away: 0,

@@ -48,6 +48,8 @@ pub struct StreamReport {
     pub shapes: Vec<PathBuf>,
     /// What the extra sinks (UDP, Zenoh) reported: sends made, dropped, failed.
     pub sink_notes: Vec<String>,
+    /// What the source reported (e.g. detections from a file it could not match).
+    pub source_notes: Vec<String>,
 }
 
 /// Options of `icaps stream`.
@@ -234,8 +236,10 @@ fn stream(
         pictures: 0,
         shapes: Vec::new(),
         sink_notes: Vec::new(),
+        source_notes: Vec::new(),
     };
     extra.notes(&mut report.sink_notes);
+    source.notes(&mut report.source_notes);
     if let Some(viz) = &mut viz {
         report.pictures = viz.finish()?;
         let dir = viz.dir().to_path_buf();

@@ -6,7 +6,10 @@
 //! - [`tabletop`]: [`TabletopDetector`], its parameters, and the [`Selection`] of proposals.
 //! - [`source`]: [`DetectingSource`], a [`crate::source::DepthSource`] adapter that runs the
 //!   detector on every frame of any source.
+//! - [`file`]: [`file::FileDetections`], the same for a robot's own detector: boxes and masks
+//!   from a file, matched to the frames by index or time.
 
+pub mod file;
 pub mod plane;
 pub mod source;
 pub mod tabletop;

@@ -75,6 +75,10 @@ impl<S: DepthSource> DepthSource for DetectingSource<S> {
         self.inner.sequence()
     }
 
+    fn notes(&self, out: &mut Vec<String>) {
+        self.inner.notes(out);
+    }
+
     /// Fill the frame from the inner source, then replace its detections with the detector's.
     /// The detector's time counts into `capture_ms`. Allocation-free past the inner source.
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {

@@ -130,6 +130,10 @@ pub trait DepthSource: Send {
         None
     }
 
+    /// What the source has to say at the end of a run (counts of what it dropped or could not
+    /// match), one line each; nothing by default.
+    fn notes(&self, _out: &mut Vec<String>) {}
+
     /// Fill `frame` (preallocated at [`DepthSource::size`]) with the next frame: depth,
     /// detections and detection mask, camera, index, timestamp, name and `capture_ms`. A paced
     /// source returns no earlier than the frame is due.
@@ -165,6 +169,10 @@ impl<S: DepthSource + ?Sized> DepthSource for Box<S> {
 
     fn sequence(&self) -> Option<&str> {
         (**self).sequence()
+    }
+
+    fn notes(&self, out: &mut Vec<String>) {
+        (**self).notes(out);
     }
 
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
