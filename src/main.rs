@@ -566,6 +566,9 @@ fn print_soak_report(r: &app::soak::SoakReport, out: &std::path::Path) {
         ),
         _ => println!("resident memory: too few samples"),
     }
+    if let Some(t) = r.rss_trend_mib_per_hour() {
+        println!("resident memory trend after the warm-up: {t:+.2} MiB an hour (least squares)");
+    }
     println!("{:.0} s in all", r.wall_s);
 }
 

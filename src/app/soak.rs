@@ -126,6 +126,24 @@ impl SoakReport {
         Some(max - warm.rss_mib)
     }
 
+    /// The least-squares trend of the resident memory after the warm-up, MiB per hour: a leak
+    /// shows as a steady climb, the encoder's tensors in flight at a sample only as scatter.
+    pub fn rss_trend_mib_per_hour(&self) -> Option<f64> {
+        let warm = self.warm()?;
+        let after: Vec<&Sample> = self.samples.iter().filter(|s| s.t_s >= warm.t_s).collect();
+        if after.len() < 3 {
+            return None;
+        }
+        let n = after.len() as f64;
+        let (mt, mr) = (
+            after.iter().map(|s| s.t_s).sum::<f64>() / n,
+            after.iter().map(|s| s.rss_mib).sum::<f64>() / n,
+        );
+        let cov: f64 = after.iter().map(|s| (s.t_s - mt) * (s.rss_mib - mr)).sum();
+        let var: f64 = after.iter().map(|s| (s.t_s - mt).powi(2)).sum();
+        (var > 0.0).then(|| cov / var * 3600.0)
+    }
+
     /// The verdicts a supervisor checks: what failed, empty when everything held.
     pub fn problems(&self) -> Vec<String> {
         let mut out = Vec::new();
@@ -655,6 +673,9 @@ mod tests {
         );
         assert_eq!(flat.warm().map(|s| s.t_s), Some(30.0));
         assert!((flat.rss_growth_mib().unwrap() - 0.9).abs() < 1e-9);
+        // 70.0 → 70.9 → 70.2 over two minutes: 13.2 MiB an hour by least squares.
+        let trend = flat.rss_trend_mib_per_hour().unwrap();
+        assert!((trend - 13.2).abs() < 1e-6, "{trend}");
         assert!(flat.problems().is_empty(), "{:?}", flat.problems());
 
         let growing = report(&[10.0, 70.0, 70.0, 71.5], vec![], vec![]);
