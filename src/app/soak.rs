@@ -228,7 +228,8 @@ struct SimCamera {
     stall_timeouts: u32,
     /// Reopenings left to refuse after a disconnection.
     refusing: u32,
-    was_removed: bool,
+    /// The object is out of view (its removal counted, its return not yet delivered).
+    away: bool,
     shared: Arc<Shared>,
 }
 
@@ -257,7 +258,7 @@ impl SimCamera {
             stalling: 0,
             stall_timeouts,
             refusing: 0,
-            was_removed: false,
+            away: false,
             shared,
         }
     }
@@ -345,7 +346,9 @@ impl Capture for SimCamera {
         }
         let frame = self.data.annotation.frame;
         let removed = (REMOVED.0..REMOVED.1).contains(&frame);
-        if removed && !self.was_removed {
+        if removed && !self.away {
+            // Counted once per removal, at the next frame to be delivered.
+            self.away = true;
             self.injected(|i| i.removals += 1);
             if let Ok(mut r) = self.shared.removals.lock() {
                 r.push(self.shared.delivered.load(Ordering::Relaxed));
@@ -358,13 +361,13 @@ impl Capture for SimCamera {
             self.bytes.truncate(half);
         } else {
             let live_index = self.shared.delivered.fetch_add(1, Ordering::Relaxed);
-            if self.was_removed
-                && !removed
-                && let Ok(mut r) = self.shared.returns.lock()
-            {
-                r.push(live_index);
+            // The return: the first frame delivered with the object back.
+            if self.away && !removed {
+                self.away = false;
+                if let Ok(mut r) = self.shared.returns.lock() {
+                    r.push(live_index);
+                }
             }
-            self.was_removed = removed;
         }
         Ok(RawBuffer {
             bytes: &self.bytes,

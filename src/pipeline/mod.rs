@@ -869,14 +869,14 @@ mod tests {
     #[test]
     fn the_watchdog_reports_a_source_or_a_tracker_stuck_in_one_call() {
         let watched = PipelineConfig {
-            stall_after_ms: 60,
+            stall_after_ms: 150,
             ..config(DropPolicy::Block)
         };
-        // The source hangs 400 ms on one frame; the tracker is quick.
+        // The source hangs 600 ms on one frame; the tracker is quick.
         let mut source = Stalling {
             inner: Counter::new(6),
             stall_at: 3,
-            stall: Duration::from_millis(400),
+            stall: Duration::from_millis(600),
         };
         let mut proc = Sleepy::new(Duration::ZERO);
         let s = run(&mut source, &mut proc, &mut [], &watched).unwrap();
@@ -887,11 +887,11 @@ mod tests {
             "{:?}",
             s.stalls
         );
-        assert!((0.35..5.0).contains(&s.stalls.longest_s), "{:?}", s.stalls);
+        assert!((0.55..5.0).contains(&s.stalls.longest_s), "{:?}", s.stalls);
 
-        // The tracker takes 150 ms on each of 3 frames: each is reported; the source, waiting
+        // The tracker takes 400 ms on each of 3 frames: each is reported; the source, waiting
         // for room meanwhile, is not.
-        let mut proc = Sleepy::new(Duration::from_millis(150));
+        let mut proc = Sleepy::new(Duration::from_millis(400));
         let s = run(&mut Counter::new(3), &mut proc, &mut [], &watched).unwrap();
         assert_eq!(
             (s.stalls.capture, s.stalls.tracker),
