@@ -3,10 +3,11 @@
 #
 #   scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]     (default: 60 s, every target)
 #
-# Each target starts from its committed corpus (fuzz/corpus/<target>/), runs for the given time
+# Each target starts from its corpus (fuzz/corpus/<target>/: the committed seeds and what earlier
+# local runs kept; git keeps only the seeds), runs for the given time
 # with libFuzzer's memory limits (an input that makes the process use more than 2 GB, or one
-# allocation over 512 MB, is a crash), and merges what found new coverage back into the
-# committed corpus. Crashing inputs land in fuzz/artifacts/<target>/. The run's executions,
+# allocation over 512 MB, is a crash), and merges what found new coverage back into that
+# corpus. Crashing inputs land in fuzz/artifacts/<target>/. The run's executions,
 # corpus size and crashes per target are written to fuzz/RESULTS.md (one row per target,
 # replaced by its latest run). Needs cargo-fuzz (`cargo install cargo-fuzz`) and a nightly
 # toolchain, or stable with RUSTC_BOOTSTRAP=1 and no sanitizer (what this script falls back to).

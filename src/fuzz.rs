@@ -5,9 +5,10 @@
 //! Two drivers call [`run`]: the coverage-guided cargo-fuzz targets in `fuzz/` (one file per
 //! target, run by `scripts/fuzz.sh` for as long as one has; libFuzzer's `-rss_limit_mb` and
 //! `-malloc_limit_mb` catch the large allocations), and the short mutation pass in this module's
-//! tests (stable Rust, no coverage: the committed corpus in `fuzz/corpus/<target>/` and random
-//! mutations of it for `ICAPS_FUZZ_SECONDS` per target, 1 by default), which `cargo test` and CI
-//! run.
+//! tests (stable Rust, no coverage: the corpus in `fuzz/corpus/<target>/` and random mutations
+//! of it for `ICAPS_FUZZ_SECONDS` per target, 1 by default), which `cargo test` and CI run. The
+//! repository keeps each corpus's seeds (`seed_*`); what the coverage-guided runs add stays in
+//! the local folder.
 //!
 //! The readers that take a path get the bytes as a file in a scratch folder of this process, so
 //! the code under test is the code `icaps` runs, files and all.
@@ -555,7 +556,7 @@ mod tests {
     use crate::rng::Rng;
     use std::time::{Duration, Instant};
 
-    /// The committed corpus of `target` (its seeds and what the coverage-guided runs kept).
+    /// The corpus of `target`: its seeds, and what local coverage-guided runs kept.
     fn corpus(target: Target) -> Vec<Vec<u8>> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("fuzz/corpus")
