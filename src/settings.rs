@@ -64,16 +64,43 @@ pub(crate) fn read(path: &Path) -> Result<String, ConfigError> {
 /// The text of a small file (a configuration, a model manifest): at most `cap` bytes are read,
 /// and a longer file (or a device that never ends) is an error.
 pub(crate) fn read_small_text(path: &Path, cap: u64) -> std::io::Result<String> {
+    read_text_at_most(path, cap).map_err(|e| match e {
+        TextRead::Io(e) => e,
+        TextRead::TooLarge { .. } => {
+            std::io::Error::other(format!("over {} KiB: too large for this file", cap >> 10))
+        }
+    })
+}
+
+/// Why [`read_text_at_most`] gave no text.
+#[derive(Debug)]
+pub(crate) enum TextRead {
+    Io(std::io::Error),
+    /// Over the cap: its size on disk when that is what said so, `None` when the read did.
+    TooLarge {
+        bytes: Option<u64>,
+    },
+}
+
+/// The text of the file at `path` if it holds at most `cap` bytes: its size on disk is checked
+/// first (a huge or sparse file is refused unread), then the read is bounded (a file that
+/// grows, or a device that never ends, is cut one byte past the cap and refused).
+pub(crate) fn read_text_at_most(path: &Path, cap: u64) -> Result<String, TextRead> {
     use std::io::Read as _;
+    let file = std::fs::File::open(path).map_err(TextRead::Io)?;
+    if let Ok(m) = file.metadata()
+        && m.len() > cap
+    {
+        return Err(TextRead::TooLarge {
+            bytes: Some(m.len()),
+        });
+    }
     let mut text = String::new();
-    std::fs::File::open(path)?
-        .take(cap + 1)
-        .read_to_string(&mut text)?;
+    file.take(cap + 1)
+        .read_to_string(&mut text)
+        .map_err(TextRead::Io)?;
     if text.len() as u64 > cap {
-        return Err(std::io::Error::other(format!(
-            "over {} KiB: too large for this file",
-            cap >> 10
-        )));
+        return Err(TextRead::TooLarge { bytes: None });
     }
     Ok(text)
 }

@@ -14,7 +14,7 @@ use icaps::dataset::prediction::read_predictions;
 use icaps::geometry::rotation::symmetric_rotation_error_deg;
 use icaps::source::Pacing;
 use icaps::source::bop::{BopCategoryMap, BopDetections, BopSource, read_ground_truth};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("icaps-test-{tag}-{}", std::process::id()));
@@ -22,22 +22,20 @@ fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
-#[test]
-fn a_bop_recording_is_tracked_from_its_masks() {
-    let dir = temp_dir("bop-track");
-    let data = dir.join("data");
+/// A smoke suite of `frames` frames a scene written to `data`, and its scene with a can target.
+fn smoke_can_scene(data: &Path, frames: u32) -> (Dataset, String) {
     synth::run(
         &synth::SynthOptions {
             suite: "smoke".into(),
             seed: None,
-            frames: Some(20),
+            frames: Some(frames),
             show_progress: false,
             meshes: None,
         },
-        &data,
+        data,
     )
     .expect("synth smoke");
-    let ds = Dataset::open(&data).unwrap();
+    let ds = Dataset::open(data).unwrap();
     let scene = ds
         .info()
         .scenes
@@ -47,9 +45,17 @@ fn a_bop_recording_is_tracked_from_its_masks() {
                 .iter()
                 .any(|o| o.target && o.category == Category::Can)
         })
-        .unwrap()
+        .expect("a can scene")
         .name
         .clone();
+    (ds, scene)
+}
+
+#[test]
+fn a_bop_recording_is_tracked_from_its_masks() {
+    let dir = temp_dir("bop-track");
+    let data = dir.join("data");
+    let (ds, scene) = smoke_can_scene(&data, 20);
     let bop = dir.join("bop");
     let exported = export::bop(&ds, &scene, &bop).expect("export");
     assert_eq!(exported.frames, 20);
@@ -157,30 +163,7 @@ fn rle(mask: &[u8], width: usize, height: usize, id: u8) -> Vec<u32> {
 fn a_recording_without_detections_is_tracked_from_a_detection_file() {
     let dir = temp_dir("detections-file");
     let data = dir.join("data");
-    synth::run(
-        &synth::SynthOptions {
-            suite: "smoke".into(),
-            seed: None,
-            frames: Some(12),
-            show_progress: false,
-            meshes: None,
-        },
-        &data,
-    )
-    .expect("synth smoke");
-    let ds = Dataset::open(&data).unwrap();
-    let scene = ds
-        .info()
-        .scenes
-        .iter()
-        .find(|s| {
-            s.objects
-                .iter()
-                .any(|o| o.target && o.category == Category::Can)
-        })
-        .unwrap()
-        .name
-        .clone();
+    let (ds, scene) = smoke_can_scene(&data, 12);
     // A TUM folder carries depth only; the detector's boxes and masks go to a file, as a
     // robot's own 2D detector would write them (masks as COCO RLE).
     let tum = dir.join("tum");

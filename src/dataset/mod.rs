@@ -103,32 +103,18 @@ pub(crate) fn frame_file(dir: &Path, frame: u32, kind: &str) -> PathBuf {
 
 /// Read a whole file; a missing file is [`DatasetError::Missing`] with `what`.
 pub(crate) fn read_text(path: &Path, what: &str) -> Result<String, DatasetError> {
-    use std::io::Read as _;
-    let too_large = |bytes: String| {
-        DatasetError::invalid(
+    use crate::settings::TextRead;
+    crate::settings::read_text_at_most(path, MAX_TEXT_BYTES).map_err(|e| match e {
+        TextRead::Io(e) => DatasetError::io(path, e, what),
+        TextRead::TooLarge { bytes } => DatasetError::invalid(
             path,
             format!(
-                "{bytes} bytes; at most {} MiB of {what} is read",
+                "{} bytes; at most {} MiB of {what} is read",
+                bytes.map_or_else(|| "over".to_string(), |b| b.to_string()),
                 MAX_TEXT_BYTES >> 20
             ),
-        )
-    };
-    let file = std::fs::File::open(path).map_err(|e| DatasetError::io(path, e, what))?;
-    // The size on disk first (a sparse or huge file is refused unread), then a bounded read
-    // (a file that grows, or a device that never ends).
-    if let Ok(m) = file.metadata()
-        && m.len() > MAX_TEXT_BYTES
-    {
-        return Err(too_large(m.len().to_string()));
-    }
-    let mut text = String::new();
-    file.take(MAX_TEXT_BYTES + 1)
-        .read_to_string(&mut text)
-        .map_err(|e| DatasetError::io(path, e, what))?;
-    if text.len() as u64 > MAX_TEXT_BYTES {
-        return Err(too_large("over".into()));
-    }
-    Ok(text)
+        ),
+    })
 }
 
 /// The largest text file (JSON, `meta.txt`, `depth.txt`) a reader takes: far more than any

@@ -89,10 +89,9 @@ pub enum MatchBy {
 #[derive(Debug, Clone)]
 pub struct DetectionFile {
     path: PathBuf,
-    /// Sorted by frame or by timestamp, whichever the file is matched by.
+    /// Sorted by frame or by timestamp, whichever the file is matched by; every RLE mask's
+    /// counts decoded to [`RleCounts::Runs`] once, here.
     lines: Vec<DetectionLine>,
-    /// The runs of each detection's RLE mask, decoded once (`lines[i].detections[j]`).
-    runs: Vec<Vec<Option<Vec<u32>>>>,
     by_frame: bool,
 }
 
@@ -146,14 +145,13 @@ impl DetectionFile {
         let bad =
             |line: usize, why: String| DatasetError::invalid(path, format!("line {line}: {why}"));
         let mut lines = Vec::new();
-        let mut runs = Vec::new();
         for (i, l) in text
             .lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
         {
             let n = i + 1;
-            let line: DetectionLine = serde_json::from_str(l.trim_start_matches('\u{feff}'))
+            let mut line: DetectionLine = serde_json::from_str(l.trim_start_matches('\u{feff}'))
                 .map_err(|e| bad(n, e.to_string()))?;
             if line.frame.is_none() && line.timestamp_s.is_none_or(|t| !t.is_finite()) {
                 return Err(bad(
@@ -161,8 +159,7 @@ impl DetectionFile {
                     "neither a frame index nor a finite timestamp_s".into(),
                 ));
             }
-            let mut line_runs = Vec::with_capacity(line.detections.len());
-            for (j, d) in line.detections.iter().enumerate() {
+            for (j, d) in line.detections.iter_mut().enumerate() {
                 let b = d.bbox_px;
                 if !(0.0..=1.0).contains(&d.score) {
                     return Err(bad(
@@ -176,14 +173,13 @@ impl DetectionFile {
                         format!("detection {j}: bbox_px {b:?} is not [x0, y0, x1, y1]"),
                     ));
                 }
-                let decoded = match &d.mask_rle {
-                    None => None,
-                    Some(rle) => {
-                        let r = match &rle.counts {
-                            RleCounts::Runs(r) => r.clone(),
-                            RleCounts::Compressed(s) => decode_compressed(s)
-                                .map_err(|e| bad(n, format!("detection {j}: mask_rle: {e}")))?,
-                        };
+                if let Some(rle) = &mut d.mask_rle {
+                    if let RleCounts::Compressed(s) = &rle.counts {
+                        let r = decode_compressed(s)
+                            .map_err(|e| bad(n, format!("detection {j}: mask_rle: {e}")))?;
+                        rle.counts = RleCounts::Runs(r);
+                    }
+                    if let RleCounts::Runs(r) = &rle.counts {
                         let [h, w] = rle.size;
                         let total: u64 = r.iter().map(|&x| u64::from(x)).sum();
                         if total != u64::from(h) * u64::from(w) {
@@ -194,13 +190,10 @@ impl DetectionFile {
                                 ),
                             ));
                         }
-                        Some(r)
                     }
-                };
-                line_runs.push(decoded);
+                }
             }
             lines.push(line);
-            runs.push(line_runs);
         }
         let by_frame = lines.iter().all(|l| l.frame.is_some());
         if !by_frame
@@ -213,29 +206,23 @@ impl DetectionFile {
                 "some lines have only a frame index, others only a timestamp: give one of them on every line",
             ));
         }
-        // Sort both together by the key.
-        let mut order: Vec<usize> = (0..lines.len()).collect();
         if by_frame {
-            order.sort_by_key(|&i| lines[i].frame);
-            if let Some(w) = order
-                .windows(2)
-                .find(|w| lines[w[0]].frame == lines[w[1]].frame)
-            {
+            lines.sort_by_key(|l| l.frame);
+            if let Some(w) = lines.windows(2).find(|w| w[0].frame == w[1].frame) {
                 return Err(DatasetError::invalid(
                     path,
-                    format!("two lines for frame {}", lines[w[0]].frame.unwrap_or(0)),
+                    format!("two lines for frame {}", w[0].frame.unwrap_or(0)),
                 ));
             }
         } else {
-            order.sort_by(|&a, &b| {
-                let t = |i: usize| lines[i].timestamp_s.unwrap_or(0.0);
+            lines.sort_by(|a, b| {
+                let t = |l: &DetectionLine| l.timestamp_s.unwrap_or(0.0);
                 t(a).total_cmp(&t(b))
             });
         }
         Ok(DetectionFile {
             path: path.to_path_buf(),
-            lines: order.iter().map(|&i| lines[i].clone()).collect(),
-            runs: order.iter().map(|&i| runs[i].clone()).collect(),
+            lines,
             by_frame,
         })
     }
@@ -340,8 +327,12 @@ impl<S: DepthSource> FileDetections<S> {
     fn paint(&mut self, li: usize, j: usize, id: u8, frame: &mut DepthFrame) -> bool {
         let (w, h) = (frame.width(), frame.height());
         let d = &self.file.lines[li].detections[j];
-        if let (Some(rle), Some(runs)) = (&d.mask_rle, &self.file.runs[li][j]) {
-            if rle.size != [h, w] {
+        if let Some(Rle {
+            size,
+            counts: RleCounts::Runs(runs),
+        }) = &d.mask_rle
+        {
+            if *size != [h, w] {
                 return false;
             }
             let mask = frame.detection_mask_mut();
