@@ -386,16 +386,10 @@ struct Ledger<S> {
 }
 
 impl<S: DepthSource> DepthSource for Ledger<S> {
-    fn intrinsics(&self) -> crate::geometry::Intrinsics {
-        self.inner.intrinsics()
-    }
+    crate::source::forward_to_inner!(inner);
 
-    fn size(&self) -> (u32, u32) {
-        self.inner.size()
-    }
-
-    fn nominal_rate_hz(&self) -> Option<f32> {
-        self.inner.nominal_rate_hz()
+    fn notes(&self, out: &mut Vec<String>) {
+        self.inner.notes(out);
     }
 
     fn fill(&mut self, frame: &mut crate::frame::DepthFrame) -> Result<SourceStatus, SourceError> {

@@ -372,29 +372,7 @@ impl<S: DepthSource> FileDetections<S> {
 }
 
 impl<S: DepthSource> DepthSource for FileDetections<S> {
-    fn intrinsics(&self) -> crate::geometry::Intrinsics {
-        self.inner.intrinsics()
-    }
-
-    fn size(&self) -> (u32, u32) {
-        self.inner.size()
-    }
-
-    fn frames_hint(&self) -> Option<u64> {
-        self.inner.frames_hint()
-    }
-
-    fn nominal_rate_hz(&self) -> Option<f32> {
-        self.inner.nominal_rate_hz()
-    }
-
-    fn pacing_faults(&self) -> crate::source::PacingFaults {
-        self.inner.pacing_faults()
-    }
-
-    fn sequence(&self) -> Option<&str> {
-        self.inner.sequence()
-    }
+    crate::source::forward_to_inner!(inner);
 
     fn notes(&self, out: &mut Vec<String>) {
         self.inner.notes(out);

@@ -144,6 +144,38 @@ pub trait DepthSource: Send {
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError>;
 }
 
+/// The [`DepthSource`] methods a source adapter passes to the source it wraps in its field
+/// `$inner` (all but `fill`, and `notes`, which an adapter adds to), for use inside an
+/// `impl DepthSource for Adapter<S>` block: `crate::source::forward_to_inner!(inner);`.
+macro_rules! forward_to_inner {
+    ($inner:ident) => {
+        fn intrinsics(&self) -> $crate::geometry::Intrinsics {
+            self.$inner.intrinsics()
+        }
+
+        fn size(&self) -> (u32, u32) {
+            self.$inner.size()
+        }
+
+        fn frames_hint(&self) -> Option<u64> {
+            self.$inner.frames_hint()
+        }
+
+        fn nominal_rate_hz(&self) -> Option<f32> {
+            self.$inner.nominal_rate_hz()
+        }
+
+        fn pacing_faults(&self) -> $crate::source::PacingFaults {
+            self.$inner.pacing_faults()
+        }
+
+        fn sequence(&self) -> Option<&str> {
+            self.$inner.sequence()
+        }
+    };
+}
+pub(crate) use forward_to_inner;
+
 /// A boxed source is a source (so adapters such as [`crate::detect::DetectingSource`] wrap
 /// whatever a [`SourceSpec`] opened).
 impl<S: DepthSource + ?Sized> DepthSource for Box<S> {
