@@ -106,6 +106,8 @@ struct ShapeToml {
     min_inlier_fraction: f32,
     anchor_to_mask: bool,
     ramp_keyframes: bool,
+    track_iterations: u32,
+    track_points: usize,
 }
 
 #[derive(Debug, Deserialize)]
@@ -365,6 +367,8 @@ fn resolve(raw: TrackerToml, c: &Checker<'_>) -> Result<Config, ConfigError> {
         )?,
         anchor_to_mask: s.anchor_to_mask,
         ramp_keyframes: s.ramp_keyframes,
+        track_iterations: c.range("shape.track_iterations", s.track_iterations, 0, 100)? as usize,
+        track_points: c.range("shape.track_points", s.track_points, 30, 10_000)?,
     };
 
     let l = &raw.lost;

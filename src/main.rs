@@ -861,6 +861,10 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 "keyframe refinements: {} accepted, {} rejected by the sanity limits; median {:.1} ms",
                 s.refinements_accepted, s.refinements_rejected, s.median_refine_ms
             );
+            println!(
+                "per-frame refinements between keyframes: {} frames moved; median {:.1} ms",
+                s.frame_refinements, s.median_frame_refine_ms
+            );
             if s.step_errors > 0 || s.frames_skipped > 0 || s.detections_dropped > 0 || s.stalls > 0
             {
                 println!(

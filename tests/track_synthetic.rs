@@ -32,21 +32,31 @@ fn smoke(dir: &Path, frames: u32) -> PathBuf {
     data
 }
 
-/// The shipped tracker configuration with `key = true` turned to false, written to
-/// `dir/<key>_off.toml`.
-fn shipped_config_without(dir: &Path, key: &str) -> PathBuf {
-    let shipped = std::fs::read_to_string(
+/// The shipped tracker configuration with each `key = shipped value` line of `changes` given
+/// the new value, written to `dir/<name>.toml`.
+fn shipped_config_with(dir: &Path, name: &str, changes: &[(&str, &str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware_config/tracker.toml"),
     )
     .unwrap();
-    let on = format!("\n{key} = true\n");
-    assert!(
-        shipped.contains(&on),
-        "the shipped config has no `{key} = true`"
-    );
-    let path = dir.join(format!("{key}_off.toml"));
-    std::fs::write(&path, shipped.replace(&on, &format!("\n{key} = false\n"))).unwrap();
+    for (key, shipped, value) in changes {
+        let line = format!("\n{key} = {shipped}\n");
+        assert!(
+            text.contains(&line),
+            "the shipped config has no `{key} = {shipped}`"
+        );
+        text = text.replace(&line, &format!("\n{key} = {value}\n"));
+    }
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
     path
+}
+
+/// The shipped tracker configuration with `key = true` turned to false, written to
+/// `dir/<key>_off.toml`.
+fn shipped_config_without(dir: &Path, key: &str) -> PathBuf {
+    shipped_config_with(dir, &format!("{key}_off"), &[(key, "true", "false")])
 }
 
 /// Bounds per category: least legacy IoU25 (%), largest mean translation (cm) and rotation (°)
@@ -234,10 +244,18 @@ fn the_dataset_path_and_the_stream_path_give_identical_poses() {
 fn the_centre_between_keyframes_follows_the_mask() {
     let dir = temp_dir("anchor");
     let data = smoke(&dir, 30);
-    let off = shipped_config_without(&dir, "anchor_to_mask");
+    // The per-frame refinement moves the centre after the anchor: off in both, to see the
+    // anchor alone.
+    let no_frame_refinement = ("track_iterations", "3", "0");
+    let on = shipped_config_with(&dir, "anchor_on", &[no_frame_refinement]);
+    let off = shipped_config_with(
+        &dir,
+        "anchor_off",
+        &[no_frame_refinement, ("anchor_to_mask", "true", "false")],
+    );
     let mut total_cm = [0.0; 2];
-    for (i, config) in [None, Some(off)].into_iter().enumerate() {
-        let mut opts = track::TrackOptions::with_config(config).unwrap();
+    for (i, config) in [on, off].into_iter().enumerate() {
+        let mut opts = track::TrackOptions::with_config(Some(config)).unwrap();
         opts.cache = dir.join("cache");
         opts.show_progress = false;
         let tracked = [
@@ -264,6 +282,60 @@ fn the_centre_between_keyframes_follows_the_mask() {
     assert!(
         anchored < 0.8 * filtered,
         "anchored {anchored:.2} cm against {filtered:.2} cm"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Between keyframes the reported pose is refined against the track's shape on every frame
+/// (`shape.track_iterations`): on the smoke bottle, bowl, camera and can the centre is
+/// nearer the truth than without, on the same filter run (the refinement feeds nothing back,
+/// so the keyframes and the filter are the same in both runs). This test with `--nocapture`
+/// prints each category. A step with its sign turned, points in the wrong frame or a fit to
+/// the wrong detection's pixels moves the centre centimetres off and fails.
+#[test]
+fn frames_between_keyframes_are_refined_against_the_shape() {
+    let dir = temp_dir("frame-refine");
+    let data = smoke(&dir, 30);
+    let off = shipped_config_with(&dir, "frame_refine_off", &[("track_iterations", "3", "0")]);
+    let tracked = [
+        Category::Bottle,
+        Category::Bowl,
+        Category::Camera,
+        Category::Can,
+    ];
+    let mut total_cm = [0.0; 2];
+    let mut moved = [0; 2];
+    for (i, config) in [None, Some(off)].into_iter().enumerate() {
+        let mut opts = track::TrackOptions::with_config(config).unwrap();
+        opts.cache = dir.join("cache");
+        opts.show_progress = false;
+        opts.categories = Some(tracked.to_vec());
+        let pred = dir.join(format!("pred{i}.jsonl"));
+        moved[i] = track::run(&data, &pred, &opts)
+            .expect("track")
+            .frame_refinements;
+        let report = eval::evaluate_files(&data, &pred).expect("eval");
+        for c in report
+            .categories
+            .iter()
+            .filter(|c| tracked.contains(&c.category))
+        {
+            let t = c.summary.trans_err_m_all.expect("translation error") * 100.0;
+            eprintln!(
+                "per-frame refinement {}: {} T {t:.2} cm",
+                i == 0,
+                c.category.name()
+            );
+            total_cm[i] += t;
+        }
+    }
+    let [refined, unrefined] = total_cm;
+    eprintln!("frames moved: {moved:?}; T summed {refined:.2} cm against {unrefined:.2} cm");
+    assert_eq!(moved[1], 0, "the refinement ran while switched off");
+    assert!(moved[0] >= 60, "only {} frames refined", moved[0]);
+    assert!(
+        refined < 0.9 * unrefined,
+        "refined {refined:.2} cm against {unrefined:.2} cm"
     );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -211,6 +211,10 @@ pub struct TrackSummary {
     pub refinements_rejected: u32,
     /// Median milliseconds of a keyframe's refinement.
     pub median_refine_ms: f32,
+    /// Frames between keyframes whose pose the per-frame refinement moved, and the median
+    /// milliseconds it took on the frames it ran.
+    pub frame_refinements: u32,
+    pub median_frame_refine_ms: f32,
     /// Median milliseconds per stage over the tracking frames.
     pub stage_median_ms: StageTimings,
     /// Scenes whose recording failed part-way (each with its error); their frames before the
@@ -282,6 +286,9 @@ struct TimeLog {
     frames: Vec<f32>,
     inits: Vec<f32>,
     stages: Vec<StageTimings>,
+    /// Refinement milliseconds on keyframes, and on the frames between them.
+    keyframe_refine: Vec<f32>,
+    frame_refine: Vec<f32>,
     reinitialisations: usize,
 }
 
@@ -315,6 +322,12 @@ impl PoseSink for DatasetSink<'_> {
                 (Mode::Track, false) => {
                     self.log.frames.push(ms);
                     self.log.stages.push(o.timings);
+                    let refine_ms = o.timings.refine_ms;
+                    if o.refined || o.keyframe.is_some() {
+                        self.log.keyframe_refine.push(refine_ms);
+                    } else if refine_ms > 0.0 {
+                        self.log.frame_refine.push(refine_ms);
+                    }
                 }
             }
         }
@@ -467,6 +480,7 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
             let (a, r) = track.tracker.refinement_counts();
             summary.refinements_accepted += a;
             summary.refinements_rejected += r;
+            summary.frame_refinements += track.tracker.frame_refinements();
         }
         if summary.interrupted {
             break;
@@ -483,13 +497,8 @@ pub fn run(dataset: &Path, out: &Path, opts: &TrackOptions) -> crate::Result<Tra
         let mut v: Vec<f32> = log.stages.iter().map(f).collect();
         percentile(&mut v, 0.5)
     };
-    let mut refine_ms: Vec<f32> = log
-        .stages
-        .iter()
-        .map(|t| t.refine_ms)
-        .filter(|&t| t > 0.0)
-        .collect();
-    summary.median_refine_ms = percentile(&mut refine_ms, 0.5);
+    summary.median_refine_ms = percentile(&mut log.keyframe_refine, 0.5);
+    summary.median_frame_refine_ms = percentile(&mut log.frame_refine, 0.5);
     summary.stage_median_ms = StageTimings {
         crop_ms: median(|t| t.crop_ms),
         encode_ms: median(|t| t.encode_ms),

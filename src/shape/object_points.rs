@@ -101,6 +101,89 @@ pub fn backproject_mask(
     Ok(backproject_masked(k, depth_mm, |i| mask[i] != 0, out))
 }
 
+/// Up to `out.len()` object points for a per-frame refinement, without touching the rest of
+/// the image: the pixels of `mask` equal to `id` inside `box_px` (widened by 4 pixels, as
+/// the mask may stray past its box), taken on an even pixel grid whose step spreads about
+/// `out.len()` samples over the mask, and kept only where the whole diamond of radius
+/// `erosion_px` around them is in the mask (what `erosion_px` steps of [`erode_mask`] keep,
+/// tested at the samples alone) and the depth is valid; back-projected to camera points (metres,
+/// eq. 7). Returns the count.
+///
+/// Allocation-free; O(box pixels) to count the mask, then O(samples · erosion²).
+pub fn sample_eroded_points(
+    k: &Intrinsics,
+    depth_mm: &[u16],
+    mask: &[u8],
+    id: u8,
+    box_px: [f32; 4],
+    erosion_px: u32,
+    out: &mut [Point3<f32>],
+) -> usize {
+    let (w, h) = (k.width as usize, k.height as usize);
+    if out.is_empty() || depth_mm.len() != w * h || mask.len() != w * h {
+        return 0;
+    }
+    let pad = 4.0;
+    let clamp = |v: f32, hi: usize| (v.max(0.0) as usize).min(hi);
+    let (xa, ya) = (
+        clamp((box_px[0] - pad).floor(), w),
+        clamp((box_px[1] - pad).floor(), h),
+    );
+    let (xb, yb) = (
+        clamp((box_px[2] + pad).ceil(), w),
+        clamp((box_px[3] + pad).ceil(), h),
+    );
+    let inside = (ya..yb)
+        .map(|y| {
+            mask[y * w + xa..y * w + xb.max(xa)]
+                .iter()
+                .filter(|&&m| m == id)
+                .count()
+        })
+        .sum::<usize>();
+    if inside == 0 {
+        return 0;
+    }
+    let step = ((inside as f32 / out.len() as f32).sqrt() as usize).max(1);
+    let r = erosion_px as isize;
+    let in_mask = |x: isize, y: isize| {
+        x >= 0
+            && y >= 0
+            && (x as usize) < w
+            && (y as usize) < h
+            && mask[y as usize * w + x as usize] == id
+    };
+    let kept = |x: usize, y: usize| {
+        let i = y * w + x;
+        depth_mm[i] != 0
+            && mask[i] == id
+            && (-r..=r).all(|dy| {
+                let reach = r - dy.abs();
+                (-reach..=reach).all(|dx| in_mask(x as isize + dx, y as isize + dy))
+            })
+    };
+    // The grid starts half a step in, so a mask narrower than a step is still sampled.
+    let grid = || {
+        (ya + step / 2..yb)
+            .step_by(step)
+            .flat_map(move |y| (xa + step / 2..xb).step_by(step).map(move |x| (x, y)))
+            .filter(|&(x, y)| kept(x, y))
+    };
+    // The grid holds at least `out.len()` pixels of the mask; of the `m` the erosion keeps,
+    // every (m / out.len())-th on average, so the samples cover the whole mask.
+    let m = grid().count();
+    let want = out.len().min(m);
+    let mut n = 0;
+    for (j, (x, y)) in grid().enumerate() {
+        if (j + 1) * want / m > j * want / m {
+            let d = f32::from(depth_mm[y * w + x]) * 1e-3;
+            out[n] = k.backproject(x as f32, y as f32, d);
+            n += 1;
+        }
+    }
+    n
+}
+
 /// LatentNet's input (eq. 6 and 8): `n` of `points_camera`, chosen by farthest point sampling
 /// (start at index 0; every point once and then repeats when there are fewer than `n`), moved
 /// into the estimated canonical frame `p = Rᵀ(p_camera − t)/s`, written as rows `x, y, z` into
@@ -211,6 +294,71 @@ mod tests {
         assert_eq!(backproject_mask(&k, &depth, &mask, &mut out).unwrap(), 1);
         assert!((out[0] - Point3::new(0.008, 0.0, 0.8)).norm() < 1e-6);
         assert!(backproject_mask(&k, &depth[..24], &mask, &mut out).is_err());
+    }
+
+    #[test]
+    fn sampled_points_are_eroded_mask_pixels_with_depth_spread_over_the_mask() {
+        let (w, h) = (40usize, 30usize);
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 20.0,
+            cy: 15.0,
+            width: w as u32,
+            height: h as u32,
+        };
+        let mut depth = vec![900u16; w * h];
+        depth[15 * w + 20] = 0; // a hole
+        let mut mask = vec![0u8; w * h];
+        for y in 5..25 {
+            for x in 8..32 {
+                mask[y * w + x] = 3;
+            }
+        }
+        mask[10 * w + 10] = 7; // another detection's pixel inside the box
+        let (mut eroded, mut scratch) = (vec![0u8; w * h], vec![0u8; w * h]);
+        erode_mask(|i| mask[i] == 3, w, h, 2, &mut eroded, &mut scratch).unwrap();
+        let mut out = vec![Point3::origin(); 50];
+        let n = sample_eroded_points(&k, &depth, &mask, 3, [8.0, 5.0, 32.0, 25.0], 2, &mut out);
+        assert!((25..=50).contains(&n), "{n} samples");
+        let (mut lo, mut hi) = ((f32::MAX, f32::MAX), (f32::MIN, f32::MIN));
+        for p in &out[..n] {
+            assert!((p.z - 0.9).abs() < 1e-6, "valid depth only");
+            let uv = k.project(p).unwrap();
+            let (x, y) = (uv.x.round() as usize, uv.y.round() as usize);
+            assert_eq!(eroded[y * w + x], 1, "({x}, {y}) is not in the eroded mask");
+            lo = (lo.0.min(uv.x), lo.1.min(uv.y));
+            hi = (hi.0.max(uv.x), hi.1.max(uv.y));
+        }
+        // Spread over the eroded mask (x 10..30, y 7..23), not bunched at its top.
+        assert!(
+            lo.0 < 14.0 && hi.0 > 25.0 && lo.1 < 11.0 && hi.1 > 19.0,
+            "{lo:?} {hi:?}"
+        );
+        // No pixel of the id, a wrong-sized image or no room: nothing.
+        assert_eq!(
+            sample_eroded_points(&k, &depth, &mask, 9, [0.0, 0.0, 40.0, 30.0], 2, &mut out),
+            0
+        );
+        assert_eq!(
+            sample_eroded_points(
+                &k,
+                &depth[1..],
+                &mask,
+                3,
+                [0.0, 0.0, 40.0, 30.0],
+                2,
+                &mut out
+            ),
+            0
+        );
+        assert_eq!(
+            sample_eroded_points(&k, &depth, &mask, 3, [0.0, 0.0, 40.0, 30.0], 2, &mut []),
+            0
+        );
+        // A box far off the image is clamped to it, not a panic.
+        let whole = sample_eroded_points(&k, &depth, &mask, 3, [-1e9, -1e9, 1e9, 1e9], 2, &mut out);
+        assert!(whole >= 25, "{whole}");
     }
 
     #[test]

@@ -111,6 +111,13 @@ pub struct Tracker {
     keyframes_since_start: u32,
     /// The refined pose of the last keyframe, reported until the filter moves on.
     refined_pose: Option<ObjectPose>,
+    /// This frame's pose refined against the track's shape between keyframes
+    /// ([`ShapeStage::track`]); reported, never fed back into the filter or the correction.
+    frame_refined_pose: Option<ObjectPose>,
+    /// Running estimate of that per-frame refinement's cost, milliseconds (for the budget).
+    frame_refine_cost_ms: f32,
+    /// Frames between keyframes whose pose the per-frame refinement moved.
+    frame_refinements: u32,
     extents: Option<[f32; 3]>,
     /// Running estimate of a refinement's cost, milliseconds (for the budget).
     refine_cost_ms: f32,
@@ -190,6 +197,9 @@ impl Tracker {
             frames_since_refine: 0,
             keyframes_since_start: 0,
             refined_pose: None,
+            frame_refined_pose: None,
+            frame_refine_cost_ms: 0.0,
+            frame_refinements: 0,
             extents: None,
             refine_cost_ms: 0.0,
             refined_now: false,
@@ -417,6 +427,7 @@ impl Tracker {
         self.skipped_now = false;
         self.keyframe = None;
         self.anchor_m = None;
+        self.frame_refined_pose = None;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
                 // The detection overlapping the last estimate, else the nearest to it (the
@@ -498,11 +509,62 @@ impl Tracker {
                 } else {
                     self.refined_pose = None;
                 }
+                if let Some(i) = used
+                    && self.refined_pose.is_none()
+                    && self.state == TrackState::Tracking
+                {
+                    self.refine_frame(depth, detection_mask, &detections[i], t0);
+                }
             }
         }
         // The whole step, initialisation and refinement included.
         self.times.total_ms = t0.elapsed().as_secs_f32() * 1e3;
         Ok(self.output(initialised, used))
+    }
+
+    /// Between keyframes: refine the pose this frame reports (the filter's with the last
+    /// keyframe's correction) against the track's shape, when the frame budget leaves room
+    /// (`t0`: the step's start). The refined pose is reported; the filter and the correction
+    /// stay as they were, so one poor fit does not carry into the next frames.
+    fn refine_frame(
+        &mut self,
+        depth: DepthView<'_>,
+        detection_mask: &[u8],
+        detection: &FrameDetection,
+        t0: std::time::Instant,
+    ) {
+        let (Some(e), Some(stage)) = (self.last, self.shape.as_ref()) else {
+            return;
+        };
+        if stage.params().track_iterations == 0 || self.bias.is_none() {
+            return;
+        }
+        let budget = self.params.frame_budget_ms;
+        let spent = t0.elapsed().as_secs_f32() * 1e3;
+        if budget > 0.0 && spent + self.frame_refine_cost_ms > budget {
+            return;
+        }
+        let start = self.corrected(&e);
+        let t1 = std::time::Instant::now();
+        let refined = self.shape.as_mut().and_then(|stage| {
+            stage.track(&self.k, depth.depth_mm, detection_mask, detection, &start)
+        });
+        let ms = t1.elapsed().as_secs_f32() * 1e3;
+        self.times.refine_ms += ms;
+        self.frame_refine_cost_ms = if self.frame_refine_cost_ms > 0.0 {
+            0.8 * self.frame_refine_cost_ms + 0.2 * ms
+        } else {
+            ms
+        };
+        if refined.is_some() {
+            self.frame_refinements += 1;
+        }
+        self.frame_refined_pose = refined;
+    }
+
+    /// Frames between keyframes whose pose the per-frame refinement moved, so far.
+    pub fn frame_refinements(&self) -> u32 {
+        self.frame_refinements
     }
 
     /// Start afresh from `detection` on this frame, whatever the track's state (the paper's
@@ -652,10 +714,13 @@ impl Tracker {
         self.shape.as_ref()?.latent()
     }
 
-    /// The pose the tracker reports now (the refined pose on a keyframe, else the filter's
-    /// estimate corrected by the last keyframe's bias); `None` before the first estimate.
+    /// The pose the tracker reports now: the refined pose on a keyframe, else this frame's
+    /// per-frame refinement of the corrected estimate, else the filter's estimate corrected by
+    /// the last keyframe's bias; `None` before the first estimate.
     pub fn pose(&self) -> Option<ObjectPose> {
-        self.refined_pose.or(self.last.map(|e| self.corrected(&e)))
+        self.refined_pose
+            .or(self.frame_refined_pose)
+            .or(self.last.map(|e| self.corrected(&e)))
     }
 
     /// The mask anchor of `stats`: its centroid at its median depth, camera frame.

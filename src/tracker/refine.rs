@@ -6,7 +6,9 @@ use crate::frame::FrameDetection;
 use crate::geometry::{Intrinsics, ObjectPose};
 use crate::nn::{LatentNet, ModelError};
 use crate::report::RefinementChecks;
-use crate::shape::object_points::{backproject_mask, erode_mask, latentnet_input};
+use crate::shape::object_points::{
+    backproject_mask, erode_mask, latentnet_input, sample_eroded_points,
+};
 use crate::shape::points::farthest_point_sampling;
 use crate::shape::refine::{PoseRefiner, RefineConfig, RefineOutcome};
 use crate::shape::sdf::Sdf;
@@ -47,11 +49,20 @@ pub struct ShapeParams {
     /// After a (re)start the keyframes come 1, 2, 4, 8, … frames apart until
     /// `refine_every_frames` ([`crate::tracker::Tracker`]).
     pub ramp_keyframes: bool,
+    /// Between keyframes, the reported pose is refined against the track's shape on every
+    /// frame: `track_iterations` Levenberg–Marquardt trial steps (0: never), pose only, on
+    /// `track_points` points of the eroded mask ([`ShapeStage::track`]).
+    pub track_iterations: usize,
+    pub track_points: usize,
 }
 
 /// Size factors tried on the first keyframe of a track, before the refinement (the filter's
 /// size is only a lower bound from the mask then, and the SDF's band is narrow).
 pub const SIZE_SEARCH: [f32; 6] = [0.9, 1.0, 1.12, 1.25, 1.4, 1.6];
+
+/// Candidate points per per-frame refinement point ([`ShapeStage::track`]): the grid's
+/// candidates are farthest-point sampled down to `track_points`.
+pub const FRAME_CANDIDATES: usize = 4;
 
 /// What a keyframe's refinement did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +86,15 @@ pub struct ShapeStage {
     refiner: PoseRefiner,
     /// The same refiner with the size fixed (after a size search, the pose first).
     pose_refiner: PoseRefiner,
+    /// The per-frame refiner between keyframes: pose only, `track_iterations` steps.
+    frame_refiner: PoseRefiner,
+    /// Its candidate points, [`FRAME_CANDIDATES`] × `track_points` of the eroded mask on an
+    /// even grid, and the `track_points` farthest-point sampled from them.
+    frame_candidates: Box<[Point3<f32>]>,
+    frame_points: Box<[Point3<f32>]>,
+    frame_indices: Box<[usize]>,
+    /// The decoder holds the track's shape (`accepted_latent`), not a keyframe round's latent.
+    decoder_holds_shape: bool,
     y_symmetric: bool,
     /// The latent of the round in progress.
     latent: Box<[f32]>,
@@ -137,6 +157,13 @@ impl ShapeStage {
             ..params.refine
         };
         let pose_refiner = PoseRefiner::new(pose_only, cap).map_err(|e| bad(e.to_string()))?;
+        let per_frame = RefineConfig {
+            iterations: params.track_iterations.max(1),
+            ..pose_only
+        };
+        let frame_cap = params.track_points.max(params.refine.min_points);
+        let frame_refiner =
+            PoseRefiner::new(per_frame, frame_cap).map_err(|e| bad(e.to_string()))?;
         let pixels = k.pixel_count();
         let n_in = latentnet.points();
         Ok(ShapeStage {
@@ -144,6 +171,11 @@ impl ShapeStage {
             evaluator: SdfEvaluator::new(&mlp),
             refiner,
             pose_refiner,
+            frame_refiner,
+            frame_candidates: vec![Point3::origin(); FRAME_CANDIDATES * params.track_points].into(),
+            frame_points: vec![Point3::origin(); params.track_points].into(),
+            frame_indices: vec![0; params.track_points].into(),
+            decoder_holds_shape: false,
             y_symmetric,
             latent: vec![0.0; mlp.latent_dim()].into(),
             accepted_latent: vec![0.0; mlp.latent_dim()].into(),
@@ -278,6 +310,7 @@ impl ShapeStage {
             } else {
                 self.latent.fill(0.0);
             }
+            self.decoder_holds_shape = false;
             if self.evaluator.set_latent(&self.latent).is_err() {
                 break;
             }
@@ -369,6 +402,70 @@ impl ShapeStage {
             extents: [e.x, e.y, e.z],
             points: self.sampled.len(),
         }))
+    }
+
+    /// Refine `pose` on a frame between keyframes against the track's shape (the mean latent
+    /// of its accepted refinements), from `track_points` points of `detection`'s eroded mask
+    /// ([`sample_eroded_points`]): `track_iterations` Levenberg–Marquardt trial steps, size
+    /// fixed, no LatentNet. `None` (the pose stands) before the track has a shape, with too few
+    /// points, when the fit did not lower the cost, or when the result fails the keyframe's
+    /// sanity limits ([`ShapeParams`]). A frame's pose moves little from the last: a few steps
+    /// on a hundred points do what a keyframe's rounds do, at a tenth of the cost.
+    ///
+    /// Allocation-free; called on every frame between keyframes on the tracker thread.
+    pub fn track(
+        &mut self,
+        k: &Intrinsics,
+        depth_mm: &[u16],
+        mask: &[u8],
+        detection: &FrameDetection,
+        pose: &ObjectPose,
+    ) -> Option<ObjectPose> {
+        if self.params.track_iterations == 0 || self.latents_in_mean == 0 {
+            return None;
+        }
+        let found = sample_eroded_points(
+            k,
+            depth_mm,
+            mask,
+            detection.mask_id,
+            detection.box_px,
+            self.params.mask_erosion_px,
+            &mut self.frame_candidates,
+        );
+        if found < self.params.refine.min_points {
+            return None;
+        }
+        // Farthest-point sampled from the grid's candidates, as a keyframe's points are: on an
+        // even grid alone a mug's handle or a camera's lens keeps only its share of the pixels,
+        // and those parts are what tell the rotation.
+        let n = found.min(self.frame_points.len());
+        let candidates = &self.frame_candidates[..found];
+        let picked = &mut self.frame_indices[..n];
+        farthest_point_sampling(candidates, &mut self.dist2, picked);
+        for (p, &i) in self.frame_points.iter_mut().zip(picked.iter()) {
+            *p = candidates[i];
+        }
+        if !self.decoder_holds_shape {
+            self.evaluator.set_latent(&self.accepted_latent).ok()?;
+            self.decoder_holds_shape = true;
+        }
+        let o = self
+            .frame_refiner
+            .refine(&mut self.evaluator, &self.frame_points[..n], pose);
+        let p = &self.params;
+        let shift = (o.pose.translation_m - pose.translation_m).norm() / pose.size_m.max(1e-3);
+        let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
+            &o.pose.rotation,
+            &pose.rotation,
+            self.y_symmetric,
+        ) as f32;
+        (o.iterations > 0
+            && o.final_cost < o.initial_cost
+            && shift <= p.max_shift_sizes
+            && turn <= p.max_turn_deg
+            && o.inlier_fraction >= p.min_inlier_fraction)
+            .then_some(o.pose)
     }
 
     /// Forget the shape (the next accepted refinement starts the mean again): for a track that
