@@ -109,7 +109,7 @@ pub struct Tracker {
     /// Keyframes refined since the track's last (re)start, the start's own not counted: with
     /// `shape.ramp_keyframes` the gap before the next is `min(2^n, refine_every_frames)`.
     keyframes_since_start: u32,
-    /// The refined pose of the last keyframe, reported until the filter moves on.
+    /// This frame's refined pose, on a keyframe whose refinement was accepted.
     refined_pose: Option<ObjectPose>,
     /// This frame's pose refined against the track's shape between keyframes
     /// ([`ShapeStage::track`]); reported, never fed back into the filter or the correction.
@@ -427,6 +427,9 @@ impl Tracker {
         self.skipped_now = false;
         self.keyframe = None;
         self.anchor_m = None;
+        // A keyframe's refined pose is this frame's only: a keyframe turned down or postponed
+        // right after an accepted one reports the filter's, not the last frame's pose.
+        self.refined_pose = None;
         self.frame_refined_pose = None;
         match self.state {
             TrackState::Waiting | TrackState::Lost => {
@@ -506,8 +509,6 @@ impl Tracker {
                             self.losses += 1;
                         }
                     }
-                } else {
-                    self.refined_pose = None;
                 }
                 if let Some(i) = used
                     && self.refined_pose.is_none()
