@@ -59,6 +59,23 @@ fn shipped_config_without(dir: &Path, key: &str) -> PathBuf {
     shipped_config_with(dir, &format!("{key}_off"), &[(key, "true", "false")])
 }
 
+/// The mean translation errors (cm) of the `tracked` categories in `pred`, summed; each printed
+/// after `label`.
+fn summed_translation_cm(data: &Path, pred: &Path, tracked: &[Category], label: &str) -> f64 {
+    let report = eval::evaluate_files(data, pred).expect("eval");
+    let mut total = 0.0;
+    for c in report
+        .categories
+        .iter()
+        .filter(|c| tracked.contains(&c.category))
+    {
+        let t = c.summary.trans_err_m_all.expect("translation error") * 100.0;
+        eprintln!("{label}: {} T {t:.2} cm", c.category.name());
+        total += t;
+    }
+    total
+}
+
 /// Bounds per category: least legacy IoU25 (%), largest mean translation (cm) and rotation (°)
 /// error. They hold for the shipped models (camera and laptop only have their boxes bounded:
 /// on this one short sequence each their rotation is not yet reliable), and a filter that
@@ -267,16 +284,7 @@ fn the_centre_between_keyframes_follows_the_mask() {
         opts.categories = Some(tracked.to_vec());
         let pred = dir.join(format!("pred{i}.jsonl"));
         track::run(&data, &pred, &opts).expect("track");
-        let report = eval::evaluate_files(&data, &pred).expect("eval");
-        for c in report
-            .categories
-            .iter()
-            .filter(|c| tracked.contains(&c.category))
-        {
-            let t = c.summary.trans_err_m_all.expect("translation error") * 100.0;
-            eprintln!("anchor {}: {} T {t:.2} cm", i == 0, c.category.name());
-            total_cm[i] += t;
-        }
+        total_cm[i] = summed_translation_cm(&data, &pred, &tracked, &format!("anchor {}", i == 0));
     }
     let [anchored, filtered] = total_cm;
     assert!(
@@ -314,20 +322,8 @@ fn frames_between_keyframes_are_refined_against_the_shape() {
         moved[i] = track::run(&data, &pred, &opts)
             .expect("track")
             .frame_refinements;
-        let report = eval::evaluate_files(&data, &pred).expect("eval");
-        for c in report
-            .categories
-            .iter()
-            .filter(|c| tracked.contains(&c.category))
-        {
-            let t = c.summary.trans_err_m_all.expect("translation error") * 100.0;
-            eprintln!(
-                "per-frame refinement {}: {} T {t:.2} cm",
-                i == 0,
-                c.category.name()
-            );
-            total_cm[i] += t;
-        }
+        let label = format!("per-frame refinement {}", i == 0);
+        total_cm[i] = summed_translation_cm(&data, &pred, &tracked, &label);
     }
     let [refined, unrefined] = total_cm;
     eprintln!("frames moved: {moved:?}; T summed {refined:.2} cm against {unrefined:.2} cm");

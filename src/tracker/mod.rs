@@ -150,6 +150,16 @@ pub struct Tracker {
     last_error: Option<ModelError>,
 }
 
+/// A stage's running cost estimate after one more call of `ms` milliseconds (the first call
+/// sets it): the budget's guess of what the next call will take.
+fn running_cost(estimate_ms: f32, ms: f32) -> f32 {
+    if estimate_ms > 0.0 {
+        0.8 * estimate_ms + 0.2 * ms
+    } else {
+        ms
+    }
+}
+
 /// Intersection over union of two `[x0, y0, x1, y1]` boxes.
 pub fn box_iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
@@ -552,11 +562,7 @@ impl Tracker {
         });
         let ms = t1.elapsed().as_secs_f32() * 1e3;
         self.times.refine_ms += ms;
-        self.frame_refine_cost_ms = if self.frame_refine_cost_ms > 0.0 {
-            0.8 * self.frame_refine_cost_ms + 0.2 * ms
-        } else {
-            ms
-        };
+        self.frame_refine_cost_ms = running_cost(self.frame_refine_cost_ms, ms);
         if refined.is_some() {
             self.frame_refinements += 1;
         }
@@ -646,11 +652,7 @@ impl Tracker {
         let ms = t0.elapsed().as_secs_f32() * 1e3;
         self.times.refine_ms = ms;
         self.times.total_ms += ms;
-        self.refine_cost_ms = if self.refine_cost_ms > 0.0 {
-            0.8 * self.refine_cost_ms + 0.2 * ms
-        } else {
-            ms
-        };
+        self.refine_cost_ms = running_cost(self.refine_cost_ms, ms);
         self.frames_since_refine = 0;
         self.keyframe = stage.candidate().map(|(refined, checks)| KeyframeRecord {
             refined,

@@ -349,12 +349,7 @@ impl ShapeStage {
         let Some(last) = last else {
             return Ok(None);
         };
-        let shift = (pose.translation_m - start.translation_m).norm() / start.size_m.max(1e-3);
-        let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
-            &pose.rotation,
-            &start.rotation,
-            self.y_symmetric,
-        ) as f32;
+        let (shift, turn) = self.moved(&start, &pose);
         let ratio = pose.size_m / start.size_m.max(1e-6);
         let checks = RefinementChecks {
             shift_sizes: shift,
@@ -402,6 +397,18 @@ impl ShapeStage {
             extents: [e.x, e.y, e.z],
             points: self.sampled.len(),
         }))
+    }
+
+    /// How far `to` is from `from`, as the sanity limits judge it: the centre's shift in
+    /// object sizes (of `from`) and the turn in degrees (symmetry-aware).
+    fn moved(&self, from: &ObjectPose, to: &ObjectPose) -> (f32, f32) {
+        let shift = (to.translation_m - from.translation_m).norm() / from.size_m.max(1e-3);
+        let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
+            &to.rotation,
+            &from.rotation,
+            self.y_symmetric,
+        ) as f32;
+        (shift, turn)
     }
 
     /// Refine `pose` on a frame between keyframes against the track's shape (the mean latent
@@ -453,13 +460,8 @@ impl ShapeStage {
         let o = self
             .frame_refiner
             .refine(&mut self.evaluator, &self.frame_points[..n], pose);
+        let (shift, turn) = self.moved(pose, &o.pose);
         let p = &self.params;
-        let shift = (o.pose.translation_m - pose.translation_m).norm() / pose.size_m.max(1e-3);
-        let turn = crate::geometry::rotation::symmetric_rotation_error_deg(
-            &o.pose.rotation,
-            &pose.rotation,
-            self.y_symmetric,
-        ) as f32;
         (o.iterations > 0
             && o.final_cost < o.initial_cost
             && shift <= p.max_shift_sizes
