@@ -77,10 +77,15 @@ pub enum Target {
     DetectionFile,
     /// A ROS 2 `PoseStamped` CDR message (what the Zenoh sink's peers decode).
     CdrPose,
+    /// A ROS 2 `sensor_msgs/Image` or `sensor_msgs/CameraInfo` CDR message (a bag's depth and
+    /// camera), decoded as both.
+    CdrImage,
+    /// A ROS 2 bag (MCAP), opened and read as `mcap:` does.
+    RosBag,
 }
 
 impl Target {
-    pub const ALL: [Target; 18] = [
+    pub const ALL: [Target; 20] = [
         Target::Png,
         Target::MeshPly,
         Target::MeshObj,
@@ -99,6 +104,8 @@ impl Target {
         Target::Specs,
         Target::DetectionFile,
         Target::CdrPose,
+        Target::CdrImage,
+        Target::RosBag,
     ];
 
     /// The target's name: its cargo-fuzz binary and its corpus folder.
@@ -122,6 +129,8 @@ impl Target {
             Target::Specs => "specs",
             Target::DetectionFile => "detection_file",
             Target::CdrPose => "cdr_pose",
+            Target::CdrImage => "cdr_image",
+            Target::RosBag => "ros_bag",
         }
     }
 
@@ -219,7 +228,24 @@ pub fn run(target: Target, data: &[u8]) -> bool {
             let path = scratch_file(target, "detections.jsonl", data);
             crate::detect::file::DetectionFile::read(&path).is_ok()
         }
-        Target::CdrPose => crate::sink::ros2::decode_pose_stamped(data).is_ok(),
+        Target::CdrPose => crate::ros2::msg::decode_pose_stamped(data).is_ok(),
+        Target::CdrImage => {
+            let image = crate::ros2::msg::decode_image(data).is_ok();
+            crate::ros2::msg::decode_camera_info(data).is_ok() || image
+        }
+        Target::RosBag => {
+            let path = scratch_file(target, "bag.mcap", data);
+            match crate::source::RosbagSource::open(
+                &path,
+                None,
+                None,
+                DepthScale::MILLIMETRES,
+                Pacing::AsFastAsPossible,
+            ) {
+                Ok(mut source) => read_frames(&mut source),
+                Err(_) => false,
+            }
+        }
     }
 }
 
@@ -380,7 +406,7 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
         Target::ModelManifest => vec![text(include_str!("../models/mug/manifest.toml"))],
         Target::CodebookCache => vec![codebook_seed()],
         Target::Specs => vec![text(
-            "synthetic:7\ndataset:out/smoke#scene_2\ntum:rec\nbop:b#000001\nraw:f.raw\nv4l:/dev/video0\nopenni:\nudp:127.0.0.1:9870\njsonl:p.jsonl\ntum:dir\nzenoh:tcp/127.0.0.1:7447\n",
+            "synthetic:7\ndataset:out/smoke#scene_2\ntum:rec\nbop:b#000001\nraw:f.raw\nv4l:/dev/video0\nopenni:\nudp:127.0.0.1:9870\njsonl:p.jsonl\ntum:dir\nzenoh:tcp/127.0.0.1:7447\nmcap:run.mcap#/camera/depth/image_rect_raw\n",
         )],
         Target::DetectionFile => vec![text(concat!(
             r#"{"frame":0,"timestamp_s":0.0,"detections":[{"category":"mug","score":0.9,"bbox_px":[1,0,3,2],"track_id":4,"mask_rle":{"size":[2,4],"counts":[2,2,4]}}]}"#,
@@ -389,8 +415,8 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
             "\n"
         ))],
         Target::CdrPose => {
-            let pose = crate::sink::ros2::PoseStamped {
-                stamp: crate::sink::ros2::RosTime {
+            let pose = crate::ros2::msg::PoseStamped {
+                stamp: crate::ros2::msg::RosTime {
                     sec: 12,
                     nanosec: 500_000_000,
                 },
@@ -399,9 +425,42 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
                 orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
             };
             let mut out = Vec::new();
-            crate::sink::ros2::encode_pose_stamped(&pose, &mut out);
+            crate::ros2::msg::encode_pose_stamped(&pose, &mut out);
             vec![out]
         }
+        Target::CdrImage => {
+            let stamp = crate::ros2::msg::RosTime { sec: 3, nanosec: 7 };
+            let mut image = Vec::new();
+            crate::ros2::msg::encode_image(
+                &crate::ros2::msg::Image {
+                    stamp,
+                    frame_id: "camera",
+                    height: 2,
+                    width: 2,
+                    encoding: "16UC1",
+                    is_bigendian: false,
+                    step: 4,
+                    data: &[0x58, 0x02, 0x5b, 0x02, 0, 0, 0x60, 0x02],
+                },
+                &mut image,
+            );
+            let mut info = Vec::new();
+            crate::ros2::msg::encode_pinhole_camera_info(
+                stamp,
+                "camera",
+                2,
+                2,
+                [2.0, 2.0, 0.5, 0.5],
+                &mut info,
+            );
+            vec![image, info]
+        }
+        // Bags of two independent writers (tests/fixtures/ros2, scripts/make_ros2_bags.py):
+        // lz4 chunks, and zstd chunks with frames dropped, reordered and repeated.
+        Target::RosBag => vec![
+            include_bytes!("../tests/fixtures/ros2/mcap_lz4_16uc1.mcap").to_vec(),
+            include_bytes!("../tests/fixtures/ros2/mcap_dropped_reordered.mcap").to_vec(),
+        ],
     }
 }
 

@@ -52,6 +52,7 @@ pub mod npy;
 pub mod pipeline;
 pub mod report;
 pub mod rng;
+pub mod ros2;
 pub mod settings;
 pub mod shape;
 pub mod sink;

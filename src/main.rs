@@ -284,13 +284,15 @@ enum Command {
         #[arg(long)]
         frames: Option<u64>,
     },
-    /// Write one scene of a dataset as a TUM RGB-D folder, a BOP scene or a raw u16 dump.
+    /// Write one scene of a dataset as a TUM RGB-D folder, a BOP scene, a raw u16 dump or a
+    /// ROS 2 bag (MCAP).
     Export {
         #[arg(long)]
         dataset: PathBuf,
         #[arg(long)]
         scene: String,
-        /// tum, bop or raw.
+        /// tum, bop, raw, mcap (OUT is the bag file) or detections (OUT is a `--detections`
+        /// file of the scene's boxes and masks).
         #[arg(long)]
         format: app::export::ExportFormat,
         #[arg(long)]
@@ -1044,11 +1046,19 @@ fn run(cli: Cli) -> icaps::Result<()> {
             out,
         } => {
             let s = app::export::run(&dataset, &scene, format, &out)?;
-            println!(
-                "exported {} frames ({} pixels too far for the format, stored as no data); \
-                 replay with --source {} {}",
-                s.frames, s.clipped_px, s.source, s.options
-            );
+            if format == app::export::ExportFormat::Detections {
+                println!(
+                    "exported the detections of {} frames; give them to a depth-only replay \
+                     with {}",
+                    s.frames, s.source
+                );
+            } else {
+                println!(
+                    "exported {} frames ({} pixels too far for the format, stored as no data); \
+                     replay with --source {} {}",
+                    s.frames, s.clipped_px, s.source, s.options
+                );
+            }
             Ok(())
         }
         Command::Codebook {

@@ -3,9 +3,9 @@
 //! visible masks (BOP ships no detector output), tracked with the shipped models from the
 //! detections alone, and scored against the recording's own `scene_gt.json`. A pipeline that
 //! loses frames, a source with the wrong intrinsics or depth scale, or a tracker that never
-//! starts fails the bounds. And a TUM recording, which carries depth only, tracked from a file
-//! of the detector's boxes and masks (`--detections`) gives the poses the recording's own
-//! detections give.
+//! starts fails the bounds. And a TUM recording and a ROS 2 bag (MCAP), which carry depth only,
+//! tracked from a file of the detector's boxes and masks (`--detections`) give the poses the
+//! recording's own detections give.
 
 use icaps::Category;
 use icaps::app::{export, stream, synth, track};
@@ -141,60 +141,20 @@ fn a_bop_recording_is_tracked_from_its_masks() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// COCO's uncompressed RLE of the pixels equal to `id` in a row-major `width × height` mask:
-/// column-major runs, starting with background.
-fn rle(mask: &[u8], width: usize, height: usize, id: u8) -> Vec<u32> {
-    let mut runs = vec![0u32];
-    let mut inside = false;
-    for col in 0..width {
-        for row in 0..height {
-            let on = mask[row * width + col] == id;
-            if on != inside {
-                runs.push(0);
-                inside = on;
-            }
-            *runs.last_mut().unwrap() += 1;
-        }
-    }
-    runs
-}
-
 #[test]
-fn a_recording_without_detections_is_tracked_from_a_detection_file() {
+fn depth_only_recordings_are_tracked_from_a_detection_file() {
     let dir = temp_dir("detections-file");
     let data = dir.join("data");
     let (ds, scene) = smoke_can_scene(&data, 12);
-    // A TUM folder carries depth only; the detector's boxes and masks go to a file, as a
-    // robot's own 2D detector would write them (masks as COCO RLE).
+    // A TUM folder and a ROS 2 bag carry depth only; the detector's boxes and masks go to a
+    // file, as a robot's own 2D detector would write them (masks as COCO RLE).
     let tum = dir.join("tum");
-    export::tum(&ds, &scene, &tum).expect("export");
-    let (w, h) = (
-        ds.info().intrinsics.width as usize,
-        ds.info().intrinsics.height as usize,
-    );
-    let mut lines = String::new();
-    for f in 0..12 {
-        let frame = ds.read_frame(&scene, f).unwrap();
-        let dets: Vec<serde_json::Value> = frame
-            .annotation
-            .detections
-            .iter()
-            .map(|d| {
-                serde_json::json!({
-                    "category": d.category.name(),
-                    "score": d.score,
-                    "bbox_px": d.box_px,
-                    "mask_rle": {"size": [h, w], "counts": rle(&frame.detection_mask, w, h, d.mask_id)},
-                })
-            })
-            .collect();
-        lines += &serde_json::json!({"frame": f, "detections": dets}).to_string();
-        lines.push('\n');
-    }
+    export::tum(&ds, &scene, &tum).expect("export TUM");
+    let bag = dir.join("scene.mcap");
+    export::mcap(&ds, &scene, &bag).expect("export the bag");
     let file = dir.join("detections.jsonl");
-    std::fs::write(&file, lines).unwrap();
+    assert_eq!(export::detections(&ds, &scene, &file).unwrap().frames, 12);
 
-    let out = dir.join("out");
     let icaps = |args: &[&str]| {
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_icaps"))
             .args(args)
@@ -207,25 +167,8 @@ fn a_recording_without_detections_is_tracked_from_a_detection_file() {
         );
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
-    let stdout = icaps(&[
-        "track",
-        "--source",
-        &format!("tum:{}", tum.display()),
-        "--detections",
-        file.to_str().unwrap(),
-        "--categories",
-        "can",
-        "--out",
-        out.join("predictions.jsonl").to_str().unwrap(),
-    ]);
-    assert!(
-        stdout.contains(
-            "12 frames matched, 0 frames without a line, 0 lines never used, 0 detections dropped"
-        ),
-        "{stdout}"
-    );
-    // The same poses as the recording tracked from its own detections, frame for frame.
-    let reference = dir.join("reference.jsonl");
+    // The poses of the recording tracked from its own detections.
+    let reference = dir.join("reference");
     icaps(&[
         "track",
         "--source",
@@ -233,14 +176,45 @@ fn a_recording_without_detections_is_tracked_from_a_detection_file() {
         "--categories",
         "can",
         "--out",
-        reference.to_str().unwrap(),
+        reference.join("predictions.jsonl").to_str().unwrap(),
     ]);
-    let from_file = read_predictions(&out.join("predictions.jsonl")).unwrap();
-    let own = read_predictions(&reference.with_file_name("predictions.jsonl")).unwrap();
-    assert_eq!(from_file.len(), 12, "a pose on every frame");
+    let own = read_predictions(&reference.join("predictions.jsonl")).unwrap();
     assert_eq!(own.len(), 12);
-    for (a, b) in from_file.iter().zip(&own) {
-        let d = (a.translation() - b.translation()).norm();
-        assert!(d < 0.01, "frame {}: {d} m apart", a.frame);
+    for (kind, source) in [
+        ("tum", format!("tum:{}", tum.display())),
+        ("mcap", format!("mcap:{}", bag.display())),
+    ] {
+        let out = dir.join(kind);
+        let stdout = icaps(&[
+            "track",
+            "--source",
+            &source,
+            "--detections",
+            file.to_str().unwrap(),
+            "--categories",
+            "can",
+            "--out",
+            out.join("predictions.jsonl").to_str().unwrap(),
+        ]);
+        assert!(
+            stdout.contains(
+                "12 frames matched, 0 frames without a line, 0 lines never used, 0 detections \
+                 dropped"
+            ),
+            "{kind}: {stdout}"
+        );
+        if kind == "mcap" {
+            assert!(
+                stdout.contains("12 frames released, 0 put back in stamp order"),
+                "{stdout}"
+            );
+        }
+        let from_file = read_predictions(&out.join("predictions.jsonl")).unwrap();
+        assert_eq!(from_file.len(), 12, "{kind}: a pose on every frame");
+        for (a, b) in from_file.iter().zip(&own) {
+            let d = (a.translation() - b.translation()).norm();
+            assert!(d < 0.01, "{kind} frame {}: {d} m apart", a.frame);
+        }
     }
+    std::fs::remove_dir_all(&dir).ok();
 }

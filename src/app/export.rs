@@ -1,5 +1,5 @@
 //! `icaps export`: one scene of a dataset in our layout written as a TUM RGB-D style folder, a
-//! BOP scene or a raw 16-bit dump, so every recorded-stream source can be tested (and users
+//! BOP scene, a raw 16-bit dump or a ROS 2 bag, so every recorded-stream source can be tested (and users
 //! can hand our data to tools that read those layouts).
 //!
 //! - `tum`: `OUT/depth.txt`, `OUT/depth/<timestamp>.png` at TUM's 5000 units per metre,
@@ -12,13 +12,21 @@
 //!   `bop:OUT#N` with the category map printed (`1=mug,…`) and the dataset's rate.
 //! - `raw`: `OUT/depth.raw` (mm) and `OUT/camera.toml`. Replay: `raw:OUT/depth.raw` at the
 //!   dataset's rate.
+//! - `mcap`: `OUT` a single-file ROS 2 bag (MCAP): `16UC1` depth on
+//!   `/camera/depth/image_rect_raw` and its `CameraInfo` on `/camera/depth/camera_info`, each
+//!   stamped with the frame's time. Replay: `mcap:OUT`.
+//! - `detections`: `OUT` a file of the scene's detections in the `--detections` format
+//!   ([`crate::detect::file`]): per frame its index, time, boxes and masks as COCO runs. With
+//!   a depth-only export (`tum`, `raw`, `mcap`) it stands for a robot's own 2D detector.
 
 use crate::Error;
 use crate::dataset::Dataset;
+use crate::detect::file::encode_runs;
 use crate::mesh::Mesh;
 use crate::source::bop::{BopCategoryMap, BopGt, BopObject, BopWriter};
 use crate::source::raw::RawWriter;
 use crate::source::recorded::{DepthScale, write_camera_file};
+use crate::source::rosbag::{BagTopics, RosbagWriter};
 use crate::source::tum::{TUM_UNITS_PER_M, TumWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,6 +38,8 @@ pub enum ExportFormat {
     Tum,
     Bop,
     Raw,
+    Mcap,
+    Detections,
 }
 
 impl FromStr for ExportFormat {
@@ -40,8 +50,10 @@ impl FromStr for ExportFormat {
             "tum" => Ok(ExportFormat::Tum),
             "bop" => Ok(ExportFormat::Bop),
             "raw" => Ok(ExportFormat::Raw),
+            "mcap" => Ok(ExportFormat::Mcap),
+            "detections" => Ok(ExportFormat::Detections),
             other => Err(Error::Usage(format!(
-                "export format is tum, bop or raw, not `{other}`"
+                "export format is tum, bop, raw, mcap or detections, not `{other}`"
             ))),
         }
     }
@@ -74,6 +86,8 @@ pub fn run(
         ExportFormat::Tum => tum(&ds, scene, out),
         ExportFormat::Bop => bop(&ds, scene, out),
         ExportFormat::Raw => raw(&ds, scene, out),
+        ExportFormat::Mcap => mcap(&ds, scene, out),
+        ExportFormat::Detections => detections(&ds, scene, out),
     }
 }
 
@@ -133,6 +147,85 @@ pub fn raw(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary
         clipped_px,
         source: format!("raw:{}", path.display()),
         options: format!("--rate-hz {}", ds.info().rate_hz),
+    })
+}
+
+/// Write `scene` as a single-file ROS 2 bag `out`.
+///
+/// # Errors
+/// As [`run`].
+pub fn mcap(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary> {
+    let n = frame_count(ds, scene)?;
+    if let Some(folder) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(folder).map_err(|source| Error::Io {
+            path: folder.to_path_buf(),
+            source,
+        })?;
+    }
+    let mut w = RosbagWriter::create(out, ds.intrinsics(), BagTopics::default())?;
+    let mut frame = ds.empty_frame();
+    for i in 0..n {
+        ds.read_frame_into(scene, i, &mut frame)?;
+        w.write_frame(frame.annotation.timestamp_s, &frame.depth_mm)?;
+    }
+    let frames = w.finish()?;
+    Ok(ExportSummary {
+        frames,
+        clipped_px: 0,
+        source: format!("mcap:{}", out.display()),
+        options: String::new(),
+    })
+}
+
+/// Write the detections of `scene` as a `--detections` file `out`.
+///
+/// # Errors
+/// As [`run`].
+pub fn detections(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary> {
+    let n = frame_count(ds, scene)?;
+    let k = ds.intrinsics();
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut text = String::new();
+    let mut frame = ds.empty_frame();
+    for i in 0..n {
+        ds.read_frame_into(scene, i, &mut frame)?;
+        let a = &frame.annotation;
+        let dets: Vec<serde_json::Value> = a
+            .detections
+            .iter()
+            .map(|d| {
+                let mut v = serde_json::json!({
+                    "category": d.category.name(),
+                    "score": d.score,
+                    "bbox_px": d.box_px,
+                    "mask_rle": {
+                        "size": [h, w],
+                        "counts": encode_runs(&frame.detection_mask, w, h, d.mask_id),
+                    },
+                });
+                if let Some(t) = d.track_hint {
+                    v["track_id"] = t.into();
+                }
+                v
+            })
+            .collect();
+        let line =
+            serde_json::json!({"frame": i, "timestamp_s": a.timestamp_s, "detections": dets});
+        text.push_str(&line.to_string());
+        text.push('\n');
+    }
+    if let Some(folder) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(folder).map_err(|source| Error::Io {
+            path: folder.to_path_buf(),
+            source,
+        })?;
+    }
+    crate::dataset::write_atomically(out, text.as_bytes())?;
+    Ok(ExportSummary {
+        frames: n,
+        clipped_px: 0,
+        source: format!("--detections {}", out.display()),
+        options: String::new(),
     })
 }
 

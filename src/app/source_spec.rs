@@ -10,11 +10,15 @@
 //! | `tum:DIR`            | a TUM RGB-D style folder ([`crate::source::TumSource`])                     |
 //! | `bop:DIR[#SCENE]`    | a BOP scene: DIR itself, or DIR/SCENE (`3` means `000003`)          |
 //! | `raw:FILE`           | a raw little-endian u16 dump ([`crate::source::RawSource`])                 |
+//! | `mcap:BAG[#TOPIC]`   | a ROS 2 bag, a `.mcap` file or a rosbag2 folder: TOPIC's depth      |
+//! |                      | images, or the bag's only depth topic ([`crate::source::RosbagSource`])     |
 //!
 //! `tum:` and `raw:` need a camera: [`SourceOptions::camera`], or else a `camera.toml` in the
 //! recording's folder (what `icaps export` writes). The depth unit is TUM's 0.2 mm (5000 per
 //! metre) for `tum:`, the camera file's for `raw:`, BOP's per-frame `depth_scale` for `bop:`;
-//! [`SourceOptions::depth_unit_mm`] overrides the first two.
+//! [`SourceOptions::depth_unit_mm`] overrides the first two. `mcap:` takes its camera from the
+//! bag's `CameraInfo` unless a camera file is given, and 16-bit depth in millimetres (REP 118)
+//! unless a depth unit is.
 
 use crate::Error;
 use crate::dataset::Dataset;
@@ -23,13 +27,13 @@ use crate::source::camera::CameraConfig;
 use crate::source::raw::{RawFormat, RawSource};
 use crate::source::recorded::{DepthScale, FALLBACK_RATE_HZ};
 use crate::source::tum::{TUM_UNITS_PER_M, TumSource};
-use crate::source::{DepthSource, Pacing, ReplaySource};
+use crate::source::{DepthSource, Pacing, ReplaySource, RosbagSource};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 /// The forms [`SourceSpec`] accepts, for messages.
 pub const ACCEPTED_FORMS: &str = "synthetic[:SEED], dataset:DIR[#SCENE], tum:DIR, bop:DIR[#SCENE], raw:FILE, \
-     v4l:/dev/videoN|NAME, openni:[URI|FILE.oni]";
+     mcap:BAG[#TOPIC], v4l:/dev/videoN|NAME, openni:[URI|FILE.oni]";
 
 /// A depth source named on the command line.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -47,6 +51,8 @@ pub enum SourceSpec {
     Bop { dir: PathBuf, scene: Option<String> },
     /// A raw depth dump.
     Raw { file: PathBuf },
+    /// A ROS 2 bag (a `.mcap` file or a rosbag2 folder) and its depth topic, if named.
+    Mcap { bag: PathBuf, topic: Option<String> },
     /// A live camera: `v4l:/dev/video2`, `v4l:NAME`, `openni:`, `openni:URI` or
     /// `openni:FILE.oni` (features `v4l`, `openni`); the whole spec as written.
     Live { spec: String },
@@ -82,9 +88,10 @@ impl FromStr for SourceSpec {
                 Ok(PathBuf::from(p))
             }
         };
-        let with_scene = |rest: &str| -> Result<(PathBuf, Option<String>), SpecError> {
+        // `PATH#PART`: a dataset's or BOP recording's scene, a bag's topic.
+        let with_part = |rest: &str, part: &str| -> Result<(PathBuf, Option<String>), SpecError> {
             match rest.rsplit_once('#') {
-                Some((_, "")) => Err(bad("the scene after `#` is empty")),
+                Some((_, "")) => Err(bad(&format!("the {part} after `#` is empty"))),
                 Some((dir, scene)) => Ok((path(dir)?, Some(scene.to_string()))),
                 None => Ok((path(rest)?, None)),
             }
@@ -96,15 +103,27 @@ impl FromStr for SourceSpec {
                 .map(|seed| SourceSpec::Synthetic { seed: Some(seed) })
                 .map_err(|_| bad("the seed is not an unsigned integer")),
             "dataset" => {
-                let (root, scene) = with_scene(rest)?;
+                let (root, scene) = with_part(rest, "scene")?;
                 Ok(SourceSpec::Dataset { root, scene })
             }
             "tum" => Ok(SourceSpec::Tum { dir: path(rest)? }),
             "bop" => {
-                let (dir, scene) = with_scene(rest)?;
+                let (dir, scene) = with_part(rest, "scene")?;
                 Ok(SourceSpec::Bop { dir, scene })
             }
             "raw" => Ok(SourceSpec::Raw { file: path(rest)? }),
+            "mcap" => {
+                let (bag, topic) = with_part(rest, "topic")?;
+                // Topics are fully qualified in a bag; `#camera/depth` means `/camera/depth`.
+                let topic = topic.map(|t| {
+                    if t.starts_with('/') {
+                        t
+                    } else {
+                        format!("/{t}")
+                    }
+                });
+                Ok(SourceSpec::Mcap { bag, topic })
+            }
             "v4l" if rest.is_empty() => Err(bad("name the device: v4l:/dev/videoN or v4l:NAME")),
             "v4l" | "openni" => Ok(SourceSpec::Live {
                 spec: s.to_string(),
@@ -141,7 +160,7 @@ impl SourceSpec {
             };
             let scheme = std::str::from_utf8(scheme).map_err(|_| bad("the kind is not UTF-8"))?;
             let (path, scene) = match scheme {
-                "dataset" | "bop" => match rest.iter().rposition(|&b| b == b'#') {
+                "dataset" | "bop" | "mcap" => match rest.iter().rposition(|&b| b == b'#') {
                     Some(at) => (&rest[..at], &rest[at..]),
                     None => (rest, &rest[rest.len()..]),
                 },
@@ -156,7 +175,8 @@ impl SourceSpec {
                 SourceSpec::Dataset { root: p, .. }
                 | SourceSpec::Bop { dir: p, .. }
                 | SourceSpec::Tum { dir: p }
-                | SourceSpec::Raw { file: p } => *p = real,
+                | SourceSpec::Raw { file: p }
+                | SourceSpec::Mcap { bag: p, .. } => *p = real,
                 SourceSpec::Synthetic { .. } | SourceSpec::Live { .. } => {}
             }
             Ok(spec)
@@ -178,6 +198,7 @@ impl std::fmt::Display for SourceSpec {
             SourceSpec::Tum { dir } => write!(f, "tum:{}", dir.display()),
             SourceSpec::Bop { dir, scene: s } => write!(f, "bop:{}{}", dir.display(), scene(s)),
             SourceSpec::Raw { file } => write!(f, "raw:{}", file.display()),
+            SourceSpec::Mcap { bag, topic: t } => write!(f, "mcap:{}{}", bag.display(), scene(t)),
             SourceSpec::Live { spec } => f.write_str(spec),
         }
     }
@@ -207,10 +228,11 @@ impl Playback {
 /// What goes beside a [`SourceSpec`]. Every field has a default ([`SourceOptions::default`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SourceOptions {
-    /// Camera file (`firmware_config/cameras/*.toml` format) for `tum:` and `raw:`; default the
-    /// recording folder's `camera.toml`.
+    /// Camera file (`firmware_config/cameras/*.toml` format) for `tum:` and `raw:` (default the
+    /// recording folder's `camera.toml`), replacing the bag's `CameraInfo` for `mcap:`.
     pub camera: Option<PathBuf>,
-    /// Millimetres per raw depth unit, overriding TUM's 0.2 or the camera file's (`raw:`).
+    /// Millimetres per raw depth unit, overriding TUM's 0.2, the camera file's (`raw:`) or the
+    /// 1 mm of a bag's 16-bit images (`mcap:`).
     pub depth_unit_mm: Option<f64>,
     /// Rate of `bop:` and `raw:` streams, which record no time, Hz (default 30).
     pub rate_hz: Option<f32>,
@@ -308,6 +330,25 @@ impl SourceSpec {
                 let mut source =
                     TumSource::open(dir, camera.intrinsics, scale, Pacing::AsFastAsPossible)?;
                 // The nominal rate is known once the list is read.
+                source.set_pacing(opts.playback.pacing(source.rate_hz()));
+                Ok(Box::new(source))
+            }
+            SourceSpec::Mcap { bag, topic } => {
+                self.must_exist(bag)?;
+                let camera = match &opts.camera {
+                    Some(p) => Some(CameraConfig::load(p)?.intrinsics),
+                    None => None,
+                };
+                let scale = DepthScale {
+                    mm_per_unit: opts.depth_unit_mm.unwrap_or(1.0),
+                };
+                let mut source = RosbagSource::open(
+                    bag,
+                    topic.as_deref(),
+                    camera,
+                    scale,
+                    Pacing::AsFastAsPossible,
+                )?;
                 source.set_pacing(opts.playback.pacing(source.rate_hz()));
                 Ok(Box::new(source))
             }
@@ -439,6 +480,20 @@ mod tests {
                     file: p("/tmp/d.raw"),
                 },
             ),
+            (
+                "mcap:bags/run_3",
+                SourceSpec::Mcap {
+                    bag: p("bags/run_3"),
+                    topic: None,
+                },
+            ),
+            (
+                "mcap:run.mcap#/camera/depth/image_rect_raw",
+                SourceSpec::Mcap {
+                    bag: p("run.mcap"),
+                    topic: Some("/camera/depth/image_rect_raw".into()),
+                },
+            ),
         ] {
             assert_eq!(text.parse::<SourceSpec>().unwrap(), spec, "{text}");
             assert_eq!(spec.to_string(), text);
@@ -479,6 +534,13 @@ mod tests {
             let e = spec(b).unwrap_err().to_string();
             assert!(e.contains(why), "{e}");
         }
+        assert_eq!(
+            spec(b"mcap:/data/caf\xe9#camera/depth").unwrap(),
+            SourceSpec::Mcap {
+                bag: dir.into(),
+                topic: Some("/camera/depth".into())
+            }
+        );
         // Text specs parse as before.
         assert_eq!(
             spec(b"synthetic:3").unwrap(),
@@ -493,6 +555,8 @@ mod tests {
             ("/data/scene", "unknown kind `/data/scene`"),
             ("tum:", "the path is empty"),
             ("raw:", "the path is empty"),
+            ("mcap:", "the path is empty"),
+            ("mcap:run.mcap#", "the topic after `#` is empty"),
             ("synthetic:", "the seed is not an unsigned integer"),
             ("synthetic:-3", "the seed is not an unsigned integer"),
             ("bop:ycbv/test#", "the scene after `#` is empty"),

@@ -95,6 +95,26 @@ pub struct DetectionFile {
     by_frame: bool,
 }
 
+/// COCO run-length counts of the pixels of `mask` (row-major, `width × height`) equal to `id`:
+/// column-major runs starting with background, what [`Rle`] reads back.
+pub fn encode_runs(mask: &[u8], width: usize, height: usize, id: u8) -> Vec<u32> {
+    let mut runs = vec![0u32];
+    let mut inside = false;
+    for col in 0..width {
+        for row in 0..height {
+            let on = mask[row * width + col] == id;
+            if on != inside {
+                runs.push(0);
+                inside = on;
+            }
+            if let Some(last) = runs.last_mut() {
+                *last += 1;
+            }
+        }
+    }
+    runs
+}
+
 /// Decode COCO's compressed RLE string (`pycocotools`' `rleFrString`): each run a signed
 /// varint of 5-bit groups offset by 48, from the third on a difference to the run two before.
 ///

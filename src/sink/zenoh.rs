@@ -23,9 +23,10 @@
 //! spacing ([`Stamp::Anchored`]); a replay can keep its recorded times instead
 //! ([`Stamp::Stream`]).
 
-use super::ros2::{self, Attachment, PoseStamped, Ros2Names, RosTime};
+use super::ros2::{self, Attachment, Ros2Names};
 use super::{MAX_TRACKS, PoseReport, PoseSink, SinkError};
 use crate::Category;
+use crate::ros2::msg::{self as ros2_msg, PoseStamped, RosTime};
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -194,7 +195,7 @@ impl ZenohSink {
             tracks: Vec::new(),
             next_entity_id: 1,
             anchor_s: None,
-            buf: Vec::with_capacity(ros2::POSE_STAMPED_MIN_LEN + 64),
+            buf: Vec::with_capacity(ros2_msg::POSE_STAMPED_MIN_LEN + 64),
         };
         let thread = std::thread::Builder::new()
             .name("icaps-zenoh".to_string())
@@ -378,7 +379,7 @@ impl Worker {
             position: o.translation_m.map(f64::from),
             orientation_xyzw: o.rotation_xyzw.map(f64::from),
         };
-        ros2::encode_pose_stamped(&msg, &mut self.buf);
+        ros2_msg::encode_pose_stamped(&msg, &mut self.buf);
         let attachment = Attachment {
             sequence_number: track.sequence_number,
             source_timestamp_ns: (unix_now_s() * 1e9) as i64,
@@ -511,7 +512,7 @@ mod tests {
         while got.len() < 2 {
             let s = sub.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
             let payload = s.payload().to_bytes().into_owned();
-            let msg = ros2::decode_pose_stamped(&payload).unwrap();
+            let msg = ros2_msg::decode_pose_stamped(&payload).unwrap();
             if (msg.stamp.as_seconds() - known.timestamp_s).abs() > 1e-6 {
                 continue; // a late sample of the warm-up frames
             }
@@ -521,7 +522,7 @@ mod tests {
         for ((key, payload, att), o) in got.iter().zip(&known.objects) {
             let topic = names.topic(o.category, o.track_id);
             assert_eq!(key, &names.topic_key_expr(&topic));
-            let msg = ros2::decode_pose_stamped(payload).unwrap();
+            let msg = ros2_msg::decode_pose_stamped(payload).unwrap();
             assert_eq!(msg.frame_id, "camera_color_optical_frame");
             let t = o.camera_from_object.translation_m;
             let q = o.camera_from_object.rotation.quaternion();

@@ -2,8 +2,8 @@
 //! [`crate::pipeline::run`] drives; the implementations are a recorded dataset
 //! in our layout ([`replay::ReplaySource`]), the live synthetic world
 //! ([`synthetic::SyntheticSource`]), recordings in other layouts: TUM RGB-D
-//! ([`tum::TumSource`]), a BOP scene ([`bop::BopSource`]) and raw 16-bit dumps
-//! ([`raw::RawSource`]), and live depth cameras ([`live::LiveSource`] over a V4L2 or OpenNI2
+//! ([`tum::TumSource`]), a BOP scene ([`bop::BopSource`]), raw 16-bit dumps
+//! ([`raw::RawSource`]) and ROS 2 bags ([`rosbag::RosbagSource`]), and live depth cameras ([`live::LiveSource`] over a V4L2 or OpenNI2
 //! driver, features `v4l` and `openni`). The command line opens any of them from a string
 //! such as `tum:DIR` or `v4l:/dev/video2` ([`crate::app::source_spec::SourceSpec`]).
 //!
@@ -20,6 +20,7 @@ pub mod openni;
 pub mod raw;
 pub mod recorded;
 pub mod replay;
+pub mod rosbag;
 #[cfg(feature = "world")]
 pub mod synthetic;
 #[cfg(all(test, feature = "world"))]
@@ -32,6 +33,7 @@ pub use bop::BopSource;
 pub use live::{DeviceProblem, LiveSource, open_live};
 pub use raw::RawSource;
 pub use replay::ReplaySource;
+pub use rosbag::RosbagSource;
 #[cfg(feature = "world")]
 pub use synthetic::SyntheticSource;
 pub use tum::TumSource;

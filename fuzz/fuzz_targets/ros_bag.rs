@@ -1,0 +1,6 @@
+#![no_main]
+//! `icaps::fuzz::Target::RosBag` under libFuzzer.
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    icaps::fuzz::run(icaps::fuzz::Target::RosBag, data);
+});

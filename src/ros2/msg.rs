@@ -1,0 +1,423 @@
+//! The ROS 2 messages we read and write, in CDR ([`super::cdr`]): `builtin_interfaces/Time`,
+//! `geometry_msgs/PoseStamped` (our poses out), and `sensor_msgs/Image` and
+//! `sensor_msgs/CameraInfo` (depth and intrinsics in, from bags). Each type's fields are those
+//! of its `.msg` file in ROS 2 Humble and later (`common_interfaces`, unchanged since): the
+//! decoders read them in that order and borrow strings and pixel data from the message.
+
+use super::cdr::{CdrError, CdrReader, CdrWriter};
+
+/// Bytes of an encoded `PoseStamped` with an empty frame id: header, stamp, string length and
+/// NUL, padding to 8, seven `f64`. Each byte of the frame id adds one, up to the padding.
+pub const POSE_STAMPED_MIN_LEN: usize = 4 + 16 + 56;
+
+/// A ROS 2 time (`builtin_interfaces/msg/Time`): `sec` seconds plus `nanosec` nanoseconds,
+/// `nanosec` in `[0, 1e9)`, so -1.7 s is `{sec: -2, nanosec: 300_000_000}`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RosTime {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl RosTime {
+    /// The time `seconds` (rounded to the nearest nanosecond), or `None` when it is not finite
+    /// or outside the `i32` seconds range. Allocation-free.
+    pub fn from_seconds(seconds: f64) -> Option<RosTime> {
+        if !seconds.is_finite() {
+            return None;
+        }
+        let total_ns = (seconds * 1e9).round();
+        let sec = (total_ns / 1e9).floor();
+        if sec < f64::from(i32::MIN) || sec > f64::from(i32::MAX) {
+            return None;
+        }
+        // total_ns - sec * 1e9 is in [0, 1e9] up to rounding; clamp the top end.
+        let nanosec = (total_ns - sec * 1e9).clamp(0.0, 999_999_999.0) as u32;
+        Some(RosTime {
+            sec: sec as i32,
+            nanosec,
+        })
+    }
+
+    /// Seconds as `f64`.
+    pub fn as_seconds(self) -> f64 {
+        f64::from(self.sec) + f64::from(self.nanosec) * 1e-9
+    }
+}
+
+/// A `geometry_msgs/msg/PoseStamped`: header (stamp, frame id) and pose (position in metres,
+/// orientation quaternion in x y z w order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseStamped<'a> {
+    pub stamp: RosTime,
+    pub frame_id: &'a str,
+    pub position: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+/// Write `msg` as little-endian XCDR1 into `out` (cleared first). Allocation-free once `out`
+/// has [`POSE_STAMPED_MIN_LEN`] plus the frame id's length in capacity; called once per
+/// object per frame on the publisher thread.
+pub fn encode_pose_stamped(msg: &PoseStamped<'_>, out: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(out);
+    write_header(&mut w, msg.stamp, msg.frame_id);
+    for &v in msg.position.iter().chain(&msg.orientation_xyzw) {
+        w.f64(v);
+    }
+}
+
+/// Read an XCDR1 `PoseStamped`; the frame id borrows from `bytes`. Allocation-free.
+///
+/// # Errors
+/// A [`CdrError`] naming what is wrong.
+pub fn decode_pose_stamped(bytes: &[u8]) -> Result<PoseStamped<'_>, CdrError> {
+    let mut r = CdrReader::new(bytes)?;
+    let (stamp, frame_id) = read_header(&mut r)?;
+    let f = r.f64_array::<7>()?;
+    Ok(PoseStamped {
+        stamp,
+        frame_id,
+        position: [f[0], f[1], f[2]],
+        orientation_xyzw: [f[3], f[4], f[5], f[6]],
+    })
+}
+
+/// A `std_msgs/Header`: the stamp, then the frame id.
+pub fn write_header(w: &mut CdrWriter<'_>, stamp: RosTime, frame_id: &str) {
+    w.i32(stamp.sec);
+    w.u32(stamp.nanosec);
+    w.string(frame_id);
+}
+
+/// Read a `std_msgs/Header`.
+///
+/// # Errors
+/// A [`CdrError`].
+pub fn read_header<'a>(r: &mut CdrReader<'a>) -> Result<(RosTime, &'a str), CdrError> {
+    let sec = r.i32()?;
+    let nanosec = r.u32()?;
+    Ok((RosTime { sec, nanosec }, r.string()?))
+}
+
+/// A `sensor_msgs/Image`, its pixel bytes borrowed from the message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Image<'a> {
+    pub stamp: RosTime,
+    pub frame_id: &'a str,
+    pub height: u32,
+    pub width: u32,
+    /// The pixel encoding (`sensor_msgs/image_encodings.hpp`): depth cameras publish `16UC1`
+    /// (millimetres) or `32FC1` (metres).
+    pub encoding: &'a str,
+    pub is_bigendian: bool,
+    /// Bytes per row (at least `width` times the pixel size; rows may be padded).
+    pub step: u32,
+    pub data: &'a [u8],
+}
+
+/// Read a `sensor_msgs/Image`. Allocation-free: the pixels stay in `bytes`.
+///
+/// # Errors
+/// A [`CdrError`].
+pub fn decode_image(bytes: &[u8]) -> Result<Image<'_>, CdrError> {
+    let mut r = CdrReader::new(bytes)?;
+    let (stamp, frame_id) = read_header(&mut r)?;
+    Ok(Image {
+        stamp,
+        frame_id,
+        height: r.u32()?,
+        width: r.u32()?,
+        encoding: r.string()?,
+        is_bigendian: r.u8()? != 0,
+        step: r.u32()?,
+        data: r.byte_sequence()?,
+    })
+}
+
+/// The fields of a `sensor_msgs/CameraInfo` a depth tracker uses: the image size, the
+/// distortion model with its coefficients' count and whether any is non-zero, and `k`, the
+/// 3×3 intrinsic matrix of the raw image, row-major (`fx 0 cx / 0 fy cy / 0 0 1`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraInfo<'a> {
+    pub stamp: RosTime,
+    pub frame_id: &'a str,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: &'a str,
+    /// Whether any coefficient of `d` is non-zero.
+    pub distorted: bool,
+    pub k: [f64; 9],
+}
+
+/// Read a `sensor_msgs/CameraInfo` (the fields after `k` are read too, so a truncated message
+/// is refused).
+///
+/// # Errors
+/// A [`CdrError`].
+pub fn decode_camera_info(bytes: &[u8]) -> Result<CameraInfo<'_>, CdrError> {
+    let mut r = CdrReader::new(bytes)?;
+    let (stamp, frame_id) = read_header(&mut r)?;
+    let height = r.u32()?;
+    let width = r.u32()?;
+    let distortion_model = r.string()?;
+    let mut distorted = false;
+    for _ in 0..r.sequence_len(8)? {
+        distorted |= r.f64()? != 0.0;
+    }
+    let k = r.f64_array::<9>()?;
+    let _r = r.f64_array::<9>()?;
+    let _p = r.f64_array::<12>()?;
+    let _binning = (r.u32()?, r.u32()?);
+    let _roi = (r.u32()?, r.u32()?, r.u32()?, r.u32()?, r.bool()?);
+    Ok(CameraInfo {
+        stamp,
+        frame_id,
+        height,
+        width,
+        distortion_model,
+        distorted,
+        k,
+    })
+}
+
+/// Write a `sensor_msgs/Image` into `out` (cleared first).
+pub fn encode_image(image: &Image<'_>, out: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(out);
+    write_header(&mut w, image.stamp, image.frame_id);
+    w.u32(image.height);
+    w.u32(image.width);
+    w.string(image.encoding);
+    w.u8(u8::from(image.is_bigendian));
+    w.u32(image.step);
+    w.byte_sequence(image.data);
+}
+
+/// Write a `sensor_msgs/CameraInfo` of an undistorted pinhole camera (`plumb_bob` with five
+/// zero coefficients, `r` the identity, `p = [k | 0]`, no binning, no region of interest):
+/// what a rectified depth stream's driver publishes.
+pub fn encode_pinhole_camera_info(
+    stamp: RosTime,
+    frame_id: &str,
+    width: u32,
+    height: u32,
+    [fx, fy, cx, cy]: [f64; 4],
+    out: &mut Vec<u8>,
+) {
+    let mut w = CdrWriter::new(out);
+    write_header(&mut w, stamp, frame_id);
+    w.u32(height);
+    w.u32(width);
+    w.string("plumb_bob");
+    w.sequence_len(5);
+    for _ in 0..5 {
+        w.f64(0.0);
+    }
+    for v in [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0] {
+        w.f64(v);
+    }
+    for v in [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] {
+        w.f64(v);
+    }
+    for v in [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0] {
+        w.f64(v);
+    }
+    w.u32(0);
+    w.u32(0);
+    for _ in 0..4 {
+        w.u32(0);
+    }
+    w.bool(false);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    fn pose(frame_id: &str) -> PoseStamped<'_> {
+        PoseStamped {
+            stamp: RosTime {
+                sec: 1,
+                nanosec: 500_000_000,
+            },
+            frame_id,
+            position: [1.0, -2.0, 0.5],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        }
+    }
+
+    /// Hand-computed: 1.0 = 0x3FF0_0000_0000_0000, -2.0 = 0xC000_…, 0.5 = 0x3FE0_…,
+    /// 500_000_000 = 0x1DCD_6500.
+    fn golden_tail() -> Vec<u8> {
+        let mut v = Vec::new();
+        v.extend([0, 0, 0, 0, 0, 0, 0xF0, 0x3F]); // x = 1
+        v.extend([0, 0, 0, 0, 0, 0, 0x00, 0xC0]); // y = -2
+        v.extend([0, 0, 0, 0, 0, 0, 0xE0, 0x3F]); // z = 0.5
+        v.extend([0; 24]); // qx qy qz = 0
+        v.extend([0, 0, 0, 0, 0, 0, 0xF0, 0x3F]); // qw = 1
+        v
+    }
+
+    #[test]
+    fn cdr_golden_bytes_without_padding() {
+        // "cam" + NUL = 4 bytes ends the string at body offset 16: already 8-aligned.
+        let mut golden = vec![
+            0x00, 0x01, 0x00, 0x00, // CDR_LE
+            0x01, 0x00, 0x00, 0x00, // sec = 1
+            0x00, 0x65, 0xCD, 0x1D, // nanosec = 5e8
+            0x04, 0x00, 0x00, 0x00, // strlen incl. NUL
+            b'c', b'a', b'm', 0x00,
+        ];
+        golden.extend(golden_tail());
+        let mut out = Vec::new();
+        encode_pose_stamped(&pose("cam"), &mut out);
+        assert_eq!(out, golden);
+        assert_eq!(out.len(), POSE_STAMPED_MIN_LEN);
+    }
+
+    #[test]
+    fn cdr_golden_bytes_with_padding() {
+        // "camera" + NUL = 7 bytes ends at body offset 19: 5 zero bytes pad to 24.
+        let mut golden = vec![
+            0x00, 0x01, 0x00, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00, 0x65, 0xCD, 0x1D, 0x07, 0x00,
+            0x00, 0x00,
+        ];
+        golden.extend(b"camera\0");
+        golden.extend([0; 5]);
+        golden.extend(golden_tail());
+        let mut out = vec![0xAA; 3]; // stale content is cleared
+        encode_pose_stamped(&pose("camera"), &mut out);
+        assert_eq!(out, golden);
+        assert_eq!(decode_pose_stamped(&out).unwrap(), pose("camera"));
+    }
+
+    #[test]
+    fn decode_round_trips_and_rejects_bad_bytes() {
+        let mut out = Vec::new();
+        for id in ["", "c", "camera_depth_optical_frame", "a/b_c"] {
+            let msg = PoseStamped {
+                stamp: RosTime {
+                    sec: -2,
+                    nanosec: 300_000_000,
+                },
+                frame_id: id,
+                position: [0.1, -0.05, 0.7],
+                orientation_xyzw: [0.1, 0.2, 0.3, 0.927],
+            };
+            encode_pose_stamped(&msg, &mut out);
+            assert_eq!(decode_pose_stamped(&out).unwrap(), msg, "{id:?}");
+            assert_eq!(out.len() % 8, 4, "the body ends on an f64");
+        }
+        let err = decode_pose_stamped(&out[..out.len() - 1]).unwrap_err();
+        assert!(matches!(err, CdrError::Truncated { .. }), "{err}");
+        let mut xcdr2 = out.clone();
+        xcdr2[1] = 0x07;
+        assert_eq!(
+            decode_pose_stamped(&xcdr2).unwrap_err(),
+            CdrError::Encapsulation([0, 7, 0, 0])
+        );
+        assert!(matches!(
+            decode_pose_stamped(&out[..2]),
+            Err(CdrError::Truncated { needed: 4, got: 2 })
+        ));
+    }
+
+    #[test]
+    fn encode_does_not_grow_a_warm_buffer() {
+        let mut out = Vec::with_capacity(POSE_STAMPED_MIN_LEN + 32);
+        let ptr = out.as_ptr();
+        for _ in 0..3 {
+            encode_pose_stamped(&pose("camera_depth_optical_frame"), &mut out);
+        }
+        assert_eq!(out.as_ptr(), ptr);
+    }
+
+    #[test]
+    fn ros_time_floors_to_non_negative_nanoseconds() {
+        assert_eq!(
+            RosTime::from_seconds(-1.7),
+            Some(RosTime {
+                sec: -2,
+                nanosec: 300_000_000
+            })
+        );
+        assert_eq!(
+            RosTime::from_seconds(1.7),
+            Some(RosTime {
+                sec: 1,
+                nanosec: 700_000_000
+            })
+        );
+        // 1 ns below a whole second rounds within the second, not to nanosec = 1e9.
+        let t = RosTime::from_seconds(2.999_999_999_9).unwrap();
+        assert_eq!((t.sec, t.nanosec), (3, 0));
+        assert_eq!(RosTime::from_seconds(f64::NAN), None);
+        assert_eq!(RosTime::from_seconds(3e9), None);
+        assert!((RosTime::from_seconds(12.25).unwrap().as_seconds() - 12.25).abs() < 1e-12);
+    }
+
+    fn hex(s: &str) -> Vec<u8> {
+        (0..s.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+            .collect()
+    }
+
+    /// Bytes written by an independent encoder: `rosbags` 0.11 (`Typestore.serialize_cdr`,
+    /// store `ros2_humble`) of the messages `scripts/make_ros2_bags.py` builds, with the frame
+    /// id `cam`, a 2×1 image and a fifth distortion coefficient of 0.01.
+    #[test]
+    fn image_and_camera_info_decode_what_rosbags_writes() {
+        let image = hex(
+            "0001000000f15365000000000400000063616d00010000000200000006000000313655433100000004\
+             0000000400000058025b02",
+        );
+        assert_eq!(
+            decode_image(&image).unwrap(),
+            Image {
+                stamp: RosTime {
+                    sec: 1_700_000_000,
+                    nanosec: 0
+                },
+                frame_id: "cam",
+                height: 1,
+                width: 2,
+                encoding: "16UC1",
+                is_bigendian: false,
+                step: 4,
+                data: &[0x58, 0x02, 0x5b, 0x02],
+            }
+        );
+        let mut ours = Vec::new();
+        encode_image(&decode_image(&image).unwrap(), &mut ours);
+        assert_eq!(ours, image, "our encoding is rosbags', byte for byte");
+        for cut in [image.len() - 1, 30, 3] {
+            assert!(decode_image(&image[..cut]).is_err(), "cut at {cut}");
+        }
+        let info = hex(concat!(
+            "0001000000f15365000000000400000063616d0018000000200000000a000000706c756d625f626f",
+            "62000000050000000000000000000000000000000000000000000000000000000000000000000000",
+            "000000007b14ae47e17a843f0000000000003e4000000000000000000000000000002f4000000000",
+            "000000000000000000003f4000000000000027400000000000000000000000000000000000000000",
+            "0000f03f000000000000f03f00000000000000000000000000000000000000000000000000000000",
+            "0000f03f000000000000000000000000000000000000000000000000000000000000f03f00000000",
+            "00003e4000000000000000000000000000002f400000000000000000000000000000000000000000",
+            "00003f40000000000000274000000000000000000000000000000000000000000000000000000000",
+            "0000f03f000000000000000000000000000000000000000000000000000000000000000000",
+        ));
+        let k = decode_camera_info(&info).unwrap();
+        // Ours, byte for byte (rosbags' message had one non-zero distortion coefficient).
+        let mut ours = Vec::new();
+        let stamp = RosTime {
+            sec: 1_700_000_000,
+            nanosec: 0,
+        };
+        encode_pinhole_camera_info(stamp, "cam", 32, 24, [30.0, 31.0, 15.5, 11.5], &mut ours);
+        let mut theirs = info.clone();
+        let d4 = 4 + 16 + 8 + 4 + 14 + 2 + 4 + 4 * 8;
+        theirs[d4..d4 + 8].copy_from_slice(&0.0f64.to_le_bytes());
+        assert_eq!(ours, theirs);
+        assert_eq!((k.width, k.height, k.frame_id), (32, 24, "cam"));
+        assert_eq!(k.distortion_model, "plumb_bob");
+        assert!(k.distorted);
+        assert_eq!(k.k, [30.0, 0.0, 15.5, 0.0, 31.0, 11.5, 0.0, 0.0, 1.0]);
+        assert!(decode_camera_info(&info[..info.len() - 1]).is_err());
+    }
+}
