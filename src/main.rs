@@ -151,10 +151,13 @@ enum Command {
         #[arg(long)]
         viz: Option<PathBuf>,
         /// With --source: also publish the poses here (repeatable): udp:HOST:PORT (one JSON
-        /// datagram per frame), zenoh[:ENDPOINT] (ROS 2 PoseStamped topics, feature zenoh),
+        /// datagram per frame), zenoh[:ENDPOINT] (ROS 2 topics: Detection3DArray, TF and a
+        /// PoseStamped per track; feature zenoh), mcap:FILE (the same as a ROS 2 bag),
         /// jsonl:FILE, tum:DIR.
         #[arg(long = "sink")]
         sinks: Vec<icaps::sink::SinkSpec>,
+        #[command(flatten)]
+        ros2: Ros2Args,
         /// One overlay picture every this many frames.
         #[arg(long, default_value_t = 1, value_parser = ranged(1u64, 1_000_000))]
         viz_every: u64,
@@ -372,6 +375,47 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// The ROS 2 names of the zenoh and mcap sinks (see `icaps::sink::ros2`).
+#[derive(Args)]
+struct Ros2Args {
+    /// ROS 2 domain of the zenoh and mcap sinks, 0 to 232 (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    ros_domain_id: Option<u32>,
+    /// The receiving system's ROS 2 distribution: humble (no type hashes), or iron, jazzy,
+    /// kilted, rolling.
+    #[arg(long, default_value = "jazzy")]
+    ros_distro: icaps::sink::ros2::Distro,
+    /// Namespace of the topics, e.g. /robot1.
+    #[arg(long, default_value = "/")]
+    ros_namespace: String,
+    /// header.frame_id of every message: the camera's optical frame in your TF tree.
+    #[arg(long, default_value = "camera_depth_optical_frame")]
+    ros_frame_id: String,
+}
+
+impl Ros2Args {
+    /// The names, checked against the ROS 2 rules.
+    fn names(&self) -> icaps::Result<icaps::sink::ros2::Ros2Names> {
+        use icaps::sink::ros2::{Ros2Names, domain_id_from_env};
+        let env = std::env::var("ROS_DOMAIN_ID").ok();
+        let domain_id = match self.ros_domain_id {
+            Some(d) => d,
+            None => domain_id_from_env(env.as_deref()).map_err(icaps::Error::Usage)?,
+        };
+        let names = Ros2Names {
+            domain_id,
+            distro: self.ros_distro,
+            namespace: self.ros_namespace.clone(),
+            frame_id: self.ros_frame_id.clone(),
+            ..Ros2Names::default()
+        };
+        names
+            .validate()
+            .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+        Ok(names)
+    }
 }
 
 /// A depth source and the options beside it (see `icaps::app::source_spec`).
@@ -752,6 +796,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
             detector,
             cluster,
             sinks,
+            ros2,
             viz,
             viz_every,
             out,
@@ -834,6 +879,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                         viz,
                         viz_every,
                         sinks,
+                        ros2: ros2.names()?,
                     },
                 };
                 let r = app::stream::run_source(source.as_mut(), &name, &run)?;
@@ -934,6 +980,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     viz,
                     viz_every,
                     sinks: Vec::new(),
+                    ros2: Default::default(),
                 },
             };
             let r = app::stream::run(&dataset, &opts)?;

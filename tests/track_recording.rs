@@ -93,6 +93,7 @@ fn a_bop_recording_is_tracked_from_its_masks() {
                 viz: Some(out.join("viz")),
                 viz_every: 10,
                 sinks: Vec::new(),
+                ros2: Default::default(),
             },
         },
     )

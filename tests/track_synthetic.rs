@@ -221,6 +221,7 @@ fn the_dataset_path_and_the_stream_path_give_identical_poses() {
                 viz: None,
                 viz_every: 1,
                 sinks: Vec::new(),
+                ros2: Default::default(),
             },
         },
     )

@@ -85,6 +85,7 @@ pub fn run(dataset: &Path, opts: &BenchOptions) -> crate::Result<(Vec<BenchRow>,
                         viz: None,
                         viz_every: 1,
                         sinks: Vec::new(),
+                        ros2: Default::default(),
                     },
                 },
             )?;

@@ -522,6 +522,7 @@ pub fn run(opts: &SoakOptions, on_sample: impl Fn(&Sample) + Sync) -> crate::Res
             viz: None,
             viz_every: 1,
             sinks: vec![SinkSpec::Udp(format!("127.0.0.1:{port}"))],
+            ros2: Default::default(),
         },
     };
     let done = AtomicBool::new(false);

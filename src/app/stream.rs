@@ -36,6 +36,8 @@ pub struct OutputOptions {
     pub viz_every: u64,
     /// More sinks beside the prediction file and the trajectories (UDP, ROS 2 over Zenoh, …).
     pub sinks: Vec<SinkSpec>,
+    /// The ROS 2 names of the Zenoh and bag sinks.
+    pub ros2: Ros2Names,
 }
 
 /// What a streaming run did.
@@ -193,7 +195,7 @@ fn stream(
         &output.sinks,
         &SinkContext {
             sequence: name.to_string(),
-            ros2: Ros2Names::default(),
+            ros2: output.ros2.clone(),
         },
     )?;
     let mut sinks: [&mut dyn PoseSink; 3] = [&mut jsonl, &mut tum, &mut extra];

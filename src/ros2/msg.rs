@@ -228,6 +228,86 @@ pub fn encode_pinhole_camera_info(
     w.bool(false);
 }
 
+/// A `geometry_msgs/Pose`: position in metres, orientation as a unit quaternion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+fn write_pose(w: &mut CdrWriter<'_>, pose: &Pose) {
+    for &v in pose.position.iter().chain(&pose.orientation_xyzw) {
+        w.f64(v);
+    }
+}
+
+/// One object of a `vision_msgs/Detection3DArray`: one hypothesis (class and score) with the
+/// pose, the 3D box (centred on the pose, `size` its extents along the object's axes, metres)
+/// and the track's id. The hypothesis' pose covariance is written as zeros (unknown).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection3D<'a> {
+    pub class_id: &'a str,
+    pub score: f64,
+    pub pose: Pose,
+    pub size: [f64; 3],
+    pub id: &'a str,
+}
+
+/// Write a `vision_msgs/Detection3DArray` of `detections`, each stamped like the array, into
+/// `out` (cleared first). Allocation-free once `out` has the capacity.
+pub fn encode_detection3d_array(
+    stamp: RosTime,
+    frame_id: &str,
+    detections: &[Detection3D<'_>],
+    out: &mut Vec<u8>,
+) {
+    let mut w = CdrWriter::new(out);
+    write_header(&mut w, stamp, frame_id);
+    w.sequence_len(detections.len());
+    for d in detections {
+        write_header(&mut w, stamp, frame_id);
+        w.sequence_len(1);
+        w.string(d.class_id);
+        w.f64(d.score);
+        write_pose(&mut w, &d.pose);
+        for _ in 0..36 {
+            w.f64(0.0);
+        }
+        write_pose(&mut w, &d.pose);
+        for &v in &d.size {
+            w.f64(v);
+        }
+        w.string(d.id);
+    }
+}
+
+/// One transform of a `tf2_msgs/TFMessage`: the child frame's pose in the parent frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform<'a> {
+    pub child_frame_id: &'a str,
+    pub translation: [f64; 3],
+    pub rotation_xyzw: [f64; 4],
+}
+
+/// Write a `tf2_msgs/TFMessage` of `transforms`, each stamped `stamp` with parent frame
+/// `frame_id`, into `out` (cleared first). Allocation-free once `out` has the capacity.
+pub fn encode_tf_message(
+    stamp: RosTime,
+    frame_id: &str,
+    transforms: &[Transform<'_>],
+    out: &mut Vec<u8>,
+) {
+    let mut w = CdrWriter::new(out);
+    w.sequence_len(transforms.len());
+    for t in transforms {
+        write_header(&mut w, stamp, frame_id);
+        w.string(t.child_frame_id);
+        for &v in t.translation.iter().chain(&t.rotation_xyzw) {
+            w.f64(v);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -419,5 +499,95 @@ mod tests {
         assert!(k.distorted);
         assert_eq!(k.k, [30.0, 0.0, 15.5, 0.0, 31.0, 11.5, 0.0, 0.0, 1.0]);
         assert!(decode_camera_info(&info[..info.len() - 1]).is_err());
+    }
+
+    /// A `vision_msgs/Detection3DArray` of two objects and the `tf2_msgs/TFMessage` of their
+    /// frames, byte for byte as `rosbags` 0.11 serialises them (store `ros2_jazzy`,
+    /// `vision_msgs` registered from its `.msg` definitions, `src/ros2/schemas`).
+    #[test]
+    fn detections_and_transforms_are_what_rosbags_writes() {
+        let stamp = RosTime {
+            sec: 12,
+            nanosec: 500_000_000,
+        };
+        let mug = Pose {
+            position: [0.1, -0.05, 0.7],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        let can = Pose {
+            position: [-0.2, 0.0, 1.0],
+            orientation_xyzw: [0.5, 0.5, 0.5, 0.5],
+        };
+        let detections = [
+            Detection3D {
+                class_id: "mug",
+                score: 0.75,
+                pose: mug,
+                size: [0.12, 0.09, 0.1],
+                id: "mug_3",
+            },
+            Detection3D {
+                class_id: "can",
+                score: 0.5,
+                pose: can,
+                size: [0.07, 0.12, 0.07],
+                id: "can_12",
+            },
+        ];
+        let mut out = Vec::new();
+        encode_detection3d_array(stamp, "cam", &detections, &mut out);
+        let theirs = hex(concat!(
+            "000100000c0000000065cd1d0400000063616d00020000000c0000000065cd1d0400000063616d00",
+            "01000000040000006d756700000000000000e83f9a9999999999b93f9a9999999999a9bf66666666",
+            "6666e63f000000000000000000000000000000000000000000000000000000000000f03f00000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "000000009a9999999999b93f9a9999999999a9bf666666666666e63f000000000000000000000000",
+            "000000000000000000000000000000000000f03fb81e85eb51b8be3f0ad7a3703d0ab73f9a999999",
+            "9999b93f060000006d75675f330000000c0000000065cd1d0400000063616d000100000004000000",
+            "63616e00000000000000e03f9a9999999999c9bf0000000000000000000000000000f03f00000000",
+            "0000e03f000000000000e03f000000000000e03f000000000000e03f000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "00000000000000000000000000000000000000000000000000000000000000000000000000000000",
+            "0000000000000000000000000000000000000000000000000000000000000000000000009a999999",
+            "9999c9bf0000000000000000000000000000f03f000000000000e03f000000000000e03f00000000",
+            "0000e03f000000000000e03fec51b81e85ebb13fb81e85eb51b8be3fec51b81e85ebb13f07000000",
+            "63616e5f313200",
+        ));
+        assert_eq!(out, theirs);
+        let transforms = [
+            Transform {
+                child_frame_id: "icaps/mug_3",
+                translation: mug.position,
+                rotation_xyzw: mug.orientation_xyzw,
+            },
+            Transform {
+                child_frame_id: "icaps/can_12",
+                translation: can.position,
+                rotation_xyzw: can.orientation_xyzw,
+            },
+        ];
+        encode_tf_message(stamp, "cam", &transforms, &mut out);
+        let theirs = hex(concat!(
+            "00010000020000000c0000000065cd1d0400000063616d000c00000069636170732f6d75675f3300",
+            "000000009a9999999999b93f9a9999999999a9bf666666666666e63f000000000000000000000000",
+            "000000000000000000000000000000000000f03f0c0000000065cd1d0400000063616d000d000000",
+            "69636170732f63616e5f313200000000000000009a9999999999c9bf000000000000000000000000",
+            "0000f03f000000000000e03f000000000000e03f000000000000e03f000000000000e03f",
+        ));
+        assert_eq!(out, theirs);
+        // A warm buffer does not grow.
+        let ptr = out.as_ptr();
+        encode_tf_message(stamp, "cam", &transforms, &mut out);
+        assert_eq!(out.as_ptr(), ptr);
     }
 }

@@ -6,6 +6,7 @@
 //! Zenoh (`zenoh::ZenohSink`, feature `zenoh`; the wire layout in [`ros2`]). [`spec::SinkSpec`]
 //! parses `--sink` values and [`fanout::FanOut`] feeds several sinks.
 
+pub mod bag;
 pub mod fanout;
 pub mod jsonl;
 pub mod memory;
@@ -18,6 +19,7 @@ pub mod zenoh;
 
 #[cfg(feature = "zenoh")]
 pub use self::zenoh::ZenohSink;
+pub use bag::BagSink;
 pub use fanout::FanOut;
 pub use jsonl::JsonlSink;
 pub use memory::MemorySink;

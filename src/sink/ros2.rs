@@ -1,7 +1,16 @@
-//! The ROS 2 wire layout of a pose, as the Zenoh middleware of ROS 2 (`rmw_zenoh_cpp`) puts
-//! it on the network, so that a ROS 2 system running that middleware sees our poses as
-//! `geometry_msgs/msg/PoseStamped` topics without a ROS install on our side. Pure: no I/O,
-//! no threads; [`super::zenoh`] (feature `zenoh`) publishes what this module lays out.
+//! Our outputs as ROS 2 topics, and their layout as the Zenoh middleware of ROS 2
+//! (`rmw_zenoh_cpp`) puts them on the network, so that a ROS 2 system sees them without a ROS
+//! install on our side. Pure: no I/O, no threads; [`super::zenoh`] (feature `zenoh`) publishes
+//! what this module lays out, [`super::bag`] records the same messages in a bag.
+//!
+//! The topics ([`Ros2Names`]), under the configured namespace:
+//! - `<ns>/icaps/detections`: one `vision_msgs/msg/Detection3DArray` per frame, every tracked
+//!   object with its category (`class_id`), confidence (`score`), pose and 3D box, and its
+//!   track as `id` (`mug_3`);
+//! - `<ns>/tf`: one `tf2_msgs/msg/TFMessage` per frame, a transform per object from the
+//!   camera's frame to `icaps/<category>_<track>`;
+//! - `<ns>/icaps/<category>_<track>/pose`: one `geometry_msgs/msg/PoseStamped` per object per
+//!   frame, a topic per track.
 //!
 //! What we implement, and where it is specified (read, not copied):
 //! - **Payload**: the message in little-endian XCDR1 ([`crate::ros2::cdr`]; what `rmw_zenoh_cpp`
@@ -19,26 +28,45 @@
 //! - **Attachment** of every sample: sequence number (`i64` LE), source timestamp (ns since the
 //!   UNIX epoch, `i64` LE), the GID length as one byte (16) and the 16-byte publisher GID
 //!   (`rmw_zenoh` `docs/design.md`, "Publishers").
-//! - **Type hash** `RIHS01_…` of `geometry_msgs/msg/PoseStamped`: the SHA-256 of the type's
-//!   description as REP-2011 defines it, as `rosidl` generates it for ROS 2 Iron and later
-//!   (the same value is published by several independent ROS 2 client libraries).
+//! - **Type hash** `RIHS01_…` of each type ([`crate::ros2::MsgType`]), the SHA-256 of its
+//!   description as REP-2011 defines it, for ROS 2 Iron and later. Humble has no type hashes:
+//!   its `rmw_zenoh_cpp` writes `TypeHashNotSupported` in their place ([`Distro::Humble`]).
 //!
-//! The pose published is the object's `camera_from_object` (position in metres, orientation
-//! as the unit quaternion) in the camera's optical frame (`frame_id`; REP-103 optical frames
-//! are x right, y down, z forward: our camera convention). The size and extents have no field
-//! in `PoseStamped`; the UDP JSON sink carries them.
+//! Poses are the object's `camera_from_object` (position in metres, orientation as the unit
+//! quaternion) in the camera's optical frame (`frame_id`; REP-103 optical frames are x right,
+//! y down, z forward: our camera convention); the box size is the object's extents.
 
 use crate::Category;
+use crate::ros2::MsgType;
+use crate::ros2::msg::{self, Detection3D, Pose, RosTime, Transform};
 use std::fmt::Write as _;
 
-/// The DDS type name of `geometry_msgs/msg/PoseStamped`, as `rmw_zenoh` puts it in key
-/// expressions.
-pub const POSE_STAMPED_TYPE_NAME: &str = "geometry_msgs::msg::dds_::PoseStamped_";
+/// What `rmw_zenoh` of Humble writes where later distributions write a type hash.
+pub const NO_TYPE_HASH: &str = "TypeHashNotSupported";
 
-/// The REP-2011 type hash of `geometry_msgs/msg/PoseStamped` (ROS 2 Iron, Jazzy, Kilted, Rolling:
-/// the message definition has not changed).
-pub const POSE_STAMPED_TYPE_HASH: &str =
-    "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8";
+/// The ROS 2 distribution the receiving system runs, as far as the wire layout differs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Distro {
+    /// Humble: no type hashes in key expressions and liveliness tokens.
+    Humble,
+    /// Iron, Jazzy, Kilted, Rolling: REP-2011 type hashes.
+    #[default]
+    Jazzy,
+}
+
+impl std::str::FromStr for Distro {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "humble" => Ok(Distro::Humble),
+            "iron" | "jazzy" | "kilted" | "rolling" => Ok(Distro::Jazzy),
+            other => Err(format!(
+                "ROS 2 distribution `{other}`: humble, iron, jazzy, kilted or rolling"
+            )),
+        }
+    }
+}
 
 /// The liveliness admin space of `rmw_zenoh` (a hermetic Zenoh namespace: `*` and `**` never
 /// match it).
@@ -72,11 +100,32 @@ pub enum NameError {
     },
 }
 
+/// The largest `ROS_DOMAIN_ID` ROS 2 allows (design.ros2.org, "ROS_DOMAIN_ID").
+pub const MAX_DOMAIN_ID: u32 = 232;
+
+/// The domain `ROS_DOMAIN_ID` names (`value`, the variable's value if set): 0 when unset or
+/// empty, as ROS 2 itself takes it.
+///
+/// # Errors
+/// A value that is not a number in `0..=`[`MAX_DOMAIN_ID`], said with the variable's name.
+pub fn domain_id_from_env(value: Option<&str>) -> Result<u32, String> {
+    match value.map(str::trim) {
+        None | Some("") => Ok(0),
+        Some(v) => v
+            .parse::<u32>()
+            .ok()
+            .filter(|d| *d <= MAX_DOMAIN_ID)
+            .ok_or_else(|| format!("ROS_DOMAIN_ID={v} is not a ROS 2 domain (0 to 232)")),
+    }
+}
+
 /// Where and under which names our poses appear in a ROS 2 graph.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Ros2Names {
-    /// `ROS_DOMAIN_ID` of the receiving system (0 by default).
+    /// `ROS_DOMAIN_ID` of the receiving system (0 by default), at most [`MAX_DOMAIN_ID`].
     pub domain_id: u32,
+    /// What the receiving system runs.
+    pub distro: Distro,
     /// The namespace, `/` for none, else `/a/b` (no trailing slash).
     pub namespace: String,
     /// The node name the topics are published under.
@@ -91,6 +140,7 @@ impl Default for Ros2Names {
     fn default() -> Self {
         Ros2Names {
             domain_id: 0,
+            distro: Distro::Jazzy,
             namespace: "/".to_string(),
             node_name: "icaps".to_string(),
             frame_id: "camera_depth_optical_frame".to_string(),
@@ -124,6 +174,13 @@ impl Ros2Names {
             name: name.to_string(),
             why,
         };
+        if self.domain_id > MAX_DOMAIN_ID {
+            return Err(bad(
+                "domain id",
+                &self.domain_id.to_string(),
+                "ROS 2 domains are 0 to 232",
+            ));
+        }
         if self.namespace != "/" {
             let rest = self
                 .namespace
@@ -152,12 +209,39 @@ impl Ros2Names {
         format!("{ns}/icaps/{}_{track_id}/pose", category.name())
     }
 
-    /// The Zenoh key expression samples of `topic` are put on.
-    pub fn topic_key_expr(&self, topic: &str) -> String {
+    /// The fully qualified topic of every frame's `Detection3DArray`: `<namespace>/icaps/detections`.
+    pub fn detections_topic(&self) -> String {
+        format!("{}/icaps/detections", self.namespace.trim_end_matches('/'))
+    }
+
+    /// The fully qualified TF topic: `<namespace>/tf` (`/tf` without a namespace).
+    pub fn tf_topic(&self) -> String {
+        format!("{}/tf", self.namespace.trim_end_matches('/'))
+    }
+
+    /// The TF frame of one track: `icaps/<category>_<track>`.
+    pub fn object_frame(category: Category, track_id: u32) -> heapless::String<32> {
+        let mut s = heapless::String::new();
+        let _ = write!(s, "icaps/{}_{track_id}", category.name());
+        s
+    }
+
+    /// The type hash component of key expressions and tokens for this distribution.
+    fn hash_of(&self, ty: &MsgType) -> &'static str {
+        match self.distro {
+            Distro::Humble => NO_TYPE_HASH,
+            Distro::Jazzy => ty.hash,
+        }
+    }
+
+    /// The Zenoh key expression samples of `topic` (messages of type `ty`) are put on.
+    pub fn topic_key_expr(&self, topic: &str, ty: &MsgType) -> String {
         format!(
-            "{}/{}/{POSE_STAMPED_TYPE_NAME}/{POSE_STAMPED_TYPE_HASH}",
+            "{}/{}/{}/{}",
             self.domain_id,
-            topic.trim_matches('/')
+            topic.trim_matches('/'),
+            ty.dds_name,
+            self.hash_of(ty)
         )
     }
 
@@ -170,16 +254,20 @@ impl Ros2Names {
     }
 
     /// The liveliness token of the publisher `entity_id` (unique within the session) of
-    /// node `node_id` on `topic`.
-    pub fn publisher_token(&self, zid: &str, node_id: u32, entity_id: u32, topic: &str) -> String {
+    /// node `node_id` on `topic` (messages of type `ty`).
+    pub fn publisher_token(
+        &self,
+        zid: &str,
+        node_id: u32,
+        entity_id: u32,
+        topic: &str,
+        ty: &MsgType,
+    ) -> String {
         let mut s = String::new();
         self.token_prefix(&mut s, zid, node_id, entity_id, "MP");
         s.push('/');
         mangle(&mut s, topic);
-        let _ = write!(
-            s,
-            "/{POSE_STAMPED_TYPE_NAME}/{POSE_STAMPED_TYPE_HASH}/{PUBLISHER_QOS}"
-        );
+        let _ = write!(s, "/{}/{}/{PUBLISHER_QOS}", ty.dds_name, self.hash_of(ty));
         s
     }
 
@@ -202,6 +290,120 @@ impl Ros2Names {
 /// `/`).
 fn mangle(s: &mut String, name: &str) {
     s.extend(name.chars().map(|c| if c == '/' { '%' } else { c }));
+}
+
+/// One tracked object as the ROS 2 outputs carry it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RosObject {
+    pub track_id: u32,
+    pub category: Category,
+    /// The object in the camera frame: metres, unit quaternion.
+    pub pose: Pose,
+    /// The box's extents along the object's axes, metres.
+    pub extents_m: [f64; 3],
+    /// The track's confidence in `[0, 1]`.
+    pub score: f64,
+}
+
+impl RosObject {
+    /// The object of a tracker report.
+    pub fn of(o: &crate::report::TrackedObject) -> RosObject {
+        let t = o.camera_from_object.translation_m;
+        let q = o.camera_from_object.rotation.quaternion();
+        RosObject {
+            track_id: o.track_id,
+            category: o.category,
+            pose: Pose {
+                position: [t.x, t.y, t.z].map(f64::from),
+                orientation_xyzw: [q.i, q.j, q.k, q.w].map(f64::from),
+            },
+            extents_m: o.extents_m.map(f64::from),
+            score: f64::from(o.confidence),
+        }
+    }
+}
+
+/// Encodes a frame's objects into the messages of the three topics, in one reused buffer.
+/// Allocation-free once warm (the track ids and frame names live in fixed-capacity strings).
+#[derive(Debug)]
+pub struct FrameEncoder {
+    frame_id: String,
+    buf: Vec<u8>,
+    ids: heapless::Vec<heapless::String<32>, { crate::report::MAX_TRACKS }>,
+    frames: heapless::Vec<heapless::String<32>, { crate::report::MAX_TRACKS }>,
+}
+
+impl FrameEncoder {
+    /// An encoder of messages in the camera frame `frame_id`.
+    pub fn new(frame_id: &str) -> FrameEncoder {
+        FrameEncoder {
+            frame_id: frame_id.to_string(),
+            buf: Vec::with_capacity(4096),
+            ids: heapless::Vec::new(),
+            frames: heapless::Vec::new(),
+        }
+    }
+
+    /// One object's `PoseStamped`.
+    pub fn pose(&mut self, stamp: RosTime, o: &RosObject) -> &[u8] {
+        msg::encode_pose_stamped(
+            &msg::PoseStamped {
+                stamp,
+                frame_id: &self.frame_id,
+                position: o.pose.position,
+                orientation_xyzw: o.pose.orientation_xyzw,
+            },
+            &mut self.buf,
+        );
+        &self.buf
+    }
+
+    fn name_tracks(&mut self, objects: &[RosObject]) {
+        self.ids.clear();
+        self.frames.clear();
+        for o in objects.iter().take(crate::report::MAX_TRACKS) {
+            let mut id = heapless::String::new();
+            let _ = write!(id, "{}_{}", o.category.name(), o.track_id);
+            let _ = self.ids.push(id);
+            let _ = self
+                .frames
+                .push(Ros2Names::object_frame(o.category, o.track_id));
+        }
+    }
+
+    /// The frame's `Detection3DArray` (every object, at most [`crate::report::MAX_TRACKS`]).
+    pub fn detections(&mut self, stamp: RosTime, objects: &[RosObject]) -> &[u8] {
+        self.name_tracks(objects);
+        let mut dets: heapless::Vec<Detection3D<'_>, { crate::report::MAX_TRACKS }> =
+            heapless::Vec::new();
+        for (o, id) in objects.iter().zip(&self.ids) {
+            let _ = dets.push(Detection3D {
+                class_id: o.category.name(),
+                score: o.score,
+                pose: o.pose,
+                size: o.extents_m,
+                id,
+            });
+        }
+        msg::encode_detection3d_array(stamp, &self.frame_id, &dets, &mut self.buf);
+        &self.buf
+    }
+
+    /// The frame's `TFMessage`: camera frame to each object's frame.
+    pub fn tf(&mut self, stamp: RosTime, objects: &[RosObject]) -> &[u8] {
+        self.name_tracks(objects);
+        let mut tfs: heapless::Vec<Transform<'_>, { crate::report::MAX_TRACKS }> =
+            heapless::Vec::new();
+        for (o, child) in objects.iter().zip(&self.frames) {
+            let _ = tfs.push(Transform {
+                child_frame_id: child,
+                translation: o.pose.position,
+                rotation_xyzw: o.pose.orientation_xyzw,
+            });
+        }
+        msg::encode_tf_message(stamp, &self.frame_id, &tfs, &mut self.buf);
+        &self.buf
+    }
 }
 
 /// The metadata `rmw_zenoh` attaches to every sample.
@@ -262,10 +464,27 @@ mod tests {
         let topic = names.topic(Category::Mug, 3);
         assert_eq!(topic, "/icaps/mug_3/pose");
         assert_eq!(
-            names.topic_key_expr(&topic),
+            names.topic_key_expr(&topic, &crate::ros2::POSE_STAMPED),
             "0/icaps/mug_3/pose/geometry_msgs::msg::dds_::PoseStamped_/\
              RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"
         );
+        assert_eq!(names.detections_topic(), "/icaps/detections");
+        assert_eq!(names.tf_topic(), "/tf");
+        assert_eq!(
+            names.topic_key_expr(&names.tf_topic(), &crate::ros2::TF_MESSAGE),
+            "0/tf/tf2_msgs::msg::dds_::TFMessage_/\
+             RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+        );
+        let humble = Ros2Names {
+            distro: Distro::Humble,
+            ..Ros2Names::default()
+        };
+        assert_eq!(
+            humble.topic_key_expr(&humble.detections_topic(), &crate::ros2::DETECTION_3D_ARRAY),
+            "0/icaps/detections/vision_msgs::msg::dds_::Detection3DArray_/TypeHashNotSupported"
+        );
+        assert_eq!("humble".parse(), Ok(Distro::Humble));
+        assert!("foxy".parse::<Distro>().is_err());
         let robot = Ros2Names {
             domain_id: 7,
             namespace: "/robot1/arm".to_string(),
@@ -275,9 +494,11 @@ mod tests {
         assert_eq!(topic, "/robot1/arm/icaps/can_12/pose");
         assert!(
             robot
-                .topic_key_expr(&topic)
+                .topic_key_expr(&topic, &crate::ros2::POSE_STAMPED)
                 .starts_with("7/robot1/arm/icaps/can_12/pose/")
         );
+        assert_eq!(robot.detections_topic(), "/robot1/arm/icaps/detections");
+        assert_eq!(robot.tf_topic(), "/robot1/arm/tf");
     }
 
     #[test]
@@ -289,7 +510,7 @@ mod tests {
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/icaps"
         );
         assert_eq!(
-            names.publisher_token(zid, 0, 5, "/icaps/mug_3/pose"),
+            names.publisher_token(zid, 0, 5, "/icaps/mug_3/pose", &crate::ros2::POSE_STAMPED),
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/0/5/MP/%/%/icaps/%icaps%mug_3%pose/\
              geometry_msgs::msg::dds_::PoseStamped_/\
              RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8/::,10:,:,:,,"
@@ -301,6 +522,68 @@ mod tests {
         assert_eq!(
             robot.node_token(zid, 2),
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/2/2/NN/%/%robot1/icaps"
+        );
+    }
+
+    #[test]
+    fn the_domain_comes_from_ros_domain_id() {
+        assert_eq!(domain_id_from_env(None), Ok(0));
+        assert_eq!(domain_id_from_env(Some("")), Ok(0));
+        assert_eq!(domain_id_from_env(Some(" 42 ")), Ok(42));
+        for bad in ["233", "-1", "ten"] {
+            let e = domain_id_from_env(Some(bad)).unwrap_err();
+            assert!(e.contains("ROS_DOMAIN_ID") && e.contains(bad), "{e}");
+        }
+        let far = Ros2Names {
+            domain_id: 300,
+            ..Ros2Names::default()
+        };
+        assert!(far.validate().is_err());
+    }
+
+    #[test]
+    fn a_frame_is_encoded_with_track_ids_and_object_frames_without_growing() {
+        let objects: Vec<RosObject> = crate::report::tests::report(3, &[2, 5])
+            .objects
+            .iter()
+            .map(RosObject::of)
+            .collect();
+        let stamp = RosTime { sec: 4, nanosec: 0 };
+        let mut enc = FrameEncoder::new("cam");
+        let dets = enc.detections(stamp, &objects).to_vec();
+        let mut want = Vec::new();
+        let d = |o: &RosObject, id| Detection3D {
+            class_id: "can",
+            score: o.score,
+            pose: o.pose,
+            size: o.extents_m,
+            id,
+        };
+        msg::encode_detection3d_array(
+            stamp,
+            "cam",
+            &[d(&objects[0], "can_2"), d(&objects[1], "can_5")],
+            &mut want,
+        );
+        assert_eq!(dets, want);
+        let tf = enc.tf(stamp, &objects).to_vec();
+        let t = |o: &RosObject, child| Transform {
+            child_frame_id: child,
+            translation: o.pose.position,
+            rotation_xyzw: o.pose.orientation_xyzw,
+        };
+        msg::encode_tf_message(
+            stamp,
+            "cam",
+            &[t(&objects[0], "icaps/can_2"), t(&objects[1], "icaps/can_5")],
+            &mut want,
+        );
+        assert_eq!(tf, want);
+        let ptr = enc.detections(stamp, &objects).as_ptr();
+        assert_eq!(
+            enc.tf(stamp, &objects).as_ptr(),
+            ptr,
+            "one buffer, not regrown"
         );
     }
 

@@ -5,13 +5,14 @@
 //! | `jsonl:FILE`        | our prediction JSON lines ([`super::JsonlSink`], created/truncated) |
 //! | `tum:DIR`           | one TUM trajectory per track ([`super::TumSink`])                   |
 //! | `udp:HOST:PORT`     | one JSON datagram per frame ([`super::UdpSink`]); `[::1]:PORT` for IPv6 |
-//! | `zenoh`             | ROS 2 `PoseStamped` topics over Zenoh, via the router at `tcp/localhost:7447` (feature `zenoh`) |
+//! | `zenoh`             | ROS 2 topics over Zenoh (detections, TF, a pose per track: [`super::ros2`]), via the router at `tcp/localhost:7447` (feature `zenoh`) |
 //! | `zenoh:ENDPOINT`    | the same, connecting to ENDPOINT (a Zenoh locator, e.g. `tcp/192.168.1.5:7447`) |
+//! | `mcap:FILE`         | the same messages recorded as a ROS 2 bag ([`super::BagSink`])      |
 //!
 //! Several specs feed a [`FanOut`] in the order given.
 
 use super::ros2::Ros2Names;
-use super::{FanOut, JsonlSink, PoseSink, SinkError, TumSink, UdpSink};
+use super::{BagSink, FanOut, JsonlSink, PoseSink, SinkError, TumSink, UdpSink};
 use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -30,6 +31,8 @@ pub enum SinkSpec {
     Udp(String),
     /// `zenoh` or `zenoh:ENDPOINT` (the endpoint to connect to).
     Zenoh(String),
+    /// `mcap:FILE`.
+    Mcap(PathBuf),
 }
 
 /// What the sinks need besides their spec.
@@ -37,7 +40,8 @@ pub enum SinkSpec {
 pub struct SinkContext {
     /// The sequence (scene) name: the JSON-lines `sequence` and the TUM file stem.
     pub sequence: String,
-    /// ROS 2 naming for the Zenoh sink (domain, namespace, node, frame id).
+    /// ROS 2 naming for the Zenoh and bag sinks (domain, distribution, namespace, node, frame
+    /// id).
     pub ros2: Ros2Names,
 }
 
@@ -64,6 +68,7 @@ impl FromStr for SinkSpec {
         match kind {
             "jsonl" => Ok(SinkSpec::Jsonl(non_empty("FILE")?.into())),
             "tum" => Ok(SinkSpec::Tum(non_empty("DIR")?.into())),
+            "mcap" => Ok(SinkSpec::Mcap(non_empty("FILE")?.into())),
             "udp" => {
                 let target = non_empty("HOST:PORT")?;
                 let port_ok = target
@@ -85,7 +90,8 @@ impl FromStr for SinkSpec {
                 )),
             },
             _ => Err(bad(
-                "unknown sink: expected jsonl:FILE, tum:DIR, udp:HOST:PORT or zenoh[:ENDPOINT]",
+                "unknown sink: expected jsonl:FILE, tum:DIR, udp:HOST:PORT, zenoh[:ENDPOINT] or \
+                 mcap:FILE",
             )),
         }
     }
@@ -99,6 +105,7 @@ impl fmt::Display for SinkSpec {
             SinkSpec::Tum(p) => write!(f, "tum:{}", p.display()),
             SinkSpec::Udp(t) => write!(f, "udp:{t}"),
             SinkSpec::Zenoh(e) => write!(f, "zenoh:{e}"),
+            SinkSpec::Mcap(p) => write!(f, "mcap:{}", p.display()),
         }
     }
 }
@@ -115,6 +122,7 @@ impl SinkSpec {
             SinkSpec::Tum(dir) => Box::new(TumSink::new(dir, &ctx.sequence)?),
             SinkSpec::Udp(target) => Box::new(UdpSink::connect(target)?),
             SinkSpec::Zenoh(endpoint) => self.open_zenoh(endpoint, ctx)?,
+            SinkSpec::Mcap(path) => Box::new(BagSink::create(path, &ctx.ros2)?),
         };
         Ok(sink)
     }
@@ -184,6 +192,10 @@ mod tests {
             (
                 "zenoh:tcp/10.0.0.2:7447",
                 SinkSpec::Zenoh("tcp/10.0.0.2:7447".into()),
+            ),
+            (
+                "mcap:out/poses.mcap",
+                SinkSpec::Mcap("out/poses.mcap".into()),
             ),
         ];
         for (text, want) in cases {

@@ -23,10 +23,11 @@
 //! spacing ([`Stamp::Anchored`]); a replay can keep its recorded times instead
 //! ([`Stamp::Stream`]).
 
-use super::ros2::{self, Attachment, Ros2Names};
+use super::ros2::{self, Attachment, FrameEncoder, Ros2Names, RosObject};
 use super::{MAX_TRACKS, PoseReport, PoseSink, SinkError};
 use crate::Category;
-use crate::ros2::msg::{self as ros2_msg, PoseStamped, RosTime};
+use crate::ros2::MsgType;
+use crate::ros2::msg::RosTime;
 use crossbeam::channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -81,21 +82,12 @@ impl Default for ZenohOptions {
 /// Longest frame id, bytes.
 pub const FRAME_ID_CAPACITY: usize = 64;
 
-/// One object's pose as it crosses to the publisher thread.
-#[derive(Debug, Clone, Copy)]
-struct ObjectPose {
-    track_id: u32,
-    category: Category,
-    translation_m: [f32; 3],
-    rotation_xyzw: [f32; 4],
-}
-
 /// One frame's poses.
 #[derive(Debug, Clone)]
 struct Batch {
     timestamp_s: f64,
     frame_index: u64,
-    objects: heapless::Vec<ObjectPose, MAX_TRACKS>,
+    objects: heapless::Vec<RosObject, MAX_TRACKS>,
 }
 
 /// Counters shared with the publisher thread.
@@ -187,15 +179,28 @@ impl ZenohSink {
             .map_err(|e| middleware(&endpoint, "declaring the node's liveliness token", e))?;
         let (tx, rx) = crossbeam::channel::bounded(options.queue_frames);
         let counters = Arc::new(Counters::default());
+        let names = &options.names;
+        let declare = |entity_id, topic: &str, ty: &MsgType| {
+            Publication::declare(&session, &zid, names, entity_id, topic, ty)
+                .map_err(|e| middleware(&endpoint, &format!("declaring {topic}"), e))
+        };
+        let detections = declare(
+            1,
+            &names.detections_topic(),
+            &crate::ros2::DETECTION_3D_ARRAY,
+        )?;
+        let tf = declare(2, &names.tf_topic(), &crate::ros2::TF_MESSAGE)?;
         let worker = Worker {
+            encoder: FrameEncoder::new(&options.names.frame_id),
             session,
             zid: zid.clone(),
             options,
             counters: counters.clone(),
+            detections,
+            tf,
             tracks: Vec::new(),
-            next_entity_id: 1,
+            next_entity_id: 3,
             anchor_s: None,
-            buf: Vec::with_capacity(ros2_msg::POSE_STAMPED_MIN_LEN + 64),
         };
         let thread = std::thread::Builder::new()
             .name("icaps-zenoh".to_string())
@@ -251,15 +256,8 @@ impl PoseSink for ZenohSink {
             objects: heapless::Vec::new(),
         };
         for o in &out.objects {
-            let t = o.camera_from_object.translation_m;
-            let q = o.camera_from_object.rotation.quaternion();
             // Same capacity as the report's: cannot overflow.
-            let _ = batch.objects.push(ObjectPose {
-                track_id: o.track_id,
-                category: o.category,
-                translation_m: [t.x, t.y, t.z],
-                rotation_xyzw: [q.i, q.j, q.k, q.w],
-            });
+            let _ = batch.objects.push(RosObject::of(o));
         }
         let Some(tx) = &self.tx else {
             return Err(SinkError::Middleware {
@@ -304,15 +302,60 @@ impl Drop for ZenohSink {
     }
 }
 
-/// One track's topic on the publisher thread.
-struct Track {
-    category: Category,
-    track_id: u32,
-    frame_id: heapless::String<FRAME_ID_CAPACITY>,
+/// A declared publisher with its liveliness token, GID and sequence number.
+struct Publication {
     publisher: zenoh::pubsub::Publisher<'static>,
     _token: zenoh::liveliness::LivelinessToken,
     gid: [u8; ros2::GID_LEN],
     sequence_number: i64,
+}
+
+impl Publication {
+    /// Declare the publisher `entity_id` of node 0 on `topic` with its liveliness token.
+    fn declare(
+        session: &zenoh::Session,
+        zid: &str,
+        names: &Ros2Names,
+        entity_id: u32,
+        topic: &str,
+        ty: &MsgType,
+    ) -> zenoh::Result<Publication> {
+        let token_key = names.publisher_token(zid, 0, entity_id, topic, ty);
+        let publisher = session
+            .declare_publisher(names.topic_key_expr(topic, ty))
+            .wait()?;
+        let token = session
+            .liveliness()
+            .declare_token(token_key.clone())
+            .wait()?;
+        Ok(Publication {
+            publisher,
+            _token: token,
+            gid: ros2::publisher_gid(&token_key),
+            sequence_number: 0,
+        })
+    }
+
+    /// Put one sample with `rmw_zenoh`'s attachment.
+    fn put(&mut self, bytes: &[u8]) -> zenoh::Result<()> {
+        self.sequence_number += 1;
+        let attachment = Attachment {
+            sequence_number: self.sequence_number,
+            source_timestamp_ns: (unix_now_s() * 1e9) as i64,
+            gid: self.gid,
+        };
+        self.publisher
+            .put(bytes)
+            .attachment(attachment.encode())
+            .wait()
+    }
+}
+
+/// One track's topic on the publisher thread.
+struct Track {
+    category: Category,
+    track_id: u32,
+    publication: Publication,
     last_frame: u64,
 }
 
@@ -322,10 +365,12 @@ struct Worker {
     zid: String,
     options: ZenohOptions,
     counters: Arc<Counters>,
+    encoder: FrameEncoder,
+    detections: Publication,
+    tf: Publication,
     tracks: Vec<Track>,
     next_entity_id: u32,
     anchor_s: Option<f64>,
-    buf: Vec<u8>,
 }
 
 impl Worker {
@@ -346,10 +391,16 @@ impl Worker {
             };
             let stamp = RosTime::from_seconds(stamp_s).unwrap_or_default();
             for o in &batch.objects {
-                if self.put(o, stamp, batch.frame_index).is_err() {
-                    self.counters.errors.fetch_add(1, Ordering::Relaxed);
-                }
+                self.count(|w| w.put(o, stamp, batch.frame_index));
             }
+            self.count(|w| {
+                let bytes = w.encoder.detections(stamp, &batch.objects);
+                w.detections.put(bytes)
+            });
+            self.count(|w| {
+                let bytes = w.encoder.tf(stamp, &batch.objects);
+                w.tf.put(bytes)
+            });
         }
         // Undeclare publishers and tokens before closing, so the graph sees them leave.
         self.tracks.clear();
@@ -360,8 +411,17 @@ impl Worker {
             .map_err(|e| format!("closing the Zenoh session: {e}"))
     }
 
+    /// Run one put and count it as a sample or an error.
+    fn count(&mut self, put: impl FnOnce(&mut Worker) -> zenoh::Result<()>) {
+        let counter = match put(self) {
+            Ok(()) => &self.counters.samples,
+            Err(_) => &self.counters.errors,
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+
     /// Publish one object's pose, declaring its topic on first sight.
-    fn put(&mut self, o: &ObjectPose, stamp: RosTime, frame: u64) -> zenoh::Result<()> {
+    fn put(&mut self, o: &RosObject, stamp: RosTime, frame: u64) -> zenoh::Result<()> {
         let i = match self
             .tracks
             .iter()
@@ -372,26 +432,8 @@ impl Worker {
         };
         let track = &mut self.tracks[i];
         track.last_frame = frame;
-        track.sequence_number += 1;
-        let msg = PoseStamped {
-            stamp,
-            frame_id: &track.frame_id,
-            position: o.translation_m.map(f64::from),
-            orientation_xyzw: o.rotation_xyzw.map(f64::from),
-        };
-        ros2_msg::encode_pose_stamped(&msg, &mut self.buf);
-        let attachment = Attachment {
-            sequence_number: track.sequence_number,
-            source_timestamp_ns: (unix_now_s() * 1e9) as i64,
-            gid: track.gid,
-        };
-        track
-            .publisher
-            .put(&self.buf[..])
-            .attachment(attachment.encode())
-            .wait()?;
-        self.counters.samples.fetch_add(1, Ordering::Relaxed);
-        Ok(())
+        let bytes = self.encoder.pose(stamp, o);
+        track.publication.put(bytes)
     }
 
     /// Declare the publisher and liveliness token of a new track (evicting the least
@@ -406,31 +448,18 @@ impl Worker {
         let topic = names.topic(category, track_id);
         let entity_id = self.next_entity_id;
         self.next_entity_id += 1;
-        let token_key = names.publisher_token(&self.zid, 0, entity_id, &topic);
-        let publisher = self
-            .session
-            .declare_publisher(names.topic_key_expr(&topic))
-            .wait()?;
-        let token = self
-            .session
-            .liveliness()
-            .declare_token(token_key.clone())
-            .wait()?;
-        let mut frame_id = heapless::String::new();
-        frame_id.push_str(&names.frame_id).map_err(|_| {
-            format!(
-                "frame id {:?} is over {FRAME_ID_CAPACITY} bytes",
-                names.frame_id
-            )
-        })?;
+        let publication = Publication::declare(
+            &self.session,
+            &self.zid,
+            names,
+            entity_id,
+            &topic,
+            &crate::ros2::POSE_STAMPED,
+        )?;
         self.tracks.push(Track {
             category,
             track_id,
-            frame_id,
-            publisher,
-            _token: token,
-            gid: ros2::publisher_gid(&token_key),
-            sequence_number: 0,
+            publication,
             last_frame: 0,
         });
         Ok(self.tracks.len() - 1)
@@ -486,7 +515,12 @@ mod tests {
         })
         .unwrap();
         let sub_session = subscriber_session(&locator);
-        let sub = sub_session.declare_subscriber("0/icaps/**").wait().unwrap();
+        let sub = sub_session
+            .declare_subscriber("0/icaps/*/pose/**")
+            .wait()
+            .unwrap();
+        let frame_subs = ["0/icaps/detections/**", "0/tf/**"]
+            .map(|k| sub_session.declare_subscriber(k).wait().unwrap());
         // Until the subscription has reached the sink's session, puts go nowhere: publish
         // until the first sample arrives.
         let deadline = Instant::now() + Duration::from_secs(10);
@@ -500,7 +534,10 @@ mod tests {
             assert!(Instant::now() < deadline, "no sample within 10 s");
         };
         let topic = "/icaps/can_2/pose";
-        assert_eq!(first.key_expr().as_str(), names.topic_key_expr(topic));
+        assert_eq!(
+            first.key_expr().as_str(),
+            names.topic_key_expr(topic, &crate::ros2::POSE_STAMPED)
+        );
         let first_seq = Attachment::decode(&first.attachment().unwrap().to_bytes())
             .unwrap()
             .sequence_number;
@@ -512,7 +549,7 @@ mod tests {
         while got.len() < 2 {
             let s = sub.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
             let payload = s.payload().to_bytes().into_owned();
-            let msg = ros2_msg::decode_pose_stamped(&payload).unwrap();
+            let msg = crate::ros2::msg::decode_pose_stamped(&payload).unwrap();
             if (msg.stamp.as_seconds() - known.timestamp_s).abs() > 1e-6 {
                 continue; // a late sample of the warm-up frames
             }
@@ -521,16 +558,46 @@ mod tests {
         }
         for ((key, payload, att), o) in got.iter().zip(&known.objects) {
             let topic = names.topic(o.category, o.track_id);
-            assert_eq!(key, &names.topic_key_expr(&topic));
-            let msg = ros2_msg::decode_pose_stamped(payload).unwrap();
+            assert_eq!(
+                key,
+                &names.topic_key_expr(&topic, &crate::ros2::POSE_STAMPED)
+            );
+            let msg = crate::ros2::msg::decode_pose_stamped(payload).unwrap();
             assert_eq!(msg.frame_id, "camera_color_optical_frame");
             let t = o.camera_from_object.translation_m;
             let q = o.camera_from_object.rotation.quaternion();
             assert_eq!(msg.position, [t.x, t.y, t.z].map(f64::from));
             assert_eq!(msg.orientation_xyzw, [q.i, q.j, q.k, q.w].map(f64::from));
+            let entity = if o.track_id == 2 { 3 } else { 4 };
             let token =
-                names.publisher_token(sink.zid(), 0, if o.track_id == 2 { 1 } else { 2 }, &topic);
+                names.publisher_token(sink.zid(), 0, entity, &topic, &crate::ros2::POSE_STAMPED);
             assert_eq!(att.gid, ros2::publisher_gid(&token));
+        }
+        // The known frame's Detection3DArray and TFMessage, as the encoder lays them out.
+        let objects: Vec<RosObject> = known.objects.iter().map(RosObject::of).collect();
+        let stamp = RosTime::from_seconds(known.timestamp_s).unwrap();
+        let mut encoder = FrameEncoder::new(&names.frame_id);
+        let want = [
+            (
+                names.topic_key_expr(&names.detections_topic(), &crate::ros2::DETECTION_3D_ARRAY),
+                encoder.detections(stamp, &objects).to_vec(),
+            ),
+            (
+                names.topic_key_expr(&names.tf_topic(), &crate::ros2::TF_MESSAGE),
+                encoder.tf(stamp, &objects).to_vec(),
+            ),
+        ];
+        for (frame_sub, (key, bytes)) in frame_subs.iter().zip(&want) {
+            let found = (0..200).any(|_| {
+                frame_sub
+                    .recv_timeout(Duration::from_millis(50))
+                    .ok()
+                    .flatten()
+                    .is_some_and(|s| {
+                        s.key_expr().as_str() == key && s.payload().to_bytes()[..] == bytes[..]
+                    })
+            });
+            assert!(found, "no sample on {key} with the known frame's bytes");
         }
         // Track 2's sequence continues from the warm-up; track 5 starts at 1.
         assert!(got[0].2.sequence_number > first_seq);
@@ -549,19 +616,28 @@ mod tests {
             }
         }
         tokens.sort();
+        let pose = &crate::ros2::POSE_STAMPED;
         let mut want = vec![
             names.node_token(sink.zid(), 0),
-            names.publisher_token(sink.zid(), 0, 1, "/icaps/can_2/pose"),
-            names.publisher_token(sink.zid(), 0, 2, "/icaps/can_5/pose"),
+            names.publisher_token(
+                sink.zid(),
+                0,
+                1,
+                "/icaps/detections",
+                &crate::ros2::DETECTION_3D_ARRAY,
+            ),
+            names.publisher_token(sink.zid(), 0, 2, "/tf", &crate::ros2::TF_MESSAGE),
+            names.publisher_token(sink.zid(), 0, 3, "/icaps/can_2/pose", pose),
+            names.publisher_token(sink.zid(), 0, 4, "/icaps/can_5/pose", pose),
         ];
         want.sort();
         assert_eq!(tokens, want);
         sink.finish().unwrap();
         let stats = sink.stats();
         assert_eq!(stats.errors, 0);
-        // Every warm-up frame (one object) and the known one (two) was put or dropped.
-        assert_eq!(stats.samples + stats.dropped_frames, frame + 2);
-        assert!(stats.samples >= 3);
+        // Each frame put is its poses, its detections and its TF: the known frame's 4 and at
+        // least the first warm-up frame's 3.
+        assert!(stats.samples >= 7, "{stats:?}");
         sub_session.close().wait().unwrap();
     }
 

@@ -29,6 +29,7 @@ use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::DatasetError;
 use crate::frame::{DepthFrame, MAX_IMAGE_SIDE_PX};
 use crate::geometry::Intrinsics;
+use crate::ros2;
 use crate::ros2::msg::{self, RosTime};
 use mcap::records::{Record, op};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -39,9 +40,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// The ROS 2 type of depth images.
-pub const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
+const IMAGE_TYPE: &str = ros2::IMAGE.name;
 /// The ROS 2 type of camera intrinsics.
-pub const CAMERA_INFO_TYPE: &str = "sensor_msgs/msg/CameraInfo";
+const CAMERA_INFO_TYPE: &str = ros2::CAMERA_INFO.name;
 
 /// Frames a late message may be behind and still be released in stamp order.
 pub const REORDER_WINDOW: usize = 8;
@@ -1050,54 +1051,6 @@ impl DepthSource for RosbagSource {
 // ---------------------------------------------------------------------------------------------
 // Writing a bag.
 
-/// The `ros2msg` schema text of `sensor_msgs/msg/Image`, with its dependencies, as rosbag2
-/// stores it (the type's `.msg` fields, then each nested type after a line of `=`).
-const IMAGE_SCHEMA: &str = "std_msgs/Header header
-uint32 height
-uint32 width
-string encoding
-uint8 is_bigendian
-uint32 step
-uint8[] data
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-";
-
-/// The `ros2msg` schema text of `sensor_msgs/msg/CameraInfo`, with its dependencies.
-const CAMERA_INFO_SCHEMA: &str = "std_msgs/Header header
-uint32 height
-uint32 width
-string distortion_model
-float64[] d
-float64[9] k
-float64[9] r
-float64[12] p
-uint32 binning_x
-uint32 binning_y
-sensor_msgs/RegionOfInterest roi
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: sensor_msgs/RegionOfInterest
-uint32 x_offset
-uint32 y_offset
-uint32 height
-uint32 width
-bool do_rectify
-";
-
 /// Where a written bag puts its depth and camera.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BagTopics {
@@ -1157,10 +1110,18 @@ impl RosbagWriter {
             .create(std::io::BufWriter::new(file))
             .map_err(bad)?;
         let image = writer
-            .add_schema(IMAGE_TYPE, "ros2msg", IMAGE_SCHEMA.as_bytes())
+            .add_schema(
+                ros2::IMAGE.name,
+                "ros2msg",
+                ros2::IMAGE.definition.as_bytes(),
+            )
             .map_err(bad)?;
         let info = writer
-            .add_schema(CAMERA_INFO_TYPE, "ros2msg", CAMERA_INFO_SCHEMA.as_bytes())
+            .add_schema(
+                ros2::CAMERA_INFO.name,
+                "ros2msg",
+                ros2::CAMERA_INFO.definition.as_bytes(),
+            )
             .map_err(bad)?;
         let none = BTreeMap::new();
         let depth_channel = writer
