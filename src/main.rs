@@ -301,6 +301,12 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The shape classifier that labels tabletop clusters with their category (what
+    /// --detector tabletop uses with several --categories).
+    Labels {
+        #[command(subcommand)]
+        command: LabelsCommand,
+    },
     /// Build (or check the cache of) a category's codebook.
     Codebook {
         #[arg(long)]
@@ -505,6 +511,32 @@ enum ConfigCommand {
     Check {
         /// The file, e.g. firmware_config/tracker.toml or firmware_config/cameras/*.toml.
         file: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum LabelsCommand {
+    /// Fit the classifier on the clusters of a generated suite (every cluster the ground truth
+    /// names) and write it.
+    Fit {
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Every this many frames of each scene.
+        #[arg(long, default_value_t = 10, value_parser = ranged(1u32, 100_000))]
+        every: u32,
+        #[arg(long, default_value = "models/tabletop_labels.json")]
+        out: PathBuf,
+    },
+    /// Label the clusters of a suite with all six categories allowed and print the confusion
+    /// matrix and the accuracy.
+    Eval {
+        #[arg(long)]
+        dataset: PathBuf,
+        #[arg(long, default_value_t = 10, value_parser = ranged(1u32, 100_000))]
+        every: u32,
+        /// Model root holding tabletop_labels.json (default: the shipped models/).
+        #[arg(long)]
+        models: Option<PathBuf>,
     },
 }
 
@@ -846,25 +878,49 @@ fn run(cli: Cli) -> icaps::Result<()> {
                         ));
                     }
                     (DetectorArg::Tabletop, None) => {
-                        let category = match opts.categories.as_deref() {
-                            Some([only]) => *only,
-                            _ => {
+                        let categories = opts.categories.clone().unwrap_or_default();
+                        let (selection, labels) = match (categories.as_slice(), cluster) {
+                            ([], _) => {
                                 return Err(icaps::Error::Usage(
-                                    "--detector tabletop labels every object it finds with one \
-                                     category: give exactly one in --categories"
+                                    "--detector tabletop needs --categories: one (every \
+                                     cluster is labelled with it) or several (each cluster is \
+                                     labelled by its shape)"
                                         .into(),
                                 ));
                             }
-                        };
-                        let selection = match cluster {
-                            Some(index) => icaps::detect::Selection::Cluster { index, category },
-                            None => icaps::detect::Selection::Category(category),
+                            ([category], Some(index)) => (
+                                icaps::detect::Selection::Cluster {
+                                    index,
+                                    category: *category,
+                                },
+                                None,
+                            ),
+                            ([category], None) => {
+                                (icaps::detect::Selection::Category(*category), None)
+                            }
+                            (_, Some(_)) => {
+                                return Err(icaps::Error::Usage(
+                                    "--cluster picks one cluster of one category: give one \
+                                     category in --categories"
+                                        .into(),
+                                ));
+                            }
+                            (several, None) => {
+                                let path = opts.models.join(icaps::detect::labels::MODEL_FILE);
+                                let model = icaps::detect::labels::LabelModel::load(&path)
+                                    .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+                                let set = icaps::detect::CategorySet::of(several);
+                                (icaps::detect::Selection::Categories(set), Some(model))
+                            }
                         };
                         let params = icaps::detect::TabletopParams::default();
-                        Box::new(
+                        let mut detecting =
                             icaps::detect::DetectingSource::new(source, params, selection)
-                                .map_err(|e| icaps::Error::Usage(e.to_string()))?,
-                        )
+                                .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+                        if let Some(model) = labels {
+                            detecting.set_labels(model);
+                        }
+                        Box::new(detecting)
                     }
                 };
                 opts.frame_budget = input.realtime;
@@ -1106,6 +1162,68 @@ fn run(cli: Cli) -> icaps::Result<()> {
                     s.frames, s.clipped_px, s.source, s.options
                 );
             }
+            Ok(())
+        }
+        Command::Labels {
+            command:
+                LabelsCommand::Fit {
+                    dataset,
+                    every,
+                    out,
+                },
+        } => {
+            let ds = icaps::dataset::Dataset::open(&dataset)?;
+            let clusters = app::labels::clusters(&ds, every, true)?;
+            let targets: Vec<_> = clusters
+                .iter()
+                .filter_map(|(c, f)| c.map(|c| (c, *f)))
+                .collect();
+            let fitted_on = format!(
+                "{} target and {} clutter clusters of one frame in {every} of {} (suite {}, \
+                 seed {})",
+                targets.len(),
+                clusters.len() - targets.len(),
+                dataset.display(),
+                ds.info().suite,
+                ds.info().seed
+            );
+            let clutter: Vec<_> = clusters
+                .iter()
+                .filter(|(c, _)| c.is_none())
+                .map(|(_, f)| *f)
+                .collect();
+            let model = icaps::detect::labels::LabelModel::fit(&targets, &clutter, &fitted_on)
+                .map_err(icaps::Error::Usage)?;
+            let text = serde_json::to_string_pretty(&model)
+                .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+            std::fs::write(&out, text + "\n").map_err(|source| icaps::Error::Io {
+                path: out.clone(),
+                source,
+            })?;
+            let confusion = app::labels::Confusion::of(&model, &clusters);
+            println!("{}", confusion.markdown());
+            println!("fitted on {fitted_on}; written to {}", out.display());
+            Ok(())
+        }
+        Command::Labels {
+            command:
+                LabelsCommand::Eval {
+                    dataset,
+                    every,
+                    models,
+                },
+        } => {
+            let root = models.unwrap_or_else(|| app::track::TrackOptions::new().models);
+            let path = root.join(icaps::detect::labels::MODEL_FILE);
+            let model = icaps::detect::labels::LabelModel::load(&path)
+                .map_err(|e| icaps::Error::Usage(e.to_string()))?;
+            let ds = icaps::dataset::Dataset::open(&dataset)?;
+            let clusters = app::labels::clusters(&ds, every, true)?;
+            println!(
+                "{}",
+                app::labels::Confusion::of(&model, &clusters).markdown()
+            );
+            println!("model {} ({})", path.display(), model.fitted_on);
             Ok(())
         }
         Command::Codebook {

@@ -144,3 +144,76 @@ fn unoccluded_targets_are_proposed_with_iou_at_least_0_7() {
     // tracked plane tilts by 1–2° over the far table).
     assert!(worst_offset_m < 0.02, "offset error {worst_offset_m} m");
 }
+
+/// Several categories on one table: each cluster labelled by its shape with the shipped
+/// classifier (`models/tabletop_labels.json`, fitted on another seed of the suite), all six
+/// allowed; a target left unlabelled counts as wrong. Measured on this seed: 119 of 127
+/// unoccluded targets labelled right (93.7 %).
+#[test]
+fn clusters_are_labelled_with_their_category_by_shape() {
+    let model_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(icaps::detect::labels::MODEL_FILE);
+    let model = icaps::detect::labels::LabelModel::load(&model_path).unwrap();
+    let mut suite = SuiteSpec::named("synth275").unwrap();
+    suite.seed = 31_337;
+    suite.frames_per_scene = 16;
+    let all = icaps::detect::CategorySet::of(&Category::ALL);
+    let (mut right, mut total) = (0u32, 0u32);
+    let mut wrong = Vec::new();
+    for (j, spec) in suite.scene_specs().into_iter().enumerate() {
+        let k = spec.intrinsics;
+        let mut generator = SceneGenerator::new(spec).unwrap();
+        let mut detector =
+            TabletopDetector::new(TabletopParams::default(), k.width, k.height).unwrap();
+        detector.set_labels(model.clone());
+        let mut data = FrameData::empty();
+        while generator.next_frame(&mut data).unwrap() {
+            let mut frame = frame_of(&data, k);
+            detector
+                .detect(&mut frame, Selection::Categories(all))
+                .unwrap();
+            if !data.annotation.frame.is_multiple_of(5) {
+                continue;
+            }
+            for o in &data.annotation.objects {
+                if o.visible_fraction < 0.95 || o.visible_px < 1000 {
+                    continue;
+                }
+                let best = frame
+                    .detections
+                    .iter()
+                    .map(|d| {
+                        let overlap = iou(
+                            &data.instance_mask,
+                            o.instance_id,
+                            frame.detection_mask(),
+                            d.mask_id,
+                        );
+                        (overlap, d.category)
+                    })
+                    .max_by(|a, b| a.0.total_cmp(&b.0));
+                total += 1;
+                let Some((overlap, label)) = best.filter(|(iou, _)| *iou >= 0.5) else {
+                    wrong.push(format!(
+                        "scene {j} frame {}: a {} not detected (labelled none of them)",
+                        data.annotation.frame, o.category
+                    ));
+                    continue;
+                };
+                if label == o.category {
+                    right += 1;
+                } else {
+                    wrong.push(format!(
+                        "scene {j} frame {}: a {} labelled {label} (IoU {overlap:.2})",
+                        data.annotation.frame, o.category
+                    ));
+                }
+            }
+        }
+    }
+    let pct = 100.0 * right as f32 / total.max(1) as f32;
+    println!("{right} of {total} targets labelled right ({pct:.1} %); wrong: {wrong:#?}");
+    assert!(total >= 100, "{total} targets measured");
+    assert!(pct >= 85.0, "{pct:.1} % labelled right: {wrong:#?}");
+}

@@ -16,6 +16,7 @@ pub mod eval;
 pub mod export;
 #[cfg(feature = "world")]
 pub mod gates;
+pub mod labels;
 pub mod models;
 pub mod oracle;
 pub mod progress;

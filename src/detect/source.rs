@@ -38,6 +38,11 @@ impl<S: DepthSource> DetectingSource<S> {
         self.last
     }
 
+    /// Label the proposals of a [`super::Selection::Categories`] with `model`.
+    pub fn set_labels(&mut self, model: super::labels::LabelModel) {
+        self.detector.set_labels(model);
+    }
+
     /// The detector, e.g. for its last plane and proposals.
     pub fn detector(&self) -> &TabletopDetector {
         &self.detector

@@ -214,11 +214,34 @@ impl fmt::Display for Outcome {
     }
 }
 
+/// A set of categories (a bit per [`Category::index`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CategorySet(u8);
+
+impl CategorySet {
+    /// The set of `categories`.
+    pub fn of(categories: &[Category]) -> CategorySet {
+        CategorySet(categories.iter().fold(0, |s, c| s | 1 << c.index()))
+    }
+
+    /// Its categories, in [`Category::ALL`] order. Allocation-free.
+    pub fn categories(self) -> heapless::Vec<Category, 6> {
+        Category::ALL
+            .into_iter()
+            .filter(|c| self.0 & (1 << c.index()) != 0)
+            .collect()
+    }
+}
+
 /// Which proposals become the frame's detections.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Selection {
     /// Every proposal, all labelled with the category the user names.
     Category(Category),
+    /// Every proposal, each labelled with the one of these categories its shape is likeliest
+    /// to be ([`super::labels`]; the detector needs a model, [`TabletopDetector::set_labels`]).
+    /// A proposal too small to measure is left out.
+    Categories(CategorySet),
     /// Only the proposal at `index` (0-based, in the detector's order along the table),
     /// labelled `category`; none when the frame has fewer proposals.
     Cluster { index: usize, category: Category },
@@ -374,6 +397,8 @@ pub struct TabletopDetector {
     plane: Option<(Plane, f32)>,
     /// Size of the last image, pixels.
     size: (u32, u32),
+    /// The shape classifier of [`Selection::Categories`].
+    labels: Option<super::labels::LabelModel>,
 }
 
 impl TabletopDetector {
@@ -412,6 +437,7 @@ impl TabletopDetector {
             next_hint: 0,
             plane: None,
             size: (0, 0),
+            labels: None,
         })
     }
 
@@ -535,6 +561,10 @@ impl TabletopDetector {
                 Some(p) => (Some(p.mask_id), category),
                 None => return Ok(outcome),
             },
+            Selection::Categories(set) => {
+                self.detect_labelled(frame, set);
+                return Ok(outcome);
+            }
         };
         let mask = frame.detection_mask_mut();
         for (out, &id) in mask.iter_mut().zip(self.proposal_mask.iter()) {
@@ -555,6 +585,54 @@ impl TabletopDetector {
             }
         }
         Ok(outcome)
+    }
+
+    /// Use `model` to label the proposals of a [`Selection::Categories`].
+    pub fn set_labels(&mut self, model: super::labels::LabelModel) {
+        self.labels = Some(model);
+    }
+
+    /// The category and posterior of proposal `p` among `allowed` (the last frame's depth
+    /// and plane), `None` without a model or plane, or for a cluster too small to measure.
+    pub fn label(
+        &self,
+        p: &Proposal,
+        depth_mm: &[u16],
+        k: &Intrinsics,
+        allowed: &[Category],
+    ) -> Option<(Category, f32)> {
+        let model = self.labels.as_ref()?;
+        let (plane, _) = self.plane?;
+        let n = k.pixel_count();
+        let f = super::labels::measure(depth_mm, &self.proposal_mask[..n], p.mask_id, k, &plane)?;
+        model.classify(&f, allowed)
+    }
+
+    /// The proposals as detections, each labelled by its shape among `set`.
+    fn detect_labelled(&mut self, frame: &mut DepthFrame, set: CategorySet) {
+        let allowed = set.categories();
+        let k = *frame.intrinsics();
+        for i in 0..self.proposals.len() {
+            let p = self.proposals[i];
+            let Some((category, posterior)) = self.label(&p, frame.depth_mm(), &k, &allowed) else {
+                continue;
+            };
+            let _ = frame.detections.push(FrameDetection {
+                category,
+                box_px: p.box_px,
+                score: p.score * posterior,
+                mask_id: p.mask_id,
+                track_hint: Some(p.track_hint),
+            });
+        }
+        let n = k.pixel_count();
+        let detections = frame.detections.clone();
+        let mask = frame.detection_mask_mut();
+        for (out, &id) in mask.iter_mut().zip(&self.proposal_mask[..n]) {
+            if id != NO_DETECTION && detections.iter().any(|d| d.mask_id == id) {
+                *out = id;
+            }
+        }
     }
 
     /// Back-project every `stride_px`-th pixel with depth into `samples`; returns their number.
