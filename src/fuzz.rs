@@ -82,10 +82,12 @@ pub enum Target {
     CdrImage,
     /// A ROS 2 bag (MCAP), opened and read as `mcap:` does.
     RosBag,
+    /// The tabletop labeller's model (`models/tabletop_labels.json`).
+    LabelModel,
 }
 
 impl Target {
-    pub const ALL: [Target; 20] = [
+    pub const ALL: [Target; 21] = [
         Target::Png,
         Target::MeshPly,
         Target::MeshObj,
@@ -106,6 +108,7 @@ impl Target {
         Target::CdrPose,
         Target::CdrImage,
         Target::RosBag,
+        Target::LabelModel,
     ];
 
     /// The target's name: its cargo-fuzz binary and its corpus folder.
@@ -131,6 +134,7 @@ impl Target {
             Target::CdrPose => "cdr_pose",
             Target::CdrImage => "cdr_image",
             Target::RosBag => "ros_bag",
+            Target::LabelModel => "label_model",
         }
     }
 
@@ -232,6 +236,15 @@ pub fn run(target: Target, data: &[u8]) -> bool {
         Target::CdrImage => {
             let image = crate::ros2::msg::decode_image(data).is_ok();
             crate::ros2::msg::decode_camera_info(data).is_ok() || image
+        }
+        Target::LabelModel => {
+            let path = scratch_file(target, "tabletop_labels.json", data);
+            crate::detect::labels::LabelModel::load(&path).is_ok_and(|m| {
+                let f =
+                    crate::detect::labels::ClusterFeatures([0.0; crate::detect::labels::FEATURES]);
+                let _ = m.classify(&f, &Category::ALL);
+                true
+            })
         }
         Target::RosBag => {
             let path = scratch_file(target, "bag.mcap", data);
@@ -457,6 +470,7 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
         }
         // Bags of two independent writers (tests/fixtures/ros2, scripts/make_ros2_bags.py):
         // lz4 chunks, and zstd chunks with frames dropped, reordered and repeated.
+        Target::LabelModel => vec![text(include_str!("../models/tabletop_labels.json"))],
         Target::RosBag => vec![
             include_bytes!("../tests/fixtures/ros2/mcap_lz4_16uc1.mcap").to_vec(),
             include_bytes!("../tests/fixtures/ros2/mcap_dropped_reordered.mcap").to_vec(),
