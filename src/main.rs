@@ -132,7 +132,8 @@ enum Command {
         input: SourceArgs,
         /// With --source: the detections from this file (JSON lines of boxes and masks per
         /// frame, from your own detector; see "Detections from your detector" in the README)
-        /// instead of the recording's own.
+        /// instead of the recording's own; `udp:HOST:PORT`: the same lines live, one datagram
+        /// per image, received on that address.
         #[arg(long)]
         detections: Option<PathBuf>,
         /// With --source: at most this many objects of each category at once.
@@ -867,8 +868,23 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 let mut source: Box<dyn icaps::source::DepthSource> = match (detector, detections) {
                     (DetectorArg::Source, None) => source,
                     (DetectorArg::Source, Some(file)) => {
-                        let file = icaps::detect::file::DetectionFile::read(&file)?;
-                        Box::new(icaps::detect::file::FileDetections::new(source, file))
+                        match file.to_str().and_then(|f| f.strip_prefix("udp:")) {
+                            Some(bind) => {
+                                let udp = icaps::detect::udp::UdpDetections::bind(source, bind)
+                                    .map_err(|e| {
+                                        icaps::Error::Usage(format!(
+                                            "--detections udp:{bind}: {e} (give HOST:PORT to \
+                                         listen on, e.g. udp:0.0.0.0:9871)"
+                                        ))
+                                    })?;
+                                println!("listening for detections on udp:{}", udp.local_addr());
+                                Box::new(udp)
+                            }
+                            None => {
+                                let file = icaps::detect::file::DetectionFile::read(&file)?;
+                                Box::new(icaps::detect::file::FileDetections::new(source, file))
+                            }
+                        }
                     }
                     (DetectorArg::Tabletop, Some(_)) => {
                         return Err(icaps::Error::Usage(

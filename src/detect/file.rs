@@ -75,6 +75,131 @@ pub struct DetectionLine {
     pub detections: Vec<ExternalDetection>,
 }
 
+impl DetectionLine {
+    /// One line of the format, checked: a frame index or a finite `timestamp_s`, scores in
+    /// `[0, 1]`, ordered finite boxes, RLE runs that cover their size (a compressed string is
+    /// decoded to runs here).
+    ///
+    /// # Errors
+    /// What is wrong, naming the detection.
+    pub fn parse(text: &str) -> Result<DetectionLine, String> {
+        let mut line: DetectionLine =
+            serde_json::from_str(text.trim_start_matches('\u{feff}')).map_err(|e| e.to_string())?;
+        if line.frame.is_none() && line.timestamp_s.is_none_or(|t| !t.is_finite()) {
+            return Err("neither a frame index nor a finite timestamp_s".into());
+        }
+        for (j, d) in line.detections.iter_mut().enumerate() {
+            let b = d.bbox_px;
+            if !(0.0..=1.0).contains(&d.score) {
+                return Err(format!("detection {j}: score {} is not in [0, 1]", d.score));
+            }
+            if !(b.iter().all(|v| v.is_finite()) && b[0] < b[2] && b[1] < b[3]) {
+                return Err(format!(
+                    "detection {j}: bbox_px {b:?} is not [x0, y0, x1, y1]"
+                ));
+            }
+            if let Some(rle) = &mut d.mask_rle {
+                if let RleCounts::Compressed(s) = &rle.counts {
+                    let r = decode_compressed(s)
+                        .map_err(|e| format!("detection {j}: mask_rle: {e}"))?;
+                    rle.counts = RleCounts::Runs(r);
+                }
+                if let RleCounts::Runs(r) = &rle.counts {
+                    let [h, w] = rle.size;
+                    let total: u64 = r.iter().map(|&x| u64::from(x)).sum();
+                    if total != u64::from(h) * u64::from(w) {
+                        return Err(format!(
+                            "detection {j}: mask_rle runs cover {total} pixels, its size {h}×{w}"
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(line)
+    }
+}
+
+/// Replace `frame`'s detections and mask with `line`'s; mask PNGs are read relative to `base`
+/// (`None`: a line without files, e.g. from the network, whose PNG masks are dropped), into
+/// `png` (reused). Returns the detections dropped: without a usable mask, or beyond the
+/// frame's capacity.
+pub fn apply_line(
+    line: &DetectionLine,
+    base: Option<&Path>,
+    frame: &mut DepthFrame,
+    png: &mut Vec<u8>,
+) -> u64 {
+    frame.reset_detections();
+    frame.detection_mask_mut().fill(NO_DETECTION);
+    let (mut id, mut dropped) = (0u8, 0u64);
+    for d in &line.detections {
+        if id == NO_DETECTION - 1 || !paint(d, id + 1, base, frame, png) {
+            dropped += 1;
+            continue;
+        }
+        id += 1;
+        frame.offer_detection(FrameDetection {
+            mask_id: id,
+            track_hint: d.track_id,
+            category: d.category,
+            box_px: d.bbox_px,
+            score: d.score,
+        });
+    }
+    dropped
+}
+
+/// Paint detection `d` into the frame's mask as `id`; whether it has pixels.
+fn paint(
+    d: &ExternalDetection,
+    id: u8,
+    base: Option<&Path>,
+    frame: &mut DepthFrame,
+    png: &mut Vec<u8>,
+) -> bool {
+    let (w, h) = (frame.width(), frame.height());
+    if let Some(Rle {
+        size,
+        counts: RleCounts::Runs(runs),
+    }) = &d.mask_rle
+    {
+        if *size != [h, w] {
+            return false;
+        }
+        let mask = frame.detection_mask_mut();
+        let (mut p, mut any) = (0usize, false);
+        for (k, &run) in runs.iter().enumerate() {
+            let run = run as usize;
+            if k % 2 == 1 {
+                // Column-major: pixel p is at row p % h, column p / h.
+                for q in p..p + run {
+                    let (row, col) = (q % h as usize, q / h as usize);
+                    mask[row * w as usize + col] = id;
+                }
+                any |= run > 0;
+            }
+            p += run;
+        }
+        return any;
+    }
+    if let (Some(file), Some(dir)) = (&d.mask_png, base) {
+        let path = dir.join(file);
+        if crate::dataset::png::read_l8(&path, "detection mask", w, h, png).is_err() {
+            return false;
+        }
+        let mask = frame.detection_mask_mut();
+        let mut any = false;
+        for (m, &v) in mask.iter_mut().zip(png.iter()) {
+            if v != 0 {
+                *m = id;
+                any = true;
+            }
+        }
+        return any;
+    }
+    false
+}
+
 /// How lines are matched to depth frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum MatchBy {
@@ -170,49 +295,7 @@ impl DetectionFile {
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
         {
-            let n = i + 1;
-            let mut line: DetectionLine = serde_json::from_str(l.trim_start_matches('\u{feff}'))
-                .map_err(|e| bad(n, e.to_string()))?;
-            if line.frame.is_none() && line.timestamp_s.is_none_or(|t| !t.is_finite()) {
-                return Err(bad(
-                    n,
-                    "neither a frame index nor a finite timestamp_s".into(),
-                ));
-            }
-            for (j, d) in line.detections.iter_mut().enumerate() {
-                let b = d.bbox_px;
-                if !(0.0..=1.0).contains(&d.score) {
-                    return Err(bad(
-                        n,
-                        format!("detection {j}: score {} is not in [0, 1]", d.score),
-                    ));
-                }
-                if !(b.iter().all(|v| v.is_finite()) && b[0] < b[2] && b[1] < b[3]) {
-                    return Err(bad(
-                        n,
-                        format!("detection {j}: bbox_px {b:?} is not [x0, y0, x1, y1]"),
-                    ));
-                }
-                if let Some(rle) = &mut d.mask_rle {
-                    if let RleCounts::Compressed(s) = &rle.counts {
-                        let r = decode_compressed(s)
-                            .map_err(|e| bad(n, format!("detection {j}: mask_rle: {e}")))?;
-                        rle.counts = RleCounts::Runs(r);
-                    }
-                    if let RleCounts::Runs(r) = &rle.counts {
-                        let [h, w] = rle.size;
-                        let total: u64 = r.iter().map(|&x| u64::from(x)).sum();
-                        if total != u64::from(h) * u64::from(w) {
-                            return Err(bad(
-                                n,
-                                format!(
-                                    "detection {j}: mask_rle runs cover {total} pixels, its size {h}×{w}"
-                                ),
-                            ));
-                        }
-                    }
-                }
-            }
+            let line = DetectionLine::parse(l).map_err(|why| bad(i + 1, why))?;
             lines.push(line);
         }
         let by_frame = lines.iter().all(|l| l.frame.is_some());
@@ -342,53 +425,6 @@ impl<S: DepthSource> FileDetections<S> {
     pub fn counts(&self) -> FileDetectionCounts {
         self.counts
     }
-
-    /// Paint detection `j` of line `li` into the frame's mask as `id`; whether it has pixels.
-    fn paint(&mut self, li: usize, j: usize, id: u8, frame: &mut DepthFrame) -> bool {
-        let (w, h) = (frame.width(), frame.height());
-        let d = &self.file.lines[li].detections[j];
-        if let Some(Rle {
-            size,
-            counts: RleCounts::Runs(runs),
-        }) = &d.mask_rle
-        {
-            if *size != [h, w] {
-                return false;
-            }
-            let mask = frame.detection_mask_mut();
-            let (mut p, mut any) = (0usize, false);
-            for (k, &run) in runs.iter().enumerate() {
-                let run = run as usize;
-                if k % 2 == 1 {
-                    // Column-major: pixel p is at row p % h, column p / h.
-                    for q in p..p + run {
-                        let (row, col) = (q % h as usize, q / h as usize);
-                        mask[row * w as usize + col] = id;
-                    }
-                    any |= run > 0;
-                }
-                p += run;
-            }
-            return any;
-        }
-        if let Some(png) = &d.mask_png {
-            let dir = self.file.path.parent().unwrap_or(Path::new("."));
-            let path = dir.join(png);
-            if crate::dataset::png::read_l8(&path, "detection mask", w, h, &mut self.png).is_err() {
-                return false;
-            }
-            let mask = frame.detection_mask_mut();
-            let mut any = false;
-            for (m, &v) in mask.iter_mut().zip(&self.png) {
-                if v != 0 {
-                    *m = id;
-                    any = true;
-                }
-            }
-            return any;
-        }
-        false
-    }
 }
 
 impl<S: DepthSource> DepthSource for FileDetections<S> {
@@ -415,34 +451,16 @@ impl<S: DepthSource> DepthSource for FileDetections<S> {
         if status == SourceStatus::EndOfStream {
             return Ok(status);
         }
-        frame.reset_detections();
-        frame.detection_mask_mut().fill(NO_DETECTION);
         let Some(li) = self.file.find(frame.index, frame.timestamp_s, self.by) else {
+            frame.reset_detections();
+            frame.detection_mask_mut().fill(NO_DETECTION);
             self.counts.missing += 1;
             return Ok(status);
         };
         self.counts.matched += 1;
         self.used[li] = true;
-        let mut id = 0u8;
-        for j in 0..self.file.lines[li].detections.len() {
-            if id == NO_DETECTION - 1 {
-                self.counts.dropped += 1;
-                continue;
-            }
-            if !self.paint(li, j, id + 1, frame) {
-                self.counts.dropped += 1;
-                continue;
-            }
-            id += 1;
-            let d = &self.file.lines[li].detections[j];
-            frame.offer_detection(FrameDetection {
-                mask_id: id,
-                track_hint: d.track_id,
-                category: d.category,
-                box_px: d.bbox_px,
-                score: d.score,
-            });
-        }
+        let base = self.file.path.parent().unwrap_or(Path::new("."));
+        self.counts.dropped += apply_line(&self.file.lines[li], Some(base), frame, &mut self.png);
         Ok(status)
     }
 }

@@ -9,13 +9,15 @@
 //! - [`source`]: [`DetectingSource`], a [`crate::source::DepthSource`] adapter that runs the
 //!   detector on every frame of any source.
 //! - [`file`]: [`file::FileDetections`], the same for a robot's own detector: boxes and masks
-//!   from a file, matched to the frames by index or time.
+//!   from a file, matched to the frames by index or time; [`udp`], the same live, one datagram
+//!   per image.
 
 pub mod file;
 pub mod labels;
 pub mod plane;
 pub mod source;
 pub mod tabletop;
+pub mod udp;
 
 pub use plane::Plane;
 pub use source::DetectingSource;
