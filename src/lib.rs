@@ -11,16 +11,18 @@
 //!   [`frame`] (the preallocated [`frame::DepthFrame`] and its detections), [`report`] (what
 //!   the tracker says each frame: [`report::PoseReport`], [`report::TrackState`],
 //!   [`report::StageTimings`], [`report::FrameProcessor`]), [`mesh`] (meshes, their I/O, the
-//!   depth rasteriser), [`category`], [`rng`], [`npy`], [`settings`] (TOML checks).
+//!   depth rasteriser), [`category`], [`rng`], [`npy`], [`settings`] (TOML checks), [`ros2`]
+//!   (ROS 2 messages as CDR bytes: what bags hold and ROS 2 topics carry).
 //! - **track**: [`filter`] (the Rao-Blackwellised particle filter, paper §III-B), [`codebook`],
 //!   [`nn`] (tract models checked against their manifests), [`shape`] (LatentNet points, SDF
 //!   refinement, surfaces; paper §III-C) and [`tracker`]: one object's tracker, the frame
 //!   processor every command runs ([`tracker::processor::StreamTracker`]) and the kit that
 //!   assembles trackers ([`tracker::kit`]).
-//! - **io**: [`source`] (depth sources: cameras, recordings, dataset replay), [`pipeline`]
-//!   (capture thread → lock-free exchange → tracker thread, telemetry), [`sink`] (where poses
-//!   go), [`dataset`] (our NOCS-layout sequences and the prediction file), [`detect`] (the
-//!   tabletop detector), [`viz`] (pictures), [`config`] (`firmware_config/`).
+//! - **io**: [`source`] (depth sources: cameras, recordings, ROS 2 bags, dataset replay),
+//!   [`pipeline`] (capture thread → lock-free exchange → tracker thread, telemetry),
+//!   [`sink`] (where poses go), [`dataset`] (our NOCS-layout sequences and the prediction
+//!   file), [`detect`] (the tabletop detector and its labelling by shape, detections from a
+//!   file or UDP), [`viz`] (pictures), [`config`] (`firmware_config/`).
 //! - **world** (feature `world`, on by default; a robot's build leaves it out): the synthetic
 //!   world (procedural shapes, sensor noise, scenes, simulated detector, suites) and [`eval`]
 //!   (the paper's yardstick: 5°5cm, IoU25, rotation and translation error, Chamfer).
@@ -78,7 +80,7 @@ mod layers {
         (
             "core",
             &[
-                "category", "geometry", "frame", "report", "mesh", "rng", "npy", "settings",
+                "category", "geometry", "frame", "report", "mesh", "rng", "npy", "settings", "ros2",
             ],
         ),
         ("track", &["filter", "codebook", "nn", "shape", "tracker"]),
@@ -199,6 +201,19 @@ mod layers {
             }
         }
         assert!(wrong.is_empty(), "{wrong:#?}");
+    }
+
+    #[test]
+    fn every_module_is_in_a_layer() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        for entry in std::fs::read_dir(&root).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_stem().unwrap().to_string_lossy().to_string();
+            let module = path.is_dir() || path.extension().is_some_and(|e| e == "rs");
+            if module && name != "lib" && name != "main" {
+                layer_of(&name);
+            }
+        }
     }
 
     #[test]

@@ -1005,7 +1005,6 @@ impl DepthSource for RosbagSource {
     fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
         let start = Instant::now();
         let index = self.released;
-        let file = self.files[self.file_index.min(self.files.len() - 1)].clone();
         self.top_up().map_err(|source| SourceError::BadFrame {
             frame: index,
             source,
@@ -1035,7 +1034,10 @@ impl DepthSource for RosbagSource {
             self.counts.unreadable += 1;
             return Err(SourceError::BadFrame {
                 frame: index,
-                source: DatasetError::invalid(&file, format!("{}: {why}", self.topic)),
+                source: DatasetError::invalid(
+                    &self.files[self.file_index.min(self.files.len() - 1)],
+                    format!("{}: {why}", self.topic),
+                ),
             });
         }
         clear_detections(frame);
