@@ -108,12 +108,7 @@ pub fn run(dataset: &Path, opts: &DetectOptions, out: &Path) -> crate::Result<St
         .map_err(usage)?;
     let caption = format!("{} frame {}: {outcome}", opts.scene, opts.frame);
     let canvas = picture(&frame.depth_mm, &k, &detector, &caption);
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Io {
-            path: parent.to_path_buf(),
-            source,
-        })?;
-    }
+    super::create_parent_dir(out)?;
     canvas.save_png(out)?;
     Ok(describe(&outcome, &detector))
 }

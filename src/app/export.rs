@@ -156,12 +156,7 @@ pub fn raw(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary
 /// As [`run`].
 pub fn mcap(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<ExportSummary> {
     let n = frame_count(ds, scene)?;
-    if let Some(folder) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(folder).map_err(|source| Error::Io {
-            path: folder.to_path_buf(),
-            source,
-        })?;
-    }
+    super::create_parent_dir(out)?;
     let mut w = RosbagWriter::create(out, ds.intrinsics(), BagTopics::default())?;
     let mut frame = ds.empty_frame();
     for i in 0..n {
@@ -214,12 +209,7 @@ pub fn detections(ds: &Dataset, scene: &str, out: &Path) -> crate::Result<Export
         text.push_str(&line.to_string());
         text.push('\n');
     }
-    if let Some(folder) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(folder).map_err(|source| Error::Io {
-            path: folder.to_path_buf(),
-            source,
-        })?;
-    }
+    super::create_parent_dir(out)?;
     crate::dataset::write_atomically(out, text.as_bytes())?;
     Ok(ExportSummary {
         frames: n,

@@ -94,7 +94,9 @@ pub fn clusters(
                     _ if (on_targets as f32) <= CLUTTER_OVERLAP * p.pixels as f32 => None,
                     _ => continue,
                 };
-                if let Some(features) = measure(&frame.depth_mm, mask, p.mask_id, &k, &plane) {
+                if let Some(features) =
+                    measure(&frame.depth_mm, mask, p.mask_id, p.box_px, &k, &plane)
+                {
                     out.push((label, features));
                 }
             }

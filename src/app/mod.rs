@@ -29,3 +29,17 @@ pub mod stream;
 pub mod synth;
 pub mod track;
 pub mod view;
+
+/// Create the folder a command's output file `out` goes in (nothing for a bare file name).
+///
+/// # Errors
+/// [`crate::Error::Io`] naming the folder.
+pub(crate) fn create_parent_dir(out: &std::path::Path) -> crate::Result<()> {
+    match out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(folder) => std::fs::create_dir_all(folder).map_err(|source| crate::Error::Io {
+            path: folder.to_path_buf(),
+            source,
+        }),
+        None => Ok(()),
+    }
+}

@@ -1,6 +1,5 @@
 //! `icaps view`: a picture of one frame of a dataset, with ground truth and predictions.
 
-use crate::Error;
 use crate::dataset::Dataset;
 use crate::dataset::prediction::{Prediction, read_predictions};
 use crate::viz::Canvas;
@@ -98,11 +97,6 @@ pub fn render(dataset: &Path, opts: &ViewOptions) -> crate::Result<Canvas> {
 /// As [`render`], or the PNG cannot be written.
 pub fn run(dataset: &Path, opts: &ViewOptions, out: &Path) -> crate::Result<()> {
     let canvas = render(dataset, opts)?;
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| Error::Io {
-            path: parent.to_path_buf(),
-            source,
-        })?;
-    }
+    super::create_parent_dir(out)?;
     Ok(canvas.save_png(out)?)
 }

@@ -53,17 +53,27 @@ pub struct ClusterFeatures(pub [f32; FEATURES]);
 /// Fewest points with depth a cluster needs to be measured.
 const MIN_POINTS: u32 = 30;
 
-/// Measure the cluster of the pixels of `mask` equal to `id`, with depth `depth_mm` from
-/// camera `k`, standing on `plane`. Allocation-free; `None` for fewer than 30 points with depth
-/// or a cluster with no height.
+/// Measure the cluster of the pixels of `mask` equal to `id` inside its box `box_px`
+/// (`[x0, y0, x1, y1]`, inclusive-exclusive, as a [`super::Proposal`]'s), with depth
+/// `depth_mm` from camera `k`, standing on `plane`. Allocation-free; reads only the box.
+/// `None` for fewer than 30 points with depth or a cluster with no height.
 pub fn measure(
     depth_mm: &[u16],
     mask: &[u8],
     id: u8,
+    box_px: [f32; 4],
     k: &Intrinsics,
     plane: &Plane,
 ) -> Option<ClusterFeatures> {
     let w = k.width as usize;
+    let n = mask.len().min(depth_mm.len());
+    let side = |v: f32, len: u32| (v.max(0.0) as usize).min(len as usize);
+    let (x0, x1) = (side(box_px[0], k.width), side(box_px[2], k.width));
+    let (y0, y1) = (side(box_px[1], k.height), side(box_px[3], k.height));
+    // The box's pixels, row by row, within the buffers.
+    let pixels = move || {
+        (y0..y1).flat_map(move |y| (x0..x1).map(move |x| y * w + x).take_while(move |&i| i < n))
+    };
     // Two axes spanning the plane.
     let n = plane.normal;
     let a = if n.x.abs() < 0.9 {
@@ -82,7 +92,7 @@ pub fn measure(
                 .coords
         })
     };
-    for i in 0..mask.len().min(depth_mm.len()) {
+    for i in pixels() {
         let Some(p) = point(i) else { continue };
         let h = plane.height_m(&p).max(0.0);
         let (x, y) = (f64::from(u.dot(&p)), f64::from(v.dot(&p)));
@@ -111,7 +121,7 @@ pub fn measure(
     let major = (4.0 * l1.max(0.0).sqrt()).max(1e-3) as f32;
     let minor = (4.0 * l2.max(0.0).sqrt()).max(1e-3) as f32;
     let mut quarters = [0u32; 4];
-    for i in 0..mask.len().min(depth_mm.len()) {
+    for i in pixels() {
         let Some(p) = point(i) else { continue };
         let q = (plane.height_m(&p).max(0.0) / h_max * 4.0) as usize;
         quarters[q.min(3)] += 1;
@@ -383,6 +393,9 @@ impl LabelModel {
 mod tests {
     use super::*;
 
+    /// The whole 64×64 image as a box.
+    const WHOLE: [f32; 4] = [0.0, 0.0, 64.0, 64.0];
+
     /// A table 1 m below a camera looking straight down at it, and a box standing on it.
     fn box_on_table(side_px: usize, height_m: f32) -> (Vec<u16>, Vec<u8>, Intrinsics, Plane) {
         let k = Intrinsics {
@@ -412,8 +425,13 @@ mod tests {
     #[test]
     fn features_measure_height_and_footprint_in_the_table_frame() {
         let (depth, mask, k, plane) = box_on_table(20, 0.2);
-        let f = measure(&depth, &mask, 3, &k, &plane).unwrap();
+        let f = measure(&depth, &mask, 3, WHOLE, &k, &plane).unwrap();
         assert!((f.0[0].exp() - 0.2).abs() < 1e-3, "height {}", f.0[0].exp());
+        assert_eq!(
+            measure(&depth, &mask, 3, [20.0, 20.0, 40.0, 40.0], &k, &plane),
+            Some(f),
+            "the cluster's box holds all of it"
+        );
         // 20 px at 0.8 m with f = 500: a 3.2 cm square; 4 σ of a uniform side is 1.15 × it.
         let side = 20.0 * 0.8 / 500.0;
         for j in [1, 2] {
@@ -425,7 +443,7 @@ mod tests {
         }
         assert!(f.0[9] > 0.99, "every point on the top: {:?}", f.0);
         assert!(
-            measure(&depth, &mask, 4, &k, &plane).is_none(),
+            measure(&depth, &mask, 4, WHOLE, &k, &plane).is_none(),
             "no such cluster"
         );
     }
@@ -433,9 +451,9 @@ mod tests {
     #[test]
     fn the_likelier_allowed_category_wins() {
         let (depth, mask, k, plane) = box_on_table(20, 0.2);
-        let tall = measure(&depth, &mask, 3, &k, &plane).unwrap();
+        let tall = measure(&depth, &mask, 3, WHOLE, &k, &plane).unwrap();
         let (depth, mask, k, plane) = box_on_table(30, 0.05);
-        let flat = measure(&depth, &mask, 3, &k, &plane).unwrap();
+        let flat = measure(&depth, &mask, 3, WHOLE, &k, &plane).unwrap();
         let jitter = |f: ClusterFeatures, e: f32| {
             let mut g = f;
             g.0.iter_mut().for_each(|v| *v += e);
@@ -466,7 +484,7 @@ mod tests {
         assert_eq!((c, p), (Category::Mug, 1.0), "the only one allowed");
         // Far from every category: none of them.
         let (depth, mask, k, plane) = box_on_table(8, 0.4);
-        let odd = measure(&depth, &mask, 3, &k, &plane).unwrap();
+        let odd = measure(&depth, &mask, 3, WHOLE, &k, &plane).unwrap();
         assert_eq!(model.classify(&odd, &Category::ALL), None);
         assert!(LabelModel::fit(&samples[..4], &[], "too few").is_err());
         // With clutter that looks like the flat box, the flat box is none of them.

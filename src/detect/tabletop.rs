@@ -604,7 +604,8 @@ impl TabletopDetector {
         let model = self.labels.as_ref()?;
         let (plane, _) = self.plane?;
         let n = k.pixel_count();
-        let f = super::labels::measure(depth_mm, &self.proposal_mask[..n], p.mask_id, k, &plane)?;
+        let mask = &self.proposal_mask[..n];
+        let f = super::labels::measure(depth_mm, mask, p.mask_id, p.box_px, k, &plane)?;
         model.classify(&f, allowed)
     }
 
@@ -625,11 +626,14 @@ impl TabletopDetector {
                 track_hint: Some(p.track_hint),
             });
         }
+        let mut kept = [false; 256];
+        for d in &frame.detections {
+            kept[d.mask_id as usize] = true;
+        }
         let n = k.pixel_count();
-        let detections = frame.detections.clone();
         let mask = frame.detection_mask_mut();
         for (out, &id) in mask.iter_mut().zip(&self.proposal_mask[..n]) {
-            if id != NO_DETECTION && detections.iter().any(|d| d.mask_id == id) {
+            if id != NO_DETECTION && kept[id as usize] {
                 *out = id;
             }
         }

@@ -4,7 +4,7 @@
 //! `i · width · height · 2` and time `i / rate_hz`. No detections.
 
 use super::recorded::DepthScale;
-use super::recorded::clear_detections;
+use super::recorded::release_depth_frame;
 use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::DatasetError;
 use crate::frame::DepthFrame;
@@ -169,13 +169,14 @@ impl DepthSource for RawSource {
         {
             *out = scale.to_mm(u16::from_le_bytes([b[0], b[1]]));
         }
-        clear_detections(frame);
-        frame.index = index;
-        frame.timestamp_s = index as f64 * (1.0 / self.format.rate_hz as f64);
-        frame.set_name(format_args!("{}/{index:04}", self.name));
-        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-        self.pacer.wait_until_due(frame.timestamp_s);
-        Ok(SourceStatus::Frame)
+        Ok(release_depth_frame(
+            frame,
+            index,
+            index as f64 * (1.0 / self.format.rate_hz as f64),
+            &self.name,
+            start,
+            &mut self.pacer,
+        ))
     }
 }
 

@@ -124,6 +124,26 @@ pub(crate) fn clear_detections(frame: &mut DepthFrame) {
     frame.reset_detections();
 }
 
+/// Finish a depth-only recorded frame whose depth is in `frame`: no detections, its index,
+/// time and name (`<stream>/<index>`), the capture time since `start`; then wait until
+/// `pacer` says it is due. Allocation-free.
+pub(crate) fn release_depth_frame(
+    frame: &mut DepthFrame,
+    index: u64,
+    timestamp_s: f64,
+    stream: &str,
+    start: std::time::Instant,
+    pacer: &mut super::Pacer,
+) -> super::SourceStatus {
+    clear_detections(frame);
+    frame.index = index;
+    frame.timestamp_s = timestamp_s;
+    frame.set_name(format_args!("{stream}/{index:04}"));
+    frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
+    pacer.wait_until_due(timestamp_s);
+    super::SourceStatus::Frame
+}
+
 /// The nominal rate of a stream from its timestamps: one over the median spacing of successive
 /// frames (robust to dropped frames), [`FALLBACK_RATE_HZ`] when there are fewer than two.
 pub(crate) fn rate_from_timestamps(timestamps_s: impl Iterator<Item = f64>) -> f32 {

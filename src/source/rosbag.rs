@@ -24,7 +24,7 @@
 //!
 //! Frames carry no detections (a detector adapter or `--detections` adds them).
 
-use super::recorded::{DepthScale, clear_detections, rate_from_timestamps};
+use super::recorded::{DepthScale, rate_from_timestamps, release_depth_frame};
 use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::DatasetError;
 use crate::frame::{DepthFrame, MAX_IMAGE_SIDE_PX};
@@ -207,15 +207,16 @@ impl BagReader {
                         decompress_chunk(&header, &data, &mut self.chunk, &mut self.zstd)
                             .map_err(|e| bag_error(&self.path, e))?;
                         self.chunk_at = Some(0);
-                    } else {
+                    } else if opcode == op::MESSAGE {
                         self.message.clear();
                         self.message.extend_from_slice(data);
                         let end = self.message.len();
-                        if let Some(item) = parse_item(opcode, &self.message, 0, end, false)
-                            .map_err(|e| bag_error(&self.path, e))?
-                        {
-                            return Ok(Some(item));
-                        }
+                        return parse_item(opcode, &self.message, 0, end, false)
+                            .map_err(|e| bag_error(&self.path, e));
+                    } else if let Some(item) = parse_item(opcode, data, 0, data.len(), false)
+                        .map_err(|e| bag_error(&self.path, e))?
+                    {
+                        return Ok(Some(item));
                     }
                 }
             }
@@ -491,10 +492,13 @@ fn catalogue(files: &[PathBuf]) -> Result<Catalogue, DatasetError> {
                                     topic.image =
                                         Some((img.encoding.to_string(), img.width, img.height));
                                 }
-                                cat.stamps
-                                    .entry(c.topic.clone())
-                                    .or_default()
-                                    .push(stamp_s(img.stamp, log_time_ns));
+                                let t = stamp_s(img.stamp, log_time_ns);
+                                match cat.stamps.get_mut(&c.topic) {
+                                    Some(stamps) => stamps.push(t),
+                                    None => {
+                                        cat.stamps.insert(c.topic.clone(), vec![t]);
+                                    }
+                                }
                             }
                         }
                         CAMERA_INFO_TYPE if !cat.cameras.contains_key(&c.topic) => {
@@ -1040,13 +1044,14 @@ impl DepthSource for RosbagSource {
                 ),
             });
         }
-        clear_detections(frame);
-        frame.index = index;
-        frame.timestamp_s = next.stamp_s;
-        frame.set_name(format_args!("{}/{index:04}", self.name));
-        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-        self.pacer.wait_until_due(next.stamp_s);
-        Ok(SourceStatus::Frame)
+        Ok(release_depth_frame(
+            frame,
+            index,
+            next.stamp_s,
+            &self.name,
+            start,
+            &mut self.pacer,
+        ))
     }
 }
 

@@ -16,7 +16,7 @@
 //! trajectory lines up with the sequence's own ground truth.
 
 use super::recorded::{
-    DepthScale, clear_detections, rate_from_timestamps, read_depth_png, write_camera_file,
+    DepthScale, rate_from_timestamps, read_depth_png, release_depth_frame, write_camera_file,
 };
 use super::{DepthSource, Pacer, Pacing, SourceError, SourceStatus};
 use crate::dataset::{DatasetError, png, read_text, write_atomically};
@@ -203,13 +203,14 @@ impl DepthSource for TumSource {
             &mut self.bytes,
             frame,
         )?;
-        clear_detections(frame);
-        frame.index = index;
-        frame.timestamp_s = entry.timestamp_s;
-        frame.set_name(format_args!("{}/{index:04}", self.name));
-        frame.capture_ms = (start.elapsed().as_secs_f64() * 1e3) as f32;
-        self.pacer.wait_until_due(entry.timestamp_s);
-        Ok(SourceStatus::Frame)
+        Ok(release_depth_frame(
+            frame,
+            index,
+            entry.timestamp_s,
+            &self.name,
+            start,
+            &mut self.pacer,
+        ))
     }
 }
 
