@@ -1,15 +1,17 @@
 //! Datasets on disk: a tiny dataset written and read back bit for bit, each kind of damage
-//! reported with the file it concerns, and the REAL275 reader on a tiny fake `real_test` tree.
+//! reported with the file it concerns, and a converted NOCS-REAL275 tree read as a dataset.
 
 use icaps::Category;
-use icaps::dataset::annotation::{FORMAT_VERSION, MASK_BACKGROUND, SceneObject};
+use icaps::dataset::annotation::{
+    FORMAT_VERSION, MASK_BACKGROUND, SceneObject, VISIBLE_FRACTION_UNKNOWN,
+};
 use icaps::dataset::{
-    Dataset, DatasetError, DatasetInfo, DatasetWriter, FrameAnnotation, FrameData, ModelInfo,
-    NocsReal, ObjectAnnotation, SceneInfo,
+    Dataset, DatasetInfo, DatasetWriter, FrameAnnotation, FrameData, ModelInfo, ObjectAnnotation,
+    SceneInfo,
 };
 use icaps::frame::FrameDetection;
 use icaps::geometry::{Intrinsics, ObjectPose};
-use image::{ImageBuffer, Luma, Rgb};
+use image::{ImageBuffer, Luma};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
@@ -523,195 +525,55 @@ fn time_writing_a_vga_frame() {
     assert!(cpu_ms < 15.0, "{cpu_ms} ms");
 }
 
-/// Write a fake REAL275 tree: scene_1 with frames 0 and 1 (frame 0: 16-bit depth and an RGB
-/// mask; frame 1: NOCS-encoded RGB depth and a grey mask), colour images to ignore, converted
-/// annotations for frame 0 only and a detection mask for frame 0.
-fn fake_real275(root: &Path) -> (Vec<u16>, Vec<u8>) {
-    let k = NocsReal::INTRINSICS;
-    let (w, h) = (k.width, k.height);
-    let n = k.pixel_count();
-    let scene = root.join("real_test/scene_1");
-    std::fs::create_dir_all(&scene).unwrap();
-    std::fs::create_dir_all(root.join("real_test/scene_10")).unwrap();
-    let depth: Vec<u16> = (0..n).map(|i| ((i * 37) % 4000) as u16).collect();
-    let mask: Vec<u8> = (0..n)
-        .map(|i| match (i % 640, i / 640) {
-            (u, v) if (100..200).contains(&u) && (100..180).contains(&v) => 1,
-            (u, v) if (300..340).contains(&u) && (200..300).contains(&v) => 3,
-            _ => 255,
-        })
-        .collect();
-    ImageBuffer::<Luma<u16>, _>::from_raw(w, h, depth.clone())
-        .unwrap()
-        .save(scene.join("0000_depth.png"))
-        .unwrap();
-    let rgb_mask: Vec<u8> = mask.iter().flat_map(|&m| [m, 0, 7]).collect();
-    ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, rgb_mask)
-        .unwrap()
-        .save(scene.join("0000_mask.png"))
-        .unwrap();
-    let encoded: Vec<u8> = depth
+/// The conversion of a NOCS-REAL275 tree by `scripts/nocs_to_icaps.py` (its test builds the
+/// tree to NOCS's published layout and keeps this fixture byte for byte) opens as one of our
+/// datasets: the ground truth in NOCS's order, the unknown visible fraction, the gap that a
+/// missing NOCS frame leaves in the time stamps, the Mask R-CNN detections and their masks.
+#[test]
+fn a_converted_real275_tree_is_one_of_our_datasets() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/nocs_converted");
+    let ds = Dataset::open(&root).unwrap();
+    assert_eq!(ds.info().suite, "nocs-real275");
+    assert_eq!(ds.intrinsics(), Intrinsics::NOCS_REAL);
+    let scene = &ds.scenes()[0];
+    assert_eq!((scene.name.as_str(), scene.frames), ("scene_1", 3));
+    assert_eq!(scene.target_ids(), [1, 3, 5]);
+    assert!(ds.info().models.iter().all(|m| m.mesh.ends_with(".obj")));
+
+    let f0 = ds.read_frame("scene_1", 0).unwrap();
+    let ids: Vec<_> = f0
+        .annotation
+        .objects
         .iter()
-        .flat_map(|&d| [(d % 256) as u8, (d / 256) as u8, 0])
+        .map(|o| o.instance_id)
         .collect();
-    ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, encoded)
-        .unwrap()
-        .save(scene.join("0001_depth.png"))
-        .unwrap();
-    ImageBuffer::<Luma<u8>, _>::from_raw(w, h, mask.clone())
-        .unwrap()
-        .save(scene.join("0001_mask.png"))
-        .unwrap();
-    for f in ["0000", "0001"] {
-        std::fs::write(
-            scene.join(format!("{f}_meta.txt")),
-            "1 1 bottle_red_stanford_norm\n2 0 background_thing\n3 6 mug_daniel_norm\n",
-        )
-        .unwrap();
-        std::fs::write(scene.join(format!("{f}_color.png")), b"not read").unwrap();
-    }
-    // scene_10 has one frame, so scenes sort by number.
-    let s10 = root.join("real_test/scene_10");
-    std::fs::copy(scene.join("0001_depth.png"), s10.join("0000_depth.png")).unwrap();
-    std::fs::copy(scene.join("0001_mask.png"), s10.join("0000_mask.png")).unwrap();
-    std::fs::copy(scene.join("0001_meta.txt"), s10.join("0000_meta.txt")).unwrap();
-    // Converted annotations as scripts/nocs_to_icaps.py writes them.
-    let icaps = root.join("icaps/scene_1");
-    std::fs::create_dir_all(&icaps).unwrap();
-    std::fs::create_dir_all(root.join("icaps/scene_10")).unwrap();
-    std::fs::write(root.join("icaps/scene_10/annotations.json"), "[]").unwrap();
-    let annotation = FrameAnnotation {
-        frame: 0,
-        timestamp_s: 0.0,
-        camera_from_world: ObjectPose::at(Vector3::zeros()),
-        objects: vec![ObjectAnnotation {
-            instance_id: 3,
-            category: Category::Mug,
-            model: "mug_daniel_norm".into(),
-            pose: ObjectPose::new(rotation(1), Vector3::new(0.02, -0.01, 0.65), 0.17),
-            extents_m: [0.12, 0.09, 0.08],
-            visible_px: 0,
-            visible_fraction: -1.0,
-        }],
-        detections: vec![FrameDetection {
-            mask_id: 1,
-            track_hint: None,
-            category: Category::Mug,
-            box_px: [300.0, 200.0, 340.0, 300.0],
-            score: 0.99,
-        }],
-    };
-    std::fs::write(
-        icaps.join("annotations.json"),
-        serde_json::to_string(&vec![annotation]).unwrap(),
-    )
-    .unwrap();
-    let det: Vec<u8> = mask.iter().map(|&m| if m == 3 { 1 } else { 255 }).collect();
-    ImageBuffer::<Luma<u8>, _>::from_raw(w, h, det)
-        .unwrap()
-        .save(icaps.join("0000_det_mask.png"))
-        .unwrap();
-    (depth, mask)
-}
-
-#[test]
-fn the_real275_reader_reads_a_fake_real_test_tree() {
-    let root = temp_dir("real275");
-    let (depth, mask) = fake_real275(&root);
-    let nocs = NocsReal::open(&root).unwrap();
-    assert!(nocs.has_annotations());
-    let names: Vec<_> = nocs.scenes().iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(names, ["scene_1", "scene_10"]);
-    assert_eq!(nocs.scenes()[0].frames, [0, 1]);
-
-    let f0 = nocs.read_frame("scene_1", 0).unwrap();
-    assert_eq!((f0.width, f0.height), (640, 480));
-    assert_eq!(f0.depth_mm, depth);
-    assert_eq!(f0.instance_mask, mask, "the red channel of an RGB mask");
-    assert_eq!(f0.annotation.objects.len(), 1);
-    // visible_px is counted in the mask: 40 × 100 px of instance 3.
-    assert_eq!(f0.annotation.objects[0].visible_px, 4000);
-    assert_eq!(
-        f0.annotation.detections[0].box_px,
-        [300.0, 200.0, 340.0, 300.0]
-    );
-    assert_eq!(f0.detection_mask.iter().filter(|&&d| d == 1).count(), 4000);
-
-    let mut f1 = nocs.read_frame("scene_1", 0).unwrap();
-    nocs.read_frame_into("scene_1", 1, &mut f1).unwrap();
-    assert_eq!(f1.depth_mm, depth, "NOCS-encoded RGB depth: G·256 + R");
-    assert_eq!(f1.instance_mask, mask);
-    assert!(f1.detection_mask.iter().all(|&d| d == MASK_BACKGROUND));
-    assert!(f1.annotation.objects.is_empty() && f1.annotation.detections.is_empty());
-    assert_eq!(f1.annotation.frame, 1);
-
-    let meta = nocs.read_meta("scene_1", 0).unwrap();
-    assert_eq!(meta.len(), 3);
-    assert_eq!(meta[0].category(), Some(Category::Bottle));
-    assert_eq!(meta[1].category(), None, "class 0 is background");
-    assert_eq!(meta[2].model, "mug_daniel_norm");
-
-    // Damage: a bad meta line, a missing frame, a missing tree, annotations of a frame that
-    // does not exist.
-    std::fs::write(root.join("real_test/scene_1/0001_meta.txt"), "1 1\n").unwrap();
-    let e = nocs.read_frame("scene_1", 1).unwrap_err().to_string();
-    assert_names(&e, &["scene_1/0001_meta.txt", "line 1", "not three fields"]);
-    let e = nocs.read_frame("scene_1", 5).unwrap_err().to_string();
-    assert_names(&e, &["scene_1/0005_depth.png", "missing"]);
-    let e = NocsReal::open(root.join("nowhere")).unwrap_err();
-    assert!(matches!(e, DatasetError::Missing { .. }), "{e}");
-    std::fs::write(
-        root.join("icaps/scene_10/annotations.json"),
-        serde_json::to_string(&vec![empty_annotation(4)]).unwrap(),
-    )
-    .unwrap();
-    let e = NocsReal::open(&root).unwrap_err().to_string();
-    assert_names(
-        &e,
-        &[
-            "icaps/scene_10/annotations.json",
-            "frame 4 has no depth image",
-        ],
-    );
-    std::fs::remove_dir_all(&root).unwrap();
-}
-
-fn empty_annotation(frame: u32) -> FrameAnnotation {
-    FrameAnnotation {
-        frame,
-        timestamp_s: 0.0,
-        camera_from_world: ObjectPose::at(Vector3::zeros()),
-        objects: vec![],
-        detections: vec![],
-    }
-}
-
-/// The JSON that `scripts/nocs_to_icaps.py` writes (its test keeps this fixture in sync) parses
-/// as our annotations, through `NocsReal` too.
-#[test]
-fn the_converter_output_is_our_schema() {
-    let fixture =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/nocs_icaps_annotations.json");
-    let text = std::fs::read_to_string(&fixture).unwrap();
-    let frames: Vec<FrameAnnotation> = serde_json::from_str(&text).unwrap();
-    assert_eq!(frames.len(), 2);
-    let bottle = &frames[0].objects[0];
-    assert_eq!((bottle.instance_id, bottle.category), (1, Category::Bottle));
-    assert!((bottle.pose.size_m - 0.25).abs() < 1e-6);
+    assert_eq!(ids, [1, 3, 5]);
+    let bottle = &f0.annotation.objects[0];
+    assert_eq!(bottle.category, Category::Bottle);
+    assert!((bottle.pose.size_m - 0.21).abs() < 1e-6);
     let diagonal = bottle.extents_m.iter().map(|e| e * e).sum::<f32>().sqrt();
     assert!((diagonal - bottle.pose.size_m).abs() < 1e-6);
-    assert_eq!(frames[0].detections[0].box_px, [398.0, 302.0, 468.0, 381.0]);
+    assert_eq!(bottle.visible_px, 100 * 70);
+    assert_eq!(bottle.visible_fraction, VISIBLE_FRACTION_UNKNOWN);
+    assert_eq!(
+        f0.instance_mask.iter().filter(|&&m| m == 1).count(),
+        100 * 70
+    );
+    let tracks: Vec<_> = f0
+        .annotation
+        .detections
+        .iter()
+        .map(|d| d.track_hint)
+        .collect();
+    assert_eq!(tracks, [Some(3), Some(1)]);
+    assert_eq!(
+        f0.detection_mask.iter().filter(|&&m| m == 1).count(),
+        100 * 120
+    );
+    assert!(f0.depth_mm.iter().all(|&d| d == 800 || d == 900));
 
-    // Next to a fake real_test tree, frames 0 and 1 of scene_1.
-    let root = temp_dir("converted");
-    fake_real275(&root);
-    std::fs::remove_dir_all(root.join("icaps/scene_10")).unwrap();
-    std::fs::remove_dir_all(root.join("real_test/scene_10")).unwrap();
-    std::fs::copy(&fixture, root.join("icaps/scene_1/annotations.json")).unwrap();
-    let nocs = NocsReal::open(&root).unwrap();
-    let f0 = nocs.read_frame("scene_1", 0).unwrap();
-    // Instance 1 covers 100 × 80 px of the fake mask.
-    assert_eq!(f0.annotation.objects[0].visible_px, 8000);
-    assert_eq!(nocs.annotations("scene_1").unwrap().len(), 2);
-    std::fs::remove_dir_all(&root).unwrap();
+    let f2 = ds.read_frame("scene_1", 2).unwrap();
+    assert!((f2.annotation.timestamp_s - 3.0 / 30.0).abs() < 1e-9);
+    assert!(f2.annotation.objects.is_empty());
+    assert!(f2.annotation.detections.is_empty());
 }

@@ -12,16 +12,19 @@ use crate::eval::report::{GroundTruthFrame, Report, ShapeLookup, evaluate};
 use crate::mesh::Mesh;
 use crate::rng::Rng;
 use nalgebra::Point3;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// Surface samples per shape for the Chamfer distance (the reference uses 10,000).
 pub const CHAMFER_SAMPLES: usize = 10_000;
 
 /// Shapes for the Chamfer distance: predicted PLYs named by the predictions, ground-truth
-/// models from the dataset's `models/` folder.
+/// models from the mesh each one's `dataset.json` entry names.
 struct FileShapes {
     root: PathBuf,
     pred_dir: PathBuf,
+    /// Model name and its mesh, relative to `root`.
+    meshes: HashMap<String, String>,
 }
 
 fn surface_points(path: &Path, seed: u64) -> Result<Vec<Point3<f32>>, EvalError> {
@@ -46,7 +49,13 @@ impl ShapeLookup for FileShapes {
     }
 
     fn model_points(&self, model: &str) -> Result<Vec<Point3<f32>>, EvalError> {
-        surface_points(&self.root.join("models").join(format!("{model}.ply")), 2)
+        let mesh = self
+            .meshes
+            .get(model)
+            .ok_or_else(|| EvalError::InvalidInput {
+                what: format!("model `{model}` is not listed in dataset.json"),
+            })?;
+        surface_points(&self.root.join(mesh), 2)
     }
 }
 
@@ -163,6 +172,12 @@ pub fn evaluate_scenes(
     let shapes = FileShapes {
         root: dataset.to_path_buf(),
         pred_dir: pred.parent().map(Path::to_path_buf).unwrap_or_default(),
+        meshes: ds
+            .info()
+            .models
+            .iter()
+            .map(|m| (m.name.clone(), m.mesh.clone()))
+            .collect(),
     };
     Ok(evaluate(&gt, &predictions, Some(&shapes))?)
 }

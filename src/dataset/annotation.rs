@@ -12,6 +12,9 @@ use serde::{Deserialize, Serialize};
 /// The version of the on-disk format written by this crate (in `dataset.json`).
 pub const FORMAT_VERSION: u32 = 1;
 
+/// The `visible_fraction` of an object whose unoccluded extent is not known.
+pub const VISIBLE_FRACTION_UNKNOWN: f32 = -1.0;
+
 /// Value of "no instance" / "no detection" in the mask PNGs (the NOCS convention).
 pub const MASK_BACKGROUND: u8 = 255;
 
@@ -30,7 +33,9 @@ pub struct ObjectAnnotation {
     pub extents_m: [f32; 3],
     /// Number of pixels of the object that are visible in this frame.
     pub visible_px: u32,
-    /// Visible pixels over the pixels the object would cover unoccluded (1 = not occluded).
+    /// Visible pixels over the pixels the object would cover unoccluded (1 = not occluded),
+    /// or [`VISIBLE_FRACTION_UNKNOWN`] where the data cannot say (recorded data such as
+    /// NOCS-REAL275 has no unoccluded render).
     pub visible_fraction: f32,
 }
 
@@ -134,7 +139,7 @@ pub struct ModelInfo {
     pub size_m: f32,
     /// Side lengths of the tight box in the canonical (unit-diagonal) frame.
     pub canonical_extents: [f32; 3],
-    /// Path of the canonical mesh (PLY), relative to the dataset root.
+    /// Path of the canonical mesh (PLY, OBJ or STL), relative to the dataset root.
     pub mesh: String,
 }
 

@@ -24,14 +24,11 @@
 //! without gaps (dropped frames show as gaps in `timestamp_s`). Images are `width × height` of
 //! the dataset's intrinsics. Every JSON object rejects unknown fields.
 //!
-//! [`DatasetWriter`] writes this layout, [`Dataset`] reads and validates it, and [`NocsReal`]
-//! reads the real REAL275 test set (`ROOT/real_test/scene_N/XXXX_{depth,mask,meta}`) with the
-//! ground truth and detections that `scripts/nocs_to_icaps.py` converts into
-//! `ROOT/icaps/scene_N/annotations.json`.
+//! [`DatasetWriter`] writes this layout and [`Dataset`] reads and validates it. The real
+//! NOCS-REAL275 test set becomes one of these datasets by `scripts/nocs_to_icaps.py`.
 
 pub mod annotation;
 pub mod meta;
-mod nocs;
 pub(crate) mod png;
 pub mod prediction;
 mod reader;
@@ -41,7 +38,6 @@ pub use annotation::{
     DatasetInfo, FrameAnnotation, FrameData, ModelInfo, ObjectAnnotation, SceneInfo, SceneObject,
 };
 pub use meta::MetaLine;
-pub use nocs::{NOCS_RATE_HZ, NocsReal, NocsScene};
 pub use reader::Dataset;
 pub(crate) use reader::check_intrinsics;
 pub use writer::DatasetWriter;

@@ -1,6 +1,8 @@
 //! Reading and validating a dataset in our layout (see the module docs of [`crate::dataset`]).
 
-use super::annotation::{DatasetInfo, FORMAT_VERSION, FrameAnnotation, FrameData, SceneInfo};
+use super::annotation::{
+    DatasetInfo, FORMAT_VERSION, FrameAnnotation, FrameData, SceneInfo, VISIBLE_FRACTION_UNKNOWN,
+};
 use super::{DatasetError, frame_file, is_valid_name, meta, png, read_json, read_text};
 use crate::frame::MAX_IMAGE_SIDE_PX;
 use crate::geometry::Intrinsics;
@@ -163,9 +165,11 @@ pub(crate) fn check_scene_annotations(
                     o.instance_id, o.extents_m
                 ));
             }
-            if !(0.0..=1.0).contains(&o.visible_fraction) {
+            if !((0.0..=1.0).contains(&o.visible_fraction)
+                || o.visible_fraction == VISIBLE_FRACTION_UNKNOWN)
+            {
                 return bad(format!(
-                    "instance {} has visible_fraction {}: it must be in [0, 1]",
+                    "instance {} has visible_fraction {}: it must be in [0, 1], or -1 where unknown",
                     o.instance_id, o.visible_fraction
                 ));
             }

@@ -518,7 +518,8 @@ pub struct BopObject {
     /// The object's pixels in the frame's instance mask.
     pub instance_id: u8,
     pub gt: BopGt,
-    /// Visible fraction, `[0, 1]` (written to `scene_gt_info.json`).
+    /// Visible fraction, `[0, 1]`, or -1 where the dataset does not know it (written to
+    /// `scene_gt_info.json` as is).
     pub visib_fract: f32,
 }
 
