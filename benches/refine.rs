@@ -169,6 +169,19 @@ fn report() {
         .map(|_| cpu_timed(1, || s.eval.evaluate(&s.queries, &mut sdf, Some(&mut grad))))
         .collect();
     tail("sdf_500_values_and_gradients", grads, Some(500 * both));
+    if let Some(peak) = fma_peak_gflops() {
+        let values: Vec<Duration> = (0..300)
+            .map(|_| cpu_timed(1, || s.eval.evaluate(&s.queries, &mut sdf, None)))
+            .collect();
+        let mut sorted = values;
+        sorted.sort();
+        let achieved = 2.0 * (500 * fwd) as f64 / sorted[sorted.len() / 2].as_secs_f64() / 1e9;
+        println!(
+            "one core's AVX2 FMA peak (measured): {peak:.1} GFLOP/s; sdf_500_values at p50: \
+             {achieved:.1} GFLOP/s, {:.0} % of it",
+            100.0 * achieved / peak
+        );
+    }
     let Ok(mut refiner) = PoseRefiner::new(RefineConfig::default(), 500) else {
         return;
     };
@@ -191,6 +204,50 @@ fn report() {
         })
         .collect();
     tail("refine_500_points", refines, None);
+}
+
+/// One core's fused multiply-add throughput, GFLOP/s (2 per lane per FMA): twelve independent
+/// 8-wide chains with no memory traffic, enough to keep two FMA pipes of latency 4-5 busy.
+/// `None` without AVX2 and FMA.
+fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        const ROUNDS: u64 = 20_000_000;
+        let mut best = Duration::MAX;
+        for _ in 0..5 {
+            // SAFETY: the CPU supports AVX2 and FMA, checked above.
+            best = best.min(cpu_timed(1, || {
+                black_box(unsafe { fma_chains(ROUNDS) });
+            }));
+        }
+        return Some((ROUNDS * 12 * 8 * 2) as f64 / best.as_secs_f64() / 1e9);
+    }
+    None
+}
+
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_chains(rounds: u64) -> f32 {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_fmadd_ps, _mm256_set1_ps, _mm256_storeu_ps,
+    };
+    let a = _mm256_set1_ps(black_box(0.999_9));
+    let b = _mm256_set1_ps(black_box(1e-7));
+    let mut acc: [__m256; 12] = std::array::from_fn(|i| _mm256_set1_ps(i as f32));
+    for _ in 0..rounds {
+        for x in &mut acc {
+            *x = _mm256_fmadd_ps(*x, a, b);
+        }
+    }
+    let sum = acc
+        .iter()
+        .fold(_mm256_set1_ps(0.0), |s, x| _mm256_add_ps(s, *x));
+    let mut out = [0.0f32; 8];
+    // SAFETY: `out` holds 8 floats.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
+    out.iter().sum()
 }
 
 criterion_group!(benches, bench_refine);

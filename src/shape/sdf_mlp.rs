@@ -36,11 +36,14 @@ pub const FORMAT: &str = "icaps-sdf-mlp";
 /// The header version this code reads.
 pub const VERSION: u64 = 1;
 /// Points per evaluation block: the evaluator's scratch holds one block, so any number of points
-/// is evaluated allocation-free; a multiple of the 8-point register tile.
+/// is evaluated allocation-free; a multiple of the 16-point register tile.
 pub const BLOCK: usize = 32;
-/// Points per register tile inside a block (two SSE or one AVX vector of f32).
-const TILE_POINTS: usize = 8;
-/// Output rows per register tile (the accumulators are `TILE_ROWS × TILE_POINTS` floats).
+/// Points per register tile inside a block (two AVX or four SSE/NEON vectors of f32).
+const TILE_POINTS: usize = 16;
+/// Output rows per register tile. The accumulators are `TILE_ROWS × TILE_POINTS` floats: with
+/// AVX2 eight independent 8-wide fused multiply-add chains, enough to cover the FMA latency of
+/// two pipes (4 × 8 points left four chains and half the FMA throughput idle: 46 against
+/// 84 GFLOP/s, 87 % of the core's measured peak, `benches/README.md`).
 const TILE_ROWS: usize = 4;
 
 /// Why a decoder could not be loaded or built.
@@ -693,7 +696,7 @@ impl crate::shape::sdf::Sdf for SdfEvaluator {
 /// `[rows][cols]`, `input` `[cols][BLOCK]`, `out` `[rows][BLOCK]`, `act` ReLU or identity.
 ///
 /// On x86-64 CPUs with AVX2 and FMA (checked at run time; the crate's baseline target is
-/// SSE2) the same code runs compiled for 8-wide fused multiply-adds, ~3× faster; elsewhere
+/// SSE2) the same code runs compiled for 8-wide fused multiply-adds; elsewhere
 /// plain multiply-then-add (aarch64 fuses too: NEON's `fmla` is baseline there). The fused
 /// and unfused sums differ by rounding only (≤ a few ulp per layer).
 fn dense_block(
