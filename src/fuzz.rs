@@ -71,7 +71,7 @@ pub enum Target {
     ModelManifest,
     /// A codebook cache file.
     CodebookCache,
-    /// `--source` and `--sink` specs, one per line.
+    /// `--source`, `--sink` and `--detections ros2:` specs, one per line.
     Specs,
     /// A `--detections` file (JSON lines of boxes and RLE masks).
     DetectionFile,
@@ -80,6 +80,8 @@ pub enum Target {
     /// A ROS 2 `sensor_msgs/Image` or `sensor_msgs/CameraInfo` CDR message (a bag's depth and
     /// camera), decoded as both.
     CdrImage,
+    /// A ROS 2 `vision_msgs/Detection2DArray` CDR message (what `--detections ros2:` takes).
+    CdrDetections,
     /// A ROS 2 bag (MCAP), opened and read as `mcap:` does.
     RosBag,
     /// The tabletop labeller's model (`models/tabletop_labels.json`).
@@ -87,7 +89,7 @@ pub enum Target {
 }
 
 impl Target {
-    pub const ALL: [Target; 21] = [
+    pub const ALL: [Target; 22] = [
         Target::Png,
         Target::MeshPly,
         Target::MeshObj,
@@ -107,6 +109,7 @@ impl Target {
         Target::DetectionFile,
         Target::CdrPose,
         Target::CdrImage,
+        Target::CdrDetections,
         Target::RosBag,
         Target::LabelModel,
     ];
@@ -133,6 +136,7 @@ impl Target {
             Target::DetectionFile => "detection_file",
             Target::CdrPose => "cdr_pose",
             Target::CdrImage => "cdr_image",
+            Target::CdrDetections => "cdr_detections",
             Target::RosBag => "ros_bag",
             Target::LabelModel => "label_model",
         }
@@ -225,6 +229,14 @@ pub fn run(target: Target, data: &[u8]) -> bool {
                             .is_ok()
                     });
                 any |= line.parse::<crate::sink::SinkSpec>().is_ok();
+                if let Some(rest) = line.strip_prefix("ros2:") {
+                    any |= crate::detect::ros2::Ros2InputOptions::parse(
+                        rest,
+                        &crate::sink::ros2::Ros2Names::default(),
+                        crate::sink::ros2::Stamp::Anchored,
+                    )
+                    .is_ok();
+                }
             }
             any
         }
@@ -237,6 +249,8 @@ pub fn run(target: Target, data: &[u8]) -> bool {
             let image = crate::ros2::msg::decode_image(data).is_ok();
             crate::ros2::msg::decode_camera_info(data).is_ok() || image
         }
+        Target::CdrDetections => crate::ros2::msg::decode_detection2d_array(data)
+            .is_ok_and(|a| a.detections.iter().all(|d| d.best().is_some())),
         Target::LabelModel => {
             let path = scratch_file(target, "tabletop_labels.json", data);
             crate::detect::labels::LabelModel::load(&path).is_ok_and(|m| {
@@ -419,7 +433,7 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
         Target::ModelManifest => vec![text(include_str!("../models/mug/manifest.toml"))],
         Target::CodebookCache => vec![codebook_seed()],
         Target::Specs => vec![text(
-            "synthetic:7\ndataset:out/smoke#scene_2\ntum:rec\nbop:b#000001\nraw:f.raw\nv4l:/dev/video0\nopenni:\nudp:127.0.0.1:9870\njsonl:p.jsonl\ntum:dir\nzenoh:tcp/127.0.0.1:7447\nmcap:run.mcap#/camera/depth/image_rect_raw\n",
+            "synthetic:7\ndataset:out/smoke#scene_2\ntum:rec\nbop:b#000001\nraw:f.raw\nv4l:/dev/video0\nopenni:\nudp:127.0.0.1:9870\njsonl:p.jsonl\ntum:dir\nzenoh:tcp/127.0.0.1:7447\nmcap:run.mcap#/camera/depth/image_rect_raw\nros2:/detector/detections@tcp/127.0.0.1:7447\n",
         )],
         Target::DetectionFile => vec![text(concat!(
             r#"{"frame":0,"timestamp_s":0.0,"detections":[{"category":"mug","score":0.9,"bbox_px":[1,0,3,2],"track_id":4,"mask_rle":{"size":[2,4],"counts":[2,2,4]}}]}"#,
@@ -467,6 +481,42 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
                 &mut info,
             );
             vec![image, info]
+        }
+        Target::CdrDetections => {
+            use crate::ros2::msg::{
+                BoundingBox2D, Detection2D, Detection2DArray, Hypothesis, Pose,
+            };
+            let stamp = crate::ros2::msg::RosTime { sec: 3, nanosec: 7 };
+            let hypothesis = |class_id, score| Hypothesis {
+                class_id,
+                score,
+                pose: Pose {
+                    position: [0.0; 3],
+                    orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+                },
+            };
+            let detection = |results, id| Detection2D {
+                stamp,
+                frame_id: "camera",
+                results,
+                bbox: BoundingBox2D {
+                    center: [8.0, 6.0],
+                    theta: 0.1,
+                    size: [4.0, 3.0],
+                },
+                id,
+            };
+            let array = Detection2DArray {
+                stamp,
+                frame_id: "camera",
+                detections: vec![
+                    detection(vec![hypothesis("mug", 0.9)], "4"),
+                    detection(vec![hypothesis("bowl", 0.2), hypothesis("can", 0.6)], ""),
+                ],
+            };
+            let mut out = Vec::new();
+            crate::ros2::msg::encode_detection2d_array(&array, &mut out);
+            vec![out]
         }
         // Bags of two independent writers (tests/fixtures/ros2, scripts/make_ros2_bags.py):
         // lz4 chunks, and zstd chunks with frames dropped, reordered and repeated.

@@ -22,7 +22,7 @@
 //!   [`pipeline`] (capture thread → lock-free exchange → tracker thread, telemetry),
 //!   [`sink`] (where poses go), [`dataset`] (our NOCS-layout sequences and the prediction
 //!   file), [`detect`] (the tabletop detector and its labelling by shape, detections from a
-//!   file or UDP), [`viz`] (pictures), [`config`] (`firmware_config/`).
+//!   file, UDP or a ROS 2 detector), [`viz`] (pictures), [`config`] (`firmware_config/`).
 //! - **world** (feature `world`, on by default; a robot's build leaves it out): the synthetic
 //!   world (procedural shapes, sensor noise, scenes, simulated detector, suites) and [`eval`]
 //!   (the paper's yardstick: 5°5cm, IoU25, rotation and translation error, Chamfer).

@@ -133,7 +133,9 @@ enum Command {
         /// With --source: the detections from this file (JSON lines of boxes and masks per
         /// frame, from your own detector; see "Detections from your detector" in the README)
         /// instead of the recording's own; `udp:HOST:PORT`: the same lines live, one datagram
-        /// per image, received on that address.
+        /// per image, received on that address; `ros2:TOPIC[@ENDPOINT]`: a ROS 2 detector's
+        /// vision_msgs/Detection2DArray on TOPIC and its mono8 masks on TOPIC/mask, over Zenoh
+        /// (feature zenoh; TOPIC under --ros-namespace unless it starts with /).
         #[arg(long)]
         detections: Option<PathBuf>,
         /// With --source: at most this many objects of each category at once.
@@ -471,6 +473,50 @@ impl clap::builder::TypedValueParser for SourceSpecParser {
                 .with_cmd(cmd)
         })
     }
+}
+
+/// `source` with the detections `--detections` names: `ros2:TOPIC[@ENDPOINT]` (a ROS 2
+/// detector over Zenoh), `udp:HOST:PORT` (lines as datagrams) or a file of lines.
+fn open_detections(
+    source: Box<dyn icaps::source::DepthSource>,
+    file: &Path,
+    spec: Option<&icaps::app::source_spec::SourceSpec>,
+    ros2: &Ros2Args,
+) -> icaps::Result<Box<dyn icaps::source::DepthSource>> {
+    use icaps::detect;
+    let text = file.to_str().unwrap_or_default();
+    if let Some(topic) = text.strip_prefix("ros2:") {
+        // A bag's frames keep their ROS 2 stamps; a live stream's are anchored to the wall
+        // clock, as the Zenoh sink stamps them.
+        let stamp = match spec {
+            Some(icaps::app::source_spec::SourceSpec::Mcap { .. }) => {
+                icaps::sink::ros2::Stamp::Stream
+            }
+            _ => icaps::sink::ros2::Stamp::Anchored,
+        };
+        let usage = |e: detect::ros2::Ros2InputError| icaps::Error::Usage(e.to_string());
+        let options =
+            detect::ros2::Ros2InputOptions::parse(topic, &ros2.names()?, stamp).map_err(usage)?;
+        let ros = detect::ros2::open(source, &options).map_err(usage)?;
+        println!(
+            "subscribed to detections on {} and their masks on {}",
+            options.topic(),
+            options.mask_topic()
+        );
+        return Ok(Box::new(ros));
+    }
+    if let Some(bind) = text.strip_prefix("udp:") {
+        let udp = detect::udp::UdpDetections::bind(source, bind).map_err(|e| {
+            icaps::Error::Usage(format!(
+                "--detections udp:{bind}: {e} (give HOST:PORT to listen on, e.g. \
+                 udp:0.0.0.0:9871)"
+            ))
+        })?;
+        println!("listening for detections on udp:{}", udp.local_addr());
+        return Ok(Box::new(udp));
+    }
+    let file = detect::file::DetectionFile::read(file)?;
+    Ok(Box::new(detect::file::FileDetections::new(source, file)))
 }
 
 impl SourceArgs {
@@ -868,23 +914,7 @@ fn run(cli: Cli) -> icaps::Result<()> {
                 let mut source: Box<dyn icaps::source::DepthSource> = match (detector, detections) {
                     (DetectorArg::Source, None) => source,
                     (DetectorArg::Source, Some(file)) => {
-                        match file.to_str().and_then(|f| f.strip_prefix("udp:")) {
-                            Some(bind) => {
-                                let udp = icaps::detect::udp::UdpDetections::bind(source, bind)
-                                    .map_err(|e| {
-                                        icaps::Error::Usage(format!(
-                                            "--detections udp:{bind}: {e} (give HOST:PORT to \
-                                         listen on, e.g. udp:0.0.0.0:9871)"
-                                        ))
-                                    })?;
-                                println!("listening for detections on udp:{}", udp.local_addr());
-                                Box::new(udp)
-                            }
-                            None => {
-                                let file = icaps::detect::file::DetectionFile::read(&file)?;
-                                Box::new(icaps::detect::file::FileDetections::new(source, file))
-                            }
-                        }
+                        open_detections(source, &file, input.source.as_ref(), &ros2)?
                     }
                     (DetectorArg::Tabletop, Some(_)) => {
                         return Err(icaps::Error::Usage(

@@ -129,8 +129,7 @@ pub fn apply_line(
     frame: &mut DepthFrame,
     png: &mut Vec<u8>,
 ) -> u64 {
-    frame.reset_detections();
-    frame.detection_mask_mut().fill(NO_DETECTION);
+    super::arrivals::clear_detections(frame);
     let (mut id, mut dropped) = (0u8, 0u64);
     for d in &line.detections {
         if id == NO_DETECTION - 1 || !paint(d, id + 1, base, frame, png) {
@@ -335,13 +334,8 @@ impl DetectionFile {
         if self.by_frame {
             MatchBy::Frame
         } else {
-            let rate = if rate_hz.is_finite() && rate_hz > 0.0 {
-                rate_hz
-            } else {
-                30.0
-            };
             MatchBy::Time {
-                tolerance_s: 0.5 / f64::from(rate),
+                tolerance_s: super::arrivals::tolerance_s(Some(rate_hz)),
             }
         }
     }
@@ -452,8 +446,7 @@ impl<S: DepthSource> DepthSource for FileDetections<S> {
             return Ok(status);
         }
         let Some(li) = self.file.find(frame.index, frame.timestamp_s, self.by) else {
-            frame.reset_detections();
-            frame.detection_mask_mut().fill(NO_DETECTION);
+            super::arrivals::clear_detections(frame);
             self.counts.missing += 1;
             return Ok(status);
         };

@@ -10,11 +10,15 @@
 //!   detector on every frame of any source.
 //! - [`file`]: [`file::FileDetections`], the same for a robot's own detector: boxes and masks
 //!   from a file, matched to the frames by index or time; [`udp`], the same live, one datagram
-//!   per image.
+//!   per image; [`ros2`], live from a ROS 2 detector's `vision_msgs/Detection2DArray` and mask
+//!   topics over Zenoh (feature `zenoh`). The live inputs share [`arrivals`]: what has arrived,
+//!   matched to the frames as they are captured.
 
+pub mod arrivals;
 pub mod file;
 pub mod labels;
 pub mod plane;
+pub mod ros2;
 pub mod source;
 pub mod tabletop;
 pub mod udp;

@@ -3,21 +3,20 @@
 //! COCO RLE; a PNG mask has no file to name here and is dropped), and `--detections
 //! udp:HOST:PORT` gives each depth frame the detections of its image.
 //!
-//! A thread receives and checks the datagrams; the capture thread never waits for them. When a
-//! frame is captured, the detections that have arrived for it (the same frame index, or the
-//! nearest timestamp within half a frame interval) are applied; a frame whose detections have
-//! not arrived is tracked without them (counted as missing), and lines that arrive after their
-//! frame are dropped (counted as late). Datagrams that are not a valid line are counted. At
-//! most [`PENDING_LINES`] lines wait; the oldest go first.
+//! A thread receives and checks the datagrams; the capture thread never waits for them
+//! ([`super::arrivals`]). When a frame is captured, the detections that have arrived for it (the
+//! same frame index, or the nearest timestamp within half a frame interval) are applied; a frame
+//! whose detections have not arrived is tracked without them (counted as missing), and lines
+//! that arrive after their frame are dropped (counted as late). Datagrams that are not a valid
+//! line are counted. At most [`PENDING_LINES`] lines wait; the oldest go first.
 
+use super::arrivals::{self, Arrival, Arrivals, Inbox};
 use super::file::{DetectionLine, apply_line};
-use crate::frame::{DepthFrame, NO_DETECTION};
+use crate::frame::DepthFrame;
 use crate::source::{DepthSource, SourceError, SourceStatus};
-use crossbeam::channel::{Receiver, Sender, TrySendError};
-use std::collections::VecDeque;
 use std::net::UdpSocket;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -47,13 +46,21 @@ pub struct UdpDetectionCounts {
 pub struct UdpDetections<S> {
     inner: S,
     local: String,
-    rx: Receiver<DetectionLine>,
-    invalid: Arc<AtomicU64>,
+    lines: Arrivals<DetectionLine>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
-    pending: VecDeque<DetectionLine>,
     counts: UdpDetectionCounts,
     png: Vec<u8>,
+}
+
+impl Arrival for DetectionLine {
+    fn frame(&self) -> Option<u64> {
+        self.frame
+    }
+
+    fn time_s(&self) -> Option<f64> {
+        self.timestamp_s
+    }
 }
 
 impl<S: DepthSource> UdpDetections<S> {
@@ -65,23 +72,20 @@ impl<S: DepthSource> UdpDetections<S> {
         let socket = UdpSocket::bind(bind)?;
         socket.set_read_timeout(Some(Duration::from_millis(100)))?;
         let local = socket.local_addr()?.to_string();
-        let (tx, rx) = crossbeam::channel::bounded(PENDING_LINES);
-        let invalid = Arc::new(AtomicU64::new(0));
+        let (inbox, lines) = arrivals::queue(PENDING_LINES);
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (invalid, stop) = (invalid.clone(), stop.clone());
+            let stop = stop.clone();
             std::thread::Builder::new()
                 .name("icaps-detections".into())
-                .spawn(move || receive(&socket, &tx, &invalid, &stop))?
+                .spawn(move || receive(&socket, &inbox, &stop))?
         };
         Ok(UdpDetections {
             inner,
             local,
-            rx,
-            invalid,
+            lines,
             stop,
             thread: Some(thread),
-            pending: VecDeque::with_capacity(PENDING_LINES),
             counts: UdpDetectionCounts::default(),
             png: Vec::new(),
         })
@@ -94,43 +98,15 @@ impl<S: DepthSource> UdpDetections<S> {
 
     pub fn counts(&self) -> UdpDetectionCounts {
         UdpDetectionCounts {
-            invalid: self.invalid.load(Ordering::Relaxed),
+            late: self.lines.late(),
+            invalid: self.lines.invalid(),
             ..self.counts
         }
-    }
-
-    /// The index in `pending` of the line of the frame `index` taken at `t_s` (nominal
-    /// interval `dt_s`), after dropping the lines of earlier frames.
-    fn take_line(&mut self, index: u64, t_s: f64, dt_s: f64) -> Option<DetectionLine> {
-        while let Ok(line) = self.rx.try_recv() {
-            if self.pending.len() == PENDING_LINES {
-                self.pending.pop_front();
-                self.counts.late += 1;
-            }
-            self.pending.push_back(line);
-        }
-        let earlier = |l: &DetectionLine| match (l.frame, l.timestamp_s) {
-            (Some(f), _) => f < index,
-            (None, Some(t)) => t < t_s - dt_s / 2.0,
-            (None, None) => true,
-        };
-        let before = self.pending.len();
-        self.pending.retain(|l| !earlier(l));
-        self.counts.late += (before - self.pending.len()) as u64;
-        let at = self
-            .pending
-            .iter()
-            .position(|l| match (l.frame, l.timestamp_s) {
-                (Some(f), _) => f == index,
-                (None, Some(t)) => (t - t_s).abs() <= dt_s / 2.0,
-                (None, None) => false,
-            })?;
-        self.pending.remove(at)
     }
 }
 
 /// The receiving thread: every datagram checked and queued, until `stop`.
-fn receive(socket: &UdpSocket, tx: &Sender<DetectionLine>, invalid: &AtomicU64, stop: &AtomicBool) {
+fn receive(socket: &UdpSocket, inbox: &Inbox<DetectionLine>, stop: &AtomicBool) {
     let mut buf = vec![0u8; MAX_DATAGRAM];
     while !stop.load(Ordering::Relaxed) {
         let Ok(n) = socket.recv(&mut buf) else {
@@ -141,13 +117,11 @@ fn receive(socket: &UdpSocket, tx: &Sender<DetectionLine>, invalid: &AtomicU64, 
             .and_then(DetectionLine::parse);
         match line {
             Ok(line) => {
-                if let Err(TrySendError::Disconnected(_)) = tx.try_send(line) {
+                if !inbox.push(line) {
                     return;
                 }
             }
-            Err(_) => {
-                invalid.fetch_add(1, Ordering::Relaxed);
-            }
+            Err(_) => inbox.invalid(),
         }
     }
 }
@@ -182,19 +156,14 @@ impl<S: DepthSource> DepthSource for UdpDetections<S> {
         if status == SourceStatus::EndOfStream {
             return Ok(status);
         }
-        let rate = self
-            .inner
-            .nominal_rate_hz()
-            .filter(|r| r.is_finite() && *r > 0.0)
-            .unwrap_or(30.0);
-        match self.take_line(frame.index, frame.timestamp_s, 1.0 / f64::from(rate)) {
+        let tolerance_s = arrivals::tolerance_s(self.inner.nominal_rate_hz());
+        match self.lines.take(frame.index, frame.timestamp_s, tolerance_s) {
             Some(line) => {
                 self.counts.matched += 1;
                 self.counts.dropped += apply_line(&line, None, frame, &mut self.png);
             }
             None => {
-                frame.reset_detections();
-                frame.detection_mask_mut().fill(NO_DETECTION);
+                arrivals::clear_detections(frame);
                 self.counts.missing += 1;
             }
         }
@@ -205,28 +174,15 @@ impl<S: DepthSource> DepthSource for UdpDetections<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Intrinsics;
-
-    /// 4×2 frames, index i at time i / 30, released one by one by the test.
-    struct Frames(u64);
-    impl DepthSource for Frames {
-        fn intrinsics(&self) -> Intrinsics {
-            *DepthFrame::new(4, 2).intrinsics()
-        }
-        fn fill(&mut self, frame: &mut DepthFrame) -> Result<SourceStatus, SourceError> {
-            frame.index = self.0;
-            frame.timestamp_s = self.0 as f64 / 30.0;
-            self.0 += 1;
-            Ok(SourceStatus::Frame)
-        }
-    }
+    use crate::detect::arrivals::tests::Frames;
+    use crate::frame::NO_DETECTION;
 
     const MUG: &str = r#"{"category":"mug","score":0.8,"bbox_px":[1,0,2,2],"track_id":5,"mask_rle":{"size":[2,4],"counts":[2,2,4]}}"#;
 
     /// Wait until the receiving thread has queued `lines` lines and counted `invalid`.
     fn settle(source: &UdpDetections<Frames>, lines: usize, invalid: u64) {
         let t0 = std::time::Instant::now();
-        while source.rx.len() < lines || source.invalid.load(Ordering::Relaxed) < invalid {
+        while source.lines.in_flight() < lines || source.lines.invalid() < invalid {
             assert!(
                 t0.elapsed() < Duration::from_secs(5),
                 "datagrams not received"
@@ -237,7 +193,7 @@ mod tests {
 
     #[test]
     fn frames_get_the_detections_that_arrived_and_the_rest_is_counted() {
-        let mut source = UdpDetections::bind(Frames(0), "127.0.0.1:0").unwrap();
+        let mut source = UdpDetections::bind(Frames::at(0.0), "127.0.0.1:0").unwrap();
         let client = UdpSocket::bind("127.0.0.1:0").unwrap();
         let to = source.local_addr().to_string();
         let send = |text: &str| {

@@ -2,7 +2,8 @@
 //! writes to a ROS 2 graph or a bag ([`msg`]), and the names, hashes and definitions of those
 //! types ([`MsgType`]). Pure: no I/O, no ROS install. The bag reader is
 //! [`crate::source::rosbag`]; the publishers are [`crate::sink::bag`] (a bag) and
-//! [`crate::sink::zenoh`] (feature `zenoh`), named by [`crate::sink::ros2`].
+//! [`crate::sink::zenoh`] (feature `zenoh`), named by [`crate::sink::ros2`]; the subscriber of
+//! a 2D detector's messages is [`crate::detect::ros2`].
 
 pub mod cdr;
 pub mod msg;
@@ -53,6 +54,15 @@ pub const DETECTION_3D_ARRAY: MsgType = MsgType {
     dds_name: "vision_msgs::msg::dds_::Detection3DArray_",
     hash: "RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018",
     definition: include_str!("schemas/Detection3DArray.msg"),
+};
+
+/// `vision_msgs/msg/Detection2DArray` of `vision_msgs` 4 (ROS 2 Humble and later): what a 2D
+/// detector publishes, and what `--detections ros2:TOPIC` takes.
+pub const DETECTION_2D_ARRAY: MsgType = MsgType {
+    name: "vision_msgs/msg/Detection2DArray",
+    dds_name: "vision_msgs::msg::dds_::Detection2DArray_",
+    hash: "RIHS01_214274120007f4a683866481336b70310268cfa107aebe9d594a6acf75bda968",
+    definition: include_str!("schemas/Detection2DArray.msg"),
 };
 
 pub const TF_MESSAGE: MsgType = MsgType {

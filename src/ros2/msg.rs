@@ -1,8 +1,10 @@
 //! The ROS 2 messages we read and write, in CDR ([`super::cdr`]): `builtin_interfaces/Time`,
-//! `geometry_msgs/PoseStamped` (our poses out), and `sensor_msgs/Image` and
-//! `sensor_msgs/CameraInfo` (depth and intrinsics in, from bags). Each type's fields are those
-//! of its `.msg` file in ROS 2 Humble and later (`common_interfaces`, unchanged since): the
-//! decoders read them in that order and borrow strings and pixel data from the message.
+//! `geometry_msgs/PoseStamped`, `vision_msgs/Detection3DArray` and `tf2_msgs/TFMessage` (our
+//! poses out), `sensor_msgs/Image` and `sensor_msgs/CameraInfo` (depth and intrinsics in, from
+//! bags), and `vision_msgs/Detection2DArray` (a 2D detector's boxes in, with its masks as an
+//! `Image`). Each type's fields are those of its `.msg` file in ROS 2 Humble and later
+//! (`common_interfaces`, `vision_msgs` 4): the decoders read them in that order and borrow
+//! strings and pixel data from the message.
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
 
@@ -72,12 +74,12 @@ pub fn encode_pose_stamped(msg: &PoseStamped<'_>, out: &mut Vec<u8>) {
 pub fn decode_pose_stamped(bytes: &[u8]) -> Result<PoseStamped<'_>, CdrError> {
     let mut r = CdrReader::new(bytes)?;
     let (stamp, frame_id) = read_header(&mut r)?;
-    let f = r.f64_array::<7>()?;
+    let pose = read_pose(&mut r)?;
     Ok(PoseStamped {
         stamp,
         frame_id,
-        position: [f[0], f[1], f[2]],
-        orientation_xyzw: [f[3], f[4], f[5], f[6]],
+        position: pose.position,
+        orientation_xyzw: pose.orientation_xyzw,
     })
 }
 
@@ -241,6 +243,49 @@ fn write_pose(w: &mut CdrWriter<'_>, pose: &Pose) {
     }
 }
 
+fn read_pose(r: &mut CdrReader<'_>) -> Result<Pose, CdrError> {
+    let f = r.f64_array::<7>()?;
+    Ok(Pose {
+        position: [f[0], f[1], f[2]],
+        orientation_xyzw: [f[3], f[4], f[5], f[6]],
+    })
+}
+
+/// A `vision_msgs/ObjectHypothesisWithPose`: class, score and pose; the pose's covariance is
+/// written as zeros (unknown) and skipped when read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hypothesis<'a> {
+    pub class_id: &'a str,
+    pub score: f64,
+    pub pose: Pose,
+}
+
+/// Bytes of the smallest `ObjectHypothesisWithPose`: an empty class id (length and NUL), the
+/// score, the pose and its 6×6 covariance, alignment left out (a lower bound, to check a
+/// sequence's count against the bytes left).
+const HYPOTHESIS_MIN_LEN: usize = 5 + 8 + 7 * 8 + 36 * 8;
+
+fn write_hypothesis(w: &mut CdrWriter<'_>, h: &Hypothesis<'_>) {
+    w.string(h.class_id);
+    w.f64(h.score);
+    write_pose(w, &h.pose);
+    for _ in 0..36 {
+        w.f64(0.0);
+    }
+}
+
+fn read_hypothesis<'a>(r: &mut CdrReader<'a>) -> Result<Hypothesis<'a>, CdrError> {
+    let class_id = r.string()?;
+    let score = r.f64()?;
+    let pose = read_pose(r)?;
+    let _covariance = r.f64_array::<36>()?;
+    Ok(Hypothesis {
+        class_id,
+        score,
+        pose,
+    })
+}
+
 /// One object of a `vision_msgs/Detection3DArray`: one hypothesis (class and score) with the
 /// pose, the 3D box (centred on the pose, `size` its extents along the object's axes, metres)
 /// and the track's id. The hypothesis' pose covariance is written as zeros (unknown).
@@ -267,18 +312,117 @@ pub fn encode_detection3d_array(
     for d in detections {
         write_header(&mut w, stamp, frame_id);
         w.sequence_len(1);
-        w.string(d.class_id);
-        w.f64(d.score);
-        write_pose(&mut w, &d.pose);
-        for _ in 0..36 {
-            w.f64(0.0);
-        }
+        let h = Hypothesis {
+            class_id: d.class_id,
+            score: d.score,
+            pose: d.pose,
+        };
+        write_hypothesis(&mut w, &h);
         write_pose(&mut w, &d.pose);
         for &v in &d.size {
             w.f64(v);
         }
         w.string(d.id);
     }
+}
+
+/// A `vision_msgs/BoundingBox2D`, pixels: the centre (x right, y down), the rotation about it
+/// (radians) and the size along the box's own axes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundingBox2D {
+    pub center: [f64; 2],
+    pub theta: f64,
+    pub size: [f64; 2],
+}
+
+/// One object of a `vision_msgs/Detection2DArray`: its header, its class hypotheses, its box
+/// and the detector's id for it (a track id, or empty).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection2D<'a> {
+    pub stamp: RosTime,
+    pub frame_id: &'a str,
+    pub results: Vec<Hypothesis<'a>>,
+    pub bbox: BoundingBox2D,
+    pub id: &'a str,
+}
+
+impl Detection2D<'_> {
+    /// The hypothesis with the highest score (the first of equal ones; a NaN score is never
+    /// higher), if any.
+    pub fn best(&self) -> Option<&Hypothesis<'_>> {
+        self.results
+            .iter()
+            .reduce(|best, h| if h.score > best.score { h } else { best })
+    }
+}
+
+/// A `vision_msgs/Detection2DArray`: what a 2D detector found in one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection2DArray<'a> {
+    pub stamp: RosTime,
+    pub frame_id: &'a str,
+    pub detections: Vec<Detection2D<'a>>,
+}
+
+/// Bytes of the smallest `Detection2D`: a header with an empty frame id, no results, the box
+/// and an empty id, alignment left out (a lower bound, as [`HYPOTHESIS_MIN_LEN`]).
+const DETECTION_2D_MIN_LEN: usize = 13 + 4 + 5 * 8 + 5;
+
+/// Write a `vision_msgs/Detection2DArray` into `out` (cleared first).
+pub fn encode_detection2d_array(array: &Detection2DArray<'_>, out: &mut Vec<u8>) {
+    let mut w = CdrWriter::new(out);
+    write_header(&mut w, array.stamp, array.frame_id);
+    w.sequence_len(array.detections.len());
+    for d in &array.detections {
+        write_header(&mut w, d.stamp, d.frame_id);
+        w.sequence_len(d.results.len());
+        for h in &d.results {
+            write_hypothesis(&mut w, h);
+        }
+        let b = &d.bbox;
+        for v in [b.center[0], b.center[1], b.theta, b.size[0], b.size[1]] {
+            w.f64(v);
+        }
+        w.string(d.id);
+    }
+}
+
+/// Read a `vision_msgs/Detection2DArray`; the strings borrow from `bytes`. Allocates the
+/// detections and their hypotheses, each count first checked against the bytes left (so a
+/// hostile count allocates nothing); not for the tracker thread.
+///
+/// # Errors
+/// A [`CdrError`].
+pub fn decode_detection2d_array(bytes: &[u8]) -> Result<Detection2DArray<'_>, CdrError> {
+    let mut r = CdrReader::new(bytes)?;
+    let (stamp, frame_id) = read_header(&mut r)?;
+    let n = r.sequence_len(DETECTION_2D_MIN_LEN)?;
+    let mut detections = Vec::with_capacity(n);
+    for _ in 0..n {
+        let (stamp, frame_id) = read_header(&mut r)?;
+        let m = r.sequence_len(HYPOTHESIS_MIN_LEN)?;
+        let mut results = Vec::with_capacity(m);
+        for _ in 0..m {
+            results.push(read_hypothesis(&mut r)?);
+        }
+        let [x, y, theta, size_x, size_y] = r.f64_array::<5>()?;
+        detections.push(Detection2D {
+            stamp,
+            frame_id,
+            results,
+            bbox: BoundingBox2D {
+                center: [x, y],
+                theta,
+                size: [size_x, size_y],
+            },
+            id: r.string()?,
+        });
+    }
+    Ok(Detection2DArray {
+        stamp,
+        frame_id,
+        detections,
+    })
 }
 
 /// One transform of a `tf2_msgs/TFMessage`: the child frame's pose in the parent frame.
@@ -431,6 +575,19 @@ mod tests {
         assert_eq!(RosTime::from_seconds(f64::NAN), None);
         assert_eq!(RosTime::from_seconds(3e9), None);
         assert!((RosTime::from_seconds(12.25).unwrap().as_seconds() - 12.25).abs() < 1e-12);
+    }
+
+    /// `s` with each `(N*00)` written out as N zero bytes, in hex.
+    fn expand_zero_runs(s: &str) -> String {
+        let mut out = String::new();
+        let mut rest = s;
+        while let Some((before, run)) = rest.split_once('(') {
+            let (n, after) = run.split_once("*00)").unwrap();
+            out.push_str(before);
+            out.push_str(&"00".repeat(n.parse().unwrap()));
+            rest = after;
+        }
+        out + rest
     }
 
     fn hex(s: &str) -> Vec<u8> {
@@ -589,5 +746,140 @@ mod tests {
         let ptr = out.as_ptr();
         encode_tf_message(stamp, "cam", &transforms, &mut out);
         assert_eq!(out.as_ptr(), ptr);
+    }
+
+    /// A `vision_msgs/Detection2DArray` of two objects, the first with two hypotheses, byte
+    /// for byte as `rosbags` 0.11 serialises it (store `ros2_jazzy`, `vision_msgs` registered
+    /// from `src/ros2/schemas/Detection2DArray.msg` with `get_types_from_msg`, covariances
+    /// zero), decodes to those values, and our encoder writes the same bytes.
+    #[test]
+    fn a_detection2d_array_decodes_what_rosbags_writes() {
+        // `(N*00)`: N zero bytes (the poses' zeros and the covariances).
+        let theirs = hex(&expand_zero_runs(concat!(
+            "000100000c0000000065cd1d0400000063616d00020000000c0000000065cd1d0400000063616d00",
+            "0200000005000000626f776c0000000000000000000000000000d03f(54*00)f03f(288*00)0400",
+            "00006d756700000000000000ec3f9a9999999999b93f9a9999999999a9bf666666666666e63f",
+            "(30*00)f03f(294*00)29400000000000001d400000000000000000000000000000224000000000",
+            "00001840060000006d75675f330000000c0000000065cd1d0400000063616d000100000007000000",
+            "706572736f6e000000000000000000000000e03f(54*00)f03f(294*00)08400000000000001040",
+            "000000000000c03f000000000000004000000000000004400100000000",
+        )));
+        let stamp = RosTime {
+            sec: 12,
+            nanosec: 500_000_000,
+        };
+        let at = |position| Pose {
+            position,
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        };
+        let want = Detection2DArray {
+            stamp,
+            frame_id: "cam",
+            detections: vec![
+                Detection2D {
+                    stamp,
+                    frame_id: "cam",
+                    results: vec![
+                        Hypothesis {
+                            class_id: "bowl",
+                            score: 0.25,
+                            pose: at([0.0; 3]),
+                        },
+                        Hypothesis {
+                            class_id: "mug",
+                            score: 0.875,
+                            pose: at([0.1, -0.05, 0.7]),
+                        },
+                    ],
+                    bbox: BoundingBox2D {
+                        center: [12.5, 7.25],
+                        theta: 0.0,
+                        size: [9.0, 6.0],
+                    },
+                    id: "mug_3",
+                },
+                Detection2D {
+                    stamp,
+                    frame_id: "cam",
+                    results: vec![Hypothesis {
+                        class_id: "person",
+                        score: 0.5,
+                        pose: at([0.0; 3]),
+                    }],
+                    bbox: BoundingBox2D {
+                        center: [3.0, 4.0],
+                        theta: 0.125,
+                        size: [2.0, 2.5],
+                    },
+                    id: "",
+                },
+            ],
+        };
+        let got = decode_detection2d_array(&theirs).unwrap();
+        assert_eq!(got, want);
+        assert_eq!(got.detections[0].best().map(|h| h.class_id), Some("mug"));
+        let mut ours = Vec::new();
+        encode_detection2d_array(&want, &mut ours);
+        assert_eq!(ours, theirs, "our encoding is rosbags', byte for byte");
+    }
+
+    #[test]
+    fn a_truncated_or_garbled_detection2d_array_is_an_error() {
+        let stamp = RosTime { sec: 1, nanosec: 2 };
+        let d = Detection2D {
+            stamp,
+            frame_id: "cam",
+            results: vec![Hypothesis {
+                class_id: "mug",
+                score: 0.5,
+                pose: Pose {
+                    position: [0.0; 3],
+                    orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+                },
+            }],
+            bbox: BoundingBox2D {
+                center: [1.0, 2.0],
+                theta: 0.0,
+                size: [3.0, 4.0],
+            },
+            id: "7",
+        };
+        let array = Detection2DArray {
+            stamp,
+            frame_id: "cam",
+            detections: vec![d.clone(), d],
+        };
+        let mut bytes = Vec::new();
+        encode_detection2d_array(&array, &mut bytes);
+        assert_eq!(decode_detection2d_array(&bytes).unwrap(), array);
+        // Every cut is refused, none panics.
+        for cut in 0..bytes.len() {
+            assert!(
+                decode_detection2d_array(&bytes[..cut]).is_err(),
+                "cut at {cut}"
+            );
+        }
+        // A count of 4 G detections, or of hypotheses, is refused before anything is sized by
+        // it.
+        let count_at = 4 + 16;
+        let mut huge = bytes.clone();
+        huge[count_at..count_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(
+            decode_detection2d_array(&huge),
+            Err(CdrError::Truncated { .. })
+        ));
+        let results_at = count_at + 4 + 16;
+        let mut huge = bytes.clone();
+        huge[results_at..results_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(
+            decode_detection2d_array(&huge),
+            Err(CdrError::Truncated { .. })
+        ));
+        // A class id that is not UTF-8, and bytes that are not CDR at all.
+        let mut bad = bytes.clone();
+        let class_at = results_at + 4 + 4;
+        bad[class_at] = 0xFF;
+        assert_eq!(decode_detection2d_array(&bad), Err(CdrError::BadString));
+        assert!(decode_detection2d_array(b"not a message").is_err());
     }
 }

@@ -1,7 +1,9 @@
 //! Our outputs as ROS 2 topics, and their layout as the Zenoh middleware of ROS 2
 //! (`rmw_zenoh_cpp`) puts them on the network, so that a ROS 2 system sees them without a ROS
-//! install on our side. Pure: no I/O, no threads; [`super::zenoh`] (feature `zenoh`) publishes
-//! what this module lays out, [`super::bag`] records the same messages in a bag.
+//! install on our side. Pure: no I/O, no threads (only [`StampClock`] reads the wall clock);
+//! [`super::zenoh`] (feature `zenoh`) publishes what this module lays out, [`super::bag`]
+//! records the same messages in a bag, and [`crate::detect::ros2`] takes detections in the
+//! same layout.
 //!
 //! The topics ([`Ros2Names`]), under the configured namespace:
 //! - `<ns>/icaps/detections`: one `vision_msgs/msg/Detection3DArray` per frame, every tracked
@@ -66,6 +68,56 @@ impl std::str::FromStr for Distro {
             )),
         }
     }
+}
+
+/// How `header.stamp` is made from a frame's `timestamp_s` (seconds on the stream's clock),
+/// and how a stamp that comes in is put back on that clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Stamp {
+    /// UNIX time of the first frame stamped plus the time since it: what ROS nodes expect of
+    /// a live camera.
+    #[default]
+    Anchored,
+    /// `timestamp_s` as is (a replay's recorded times, such as a ROS 2 bag's stamps).
+    Stream,
+}
+
+/// Stream times as ROS 2 times under a [`Stamp`] policy; the anchor is taken at the first
+/// call. Allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StampClock {
+    stamp: Stamp,
+    anchor_s: Option<f64>,
+}
+
+impl StampClock {
+    pub fn new(stamp: Stamp) -> StampClock {
+        StampClock {
+            stamp,
+            anchor_s: None,
+        }
+    }
+
+    /// The ROS 2 time, seconds, of the frame at `timestamp_s`: under [`Stamp::Anchored`] the
+    /// first call reads the wall clock and anchors the stream there.
+    pub fn ros_seconds(&mut self, timestamp_s: f64) -> f64 {
+        match self.stamp {
+            Stamp::Stream => timestamp_s,
+            Stamp::Anchored => {
+                let anchor = *self
+                    .anchor_s
+                    .get_or_insert_with(|| unix_now_s() - timestamp_s);
+                anchor + timestamp_s
+            }
+        }
+    }
+}
+
+/// Seconds since the UNIX epoch (0 if the clock is before it).
+pub fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// The liveliness admin space of `rmw_zenoh` (a hermetic Zenoh namespace: `*` and `**` never
@@ -253,22 +305,51 @@ impl Ros2Names {
         s
     }
 
-    /// The liveliness token of the publisher `entity_id` (unique within the session) of
-    /// node `node_id` on `topic` (messages of type `ty`).
-    pub fn publisher_token(
+    /// The liveliness token of the publisher or subscription `entity_id` (unique within the
+    /// session) of node `node_id` on `topic` (messages of type `ty`). A subscription's QoS is
+    /// written as our publishers' ([`PUBLISHER_QOS`]: ROS 2's default profile, which
+    /// subscriptions share).
+    pub fn entity_token(
         &self,
         zid: &str,
-        node_id: u32,
-        entity_id: u32,
+        (node_id, entity_id): (u32, u32),
+        entity: Entity,
         topic: &str,
         ty: &MsgType,
     ) -> String {
+        let kind = match entity {
+            Entity::Publisher => "MP",
+            Entity::Subscription => "MS",
+        };
         let mut s = String::new();
-        self.token_prefix(&mut s, zid, node_id, entity_id, "MP");
+        self.token_prefix(&mut s, zid, node_id, entity_id, kind);
         s.push('/');
         mangle(&mut s, topic);
         let _ = write!(s, "/{}/{}/{PUBLISHER_QOS}", ty.dds_name, self.hash_of(ty));
         s
+    }
+
+    /// The fully qualified name of `topic` as ROS 2 resolves it in our namespace: a name that
+    /// starts with `/` as it is, any other under the namespace (`detections` in `/robot1` is
+    /// `/robot1/detections`).
+    ///
+    /// # Errors
+    /// [`NameError::Invalid`] for a name that breaks the ROS 2 naming rules (the `~` and `{}`
+    /// substitutions are not supported).
+    pub fn resolve_topic(&self, topic: &str) -> Result<String, NameError> {
+        let bad = |why| NameError::Invalid {
+            what: "topic",
+            name: topic.to_string(),
+            why,
+        };
+        let full = match topic.strip_prefix('/') {
+            Some(_) => topic.to_string(),
+            None => format!("{}/{topic}", self.namespace.trim_end_matches('/')),
+        };
+        for t in full[1..].split('/') {
+            check_token(t).map_err(bad)?;
+        }
+        Ok(full)
     }
 
     /// `@ros2_lv/<domain>/<zid>/<node_id>/<entity_id>/<kind>/%/<ns>/<node>`: no enclave (SROS
@@ -284,6 +365,15 @@ impl Ros2Names {
         s.push('/');
         mangle(s, &self.node_name);
     }
+}
+
+/// What a liveliness token announces on a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Entity {
+    /// A publisher (`MP` in the token).
+    Publisher,
+    /// A subscription (`MS`).
+    Subscription,
 }
 
 /// Append `name` with every `/` replaced by `%` (a liveliness token component cannot hold a
@@ -510,7 +600,13 @@ mod tests {
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/icaps"
         );
         assert_eq!(
-            names.publisher_token(zid, 0, 5, "/icaps/mug_3/pose", &crate::ros2::POSE_STAMPED),
+            names.entity_token(
+                zid,
+                (0, 5),
+                Entity::Publisher,
+                "/icaps/mug_3/pose",
+                &crate::ros2::POSE_STAMPED
+            ),
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/0/5/MP/%/%/icaps/%icaps%mug_3%pose/\
              geometry_msgs::msg::dds_::PoseStamped_/\
              RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8/::,10:,:,:,,"

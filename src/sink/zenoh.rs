@@ -23,7 +23,10 @@
 //! spacing ([`Stamp::Anchored`]); a replay can keep its recorded times instead
 //! ([`Stamp::Stream`]).
 
-use super::ros2::{self, Attachment, FrameEncoder, Ros2Names, RosObject};
+pub use super::ros2::Stamp;
+use super::ros2::{
+    self, Attachment, Entity, FrameEncoder, Ros2Names, RosObject, StampClock, unix_now_s,
+};
 use super::{MAX_TRACKS, PoseReport, PoseSink, SinkError};
 use crate::Category;
 use crate::ros2::MsgType;
@@ -32,19 +35,7 @@ use crossbeam::channel::{Receiver, Sender, TrySendError};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
-use std::time::{SystemTime, UNIX_EPOCH};
 use zenoh::Wait;
-
-/// How `header.stamp` is made from a report's `timestamp_s` (seconds from the stream start).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Stamp {
-    /// UNIX time of the first publication plus the time since the first report: what ROS
-    /// nodes expect of a live camera.
-    #[default]
-    Anchored,
-    /// `timestamp_s` as is (a replay's recorded times).
-    Stream,
-}
 
 /// Where the Zenoh sink connects and what it calls things.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -130,6 +121,29 @@ fn json_list(items: &[String]) -> String {
     serde_json::Value::from(items.to_vec()).to_string()
 }
 
+/// Open a Zenoh session as an `rmw_zenoh` node does: peer mode, connecting to `connect` (the
+/// router), listening on `listen`, multicast scouting off.
+///
+/// # Errors
+/// What Zenoh refused (a malformed locator, an address it cannot listen on), as text.
+pub fn open_peer_session(connect: &[String], listen: &[String]) -> Result<zenoh::Session, String> {
+    let mut config = zenoh::Config::default();
+    let settings = [
+        ("mode", "\"peer\"".to_string()),
+        ("connect/endpoints", json_list(connect)),
+        ("listen/endpoints", json_list(listen)),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ];
+    for (key, value) in &settings {
+        config
+            .insert_json5(key, value)
+            .map_err(|e| format!("config {key} = {value}: {e}"))?;
+    }
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| format!("opening the Zenoh session: {e}"))
+}
+
 impl ZenohSink {
     /// Open a Zenoh session with `options`, announce the node, start the publisher thread.
     ///
@@ -156,21 +170,12 @@ impl ZenohSink {
                 why: format!("the frame id is over {FRAME_ID_CAPACITY} bytes"),
             });
         }
-        let mut config = zenoh::Config::default();
-        let settings = [
-            ("mode", "\"peer\"".to_string()),
-            ("connect/endpoints", json_list(&options.connect)),
-            ("listen/endpoints", json_list(&options.listen)),
-            ("scouting/multicast/enabled", "false".to_string()),
-        ];
-        for (key, value) in &settings {
-            config
-                .insert_json5(key, value)
-                .map_err(|e| middleware(&endpoint, &format!("config {key} = {value}"), e))?;
-        }
-        let session = zenoh::open(config)
-            .wait()
-            .map_err(|e| middleware(&endpoint, "opening the Zenoh session", e))?;
+        let session = open_peer_session(&options.connect, &options.listen).map_err(|message| {
+            SinkError::Middleware {
+                endpoint: endpoint.clone(),
+                message,
+            }
+        })?;
         let zid = session.zid().to_string();
         let node_token = session
             .liveliness()
@@ -192,6 +197,7 @@ impl ZenohSink {
         let tf = declare(2, &names.tf_topic(), &crate::ros2::TF_MESSAGE)?;
         let worker = Worker {
             encoder: FrameEncoder::new(&options.names.frame_id),
+            clock: StampClock::new(options.stamp),
             session,
             zid: zid.clone(),
             options,
@@ -200,7 +206,6 @@ impl ZenohSink {
             tf,
             tracks: Vec::new(),
             next_entity_id: 3,
-            anchor_s: None,
         };
         let thread = std::thread::Builder::new()
             .name("icaps-zenoh".to_string())
@@ -320,7 +325,7 @@ impl Publication {
         topic: &str,
         ty: &MsgType,
     ) -> zenoh::Result<Publication> {
-        let token_key = names.publisher_token(zid, 0, entity_id, topic, ty);
+        let token_key = names.entity_token(zid, (0, entity_id), Entity::Publisher, topic, ty);
         let publisher = session
             .declare_publisher(names.topic_key_expr(topic, ty))
             .wait()?;
@@ -370,7 +375,7 @@ struct Worker {
     tf: Publication,
     tracks: Vec<Track>,
     next_entity_id: u32,
-    anchor_s: Option<f64>,
+    clock: StampClock,
 }
 
 impl Worker {
@@ -380,15 +385,7 @@ impl Worker {
         node_token: zenoh::liveliness::LivelinessToken,
     ) -> Result<(), String> {
         for batch in rx.iter() {
-            let stamp_s = match self.options.stamp {
-                Stamp::Stream => batch.timestamp_s,
-                Stamp::Anchored => {
-                    let anchor = *self
-                        .anchor_s
-                        .get_or_insert_with(|| unix_now_s() - batch.timestamp_s);
-                    anchor + batch.timestamp_s
-                }
-            };
+            let stamp_s = self.clock.ros_seconds(batch.timestamp_s);
             let stamp = RosTime::from_seconds(stamp_s).unwrap_or_default();
             for o in &batch.objects {
                 self.count(|w| w.put(o, stamp, batch.frame_index));
@@ -466,20 +463,14 @@ impl Worker {
     }
 }
 
-/// Seconds since the UNIX epoch (0 if the clock is before it).
-fn unix_now_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
-
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::report::tests::report;
     use std::time::{Duration, Instant};
 
-    fn free_port() -> u16 {
+    /// A TCP port that was free a moment ago.
+    pub(crate) fn free_port() -> u16 {
         std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
@@ -487,16 +478,27 @@ mod tests {
             .port()
     }
 
+    /// The liveliness tokens alive under `key` as `session` sees them, sorted.
+    pub(crate) fn live_tokens(session: &zenoh::Session, key: &str) -> Vec<String> {
+        let replies = session
+            .liveliness()
+            .get(key)
+            .timeout(Duration::from_secs(5))
+            .wait()
+            .unwrap();
+        let mut tokens = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                tokens.push(sample.key_expr().as_str().to_string());
+            }
+        }
+        tokens.sort();
+        tokens
+    }
+
     /// A peer session connected to `locator`, multicast scouting off, not listening.
-    fn subscriber_session(locator: &str) -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("connect/endpoints", &json_list(&[locator.to_string()]))
-            .unwrap();
-        c.insert_json5("listen/endpoints", "[]").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        zenoh::open(c).wait().unwrap()
+    pub(crate) fn subscriber_session(locator: &str) -> zenoh::Session {
+        open_peer_session(&[locator.to_string()], &[]).unwrap()
     }
 
     #[test]
@@ -569,8 +571,13 @@ mod tests {
             assert_eq!(msg.position, [t.x, t.y, t.z].map(f64::from));
             assert_eq!(msg.orientation_xyzw, [q.i, q.j, q.k, q.w].map(f64::from));
             let entity = if o.track_id == 2 { 3 } else { 4 };
-            let token =
-                names.publisher_token(sink.zid(), 0, entity, &topic, &crate::ros2::POSE_STAMPED);
+            let token = names.entity_token(
+                sink.zid(),
+                (0, entity),
+                Entity::Publisher,
+                &topic,
+                &crate::ros2::POSE_STAMPED,
+            );
             assert_eq!(att.gid, ros2::publisher_gid(&token));
         }
         // The known frame's Detection3DArray and TFMessage, as the encoder lays them out.
@@ -603,32 +610,38 @@ mod tests {
         assert!(got[0].2.sequence_number > first_seq);
         assert_eq!(got[1].2.sequence_number, 1);
         // The graph: the node and both publishers are alive.
-        let replies = sub_session
-            .liveliness()
-            .get("@ros2_lv/0/**")
-            .timeout(Duration::from_secs(5))
-            .wait()
-            .unwrap();
-        let mut tokens = Vec::new();
-        while let Ok(reply) = replies.recv() {
-            if let Ok(sample) = reply.result() {
-                tokens.push(sample.key_expr().as_str().to_string());
-            }
-        }
-        tokens.sort();
+        let tokens = live_tokens(&sub_session, "@ros2_lv/0/**");
         let pose = &crate::ros2::POSE_STAMPED;
         let mut want = vec![
             names.node_token(sink.zid(), 0),
-            names.publisher_token(
+            names.entity_token(
                 sink.zid(),
-                0,
-                1,
+                (0, 1),
+                Entity::Publisher,
                 "/icaps/detections",
                 &crate::ros2::DETECTION_3D_ARRAY,
             ),
-            names.publisher_token(sink.zid(), 0, 2, "/tf", &crate::ros2::TF_MESSAGE),
-            names.publisher_token(sink.zid(), 0, 3, "/icaps/can_2/pose", pose),
-            names.publisher_token(sink.zid(), 0, 4, "/icaps/can_5/pose", pose),
+            names.entity_token(
+                sink.zid(),
+                (0, 2),
+                Entity::Publisher,
+                "/tf",
+                &crate::ros2::TF_MESSAGE,
+            ),
+            names.entity_token(
+                sink.zid(),
+                (0, 3),
+                Entity::Publisher,
+                "/icaps/can_2/pose",
+                pose,
+            ),
+            names.entity_token(
+                sink.zid(),
+                (0, 4),
+                Entity::Publisher,
+                "/icaps/can_5/pose",
+                pose,
+            ),
         ];
         want.sort();
         assert_eq!(tokens, want);
