@@ -265,9 +265,10 @@ enum Command {
         /// Only the first N scenes.
         #[arg(long)]
         scenes: Option<usize>,
-        /// Refine every this many frames (0: never; default: the config's).
-        #[arg(long, value_parser = ranged(0u32, 10_000))]
-        refine_every: Option<u32>,
+        /// Refine every this many frames (comma-separated, e.g. 1,10; 0: never; default: the
+        /// config's).
+        #[arg(long, value_delimiter = ',', value_parser = ranged(0u32, 10_000))]
+        refine_every: Vec<u32>,
         /// Tracker configuration (default: the shipped firmware_config/tracker.toml).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -277,6 +278,10 @@ enum Command {
         /// Outputs (per-run predictions, bench.json, bench.md).
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
+        /// A previous release's `icaps` binary: it repeats each run right after, with the same
+        /// flags, and the table gives the speed ratio.
+        #[arg(long)]
+        baseline: Option<PathBuf>,
     },
     /// Record a source (e.g. `synthetic`, a device, any recording) into our dataset layout:
     /// depth, detections and masks, no ground truth.
@@ -1142,16 +1147,18 @@ fn run(cli: Cli) -> icaps::Result<()> {
             config,
             threads,
             out,
+            baseline,
         } => {
             let mut track = app::track::TrackOptions::with_config(config)?;
-            track.refine_every = refine_every;
             track.threads = threads;
             track.show_progress = false;
             let opts = app::bench::BenchOptions {
                 particles,
+                refine_every,
                 scenes,
                 track,
                 out: out.clone(),
+                baseline,
             };
             let (rows, text) = app::bench::run(&dataset, &opts)?;
             let write = |name: &str, body: String| {

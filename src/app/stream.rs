@@ -207,11 +207,9 @@ fn stream(
         } else {
             DropPolicy::Block
         },
-        frame_budget_ms: if realtime {
-            tracker_config.budget.frame_s * 1000.0
-        } else {
-            0.0
-        },
+        // The telemetry counts the frames over the budget either way (the tracker keeps to it
+        // only where its own `frame_budget` says so).
+        frame_budget_ms: tracker_config.budget.frame_s * 1000.0,
         ..tracker_config.pipeline
     };
     let mut processor =
