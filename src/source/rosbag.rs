@@ -47,9 +47,10 @@ const CAMERA_INFO_TYPE: &str = ros2::CAMERA_INFO.name;
 /// Frames a late message may be behind and still be released in stamp order.
 pub const REORDER_WINDOW: usize = 8;
 
-/// The longest record or decompressed chunk read, bytes: a 4096² `32FC1` image is 64 MiB, and
-/// rosbag2's chunks are a few MiB. A larger one is refused before anything is allocated for it.
-pub const MAX_RECORD_BYTES: usize = 512 << 20;
+/// The longest record or decompressed chunk read, bytes: two of the largest images read (a
+/// 4096² `32FC1` image is 64 MiB); rosbag2's chunks are a few MiB. A record or chunk that
+/// says it is larger is refused before anything is allocated for it.
+pub const MAX_RECORD_BYTES: usize = 128 << 20;
 
 /// A depth image's pixel format, from `sensor_msgs/image_encodings.hpp`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -291,7 +292,9 @@ fn parse_item(
 }
 
 /// Decompress a chunk's records into `out` (reused), checking the uncompressed size against
-/// [`MAX_RECORD_BYTES`] before sizing anything and the CRC when the writer recorded one.
+/// [`MAX_RECORD_BYTES`] first and the CRC when the writer recorded one. The output grows with
+/// what actually decompresses, never with what the header claims: a few bytes of a hostile
+/// file that claim a 100 MiB chunk allocate nothing for it.
 fn decompress_chunk(
     header: &mcap::records::ChunkHeader,
     data: &[u8],
@@ -311,17 +314,35 @@ fn decompress_chunk(
     match header.compression.as_str() {
         "" => out.extend_from_slice(data),
         "zstd" => {
-            out.resize(size, 0);
-            let wrote = zstd
-                .decode_all(data, out)
-                .map_err(|e| format!("a zstd chunk does not decompress: {e}"))?;
-            out.truncate(wrote);
+            let zstd_error =
+                |e: &dyn std::fmt::Display| format!("a zstd chunk does not decompress: {e}");
+            let mut input = data;
+            while !input.is_empty() {
+                zstd.init(&mut input).map_err(|e| zstd_error(&e))?;
+                loop {
+                    zstd.decode_blocks(
+                        &mut input,
+                        ruzstd::decoding::BlockDecodingStrategy::UptoBytes(1 << 20),
+                    )
+                    .map_err(|e| zstd_error(&e))?;
+                    // Keeps the window until the frame is finished, then drains it all.
+                    zstd.collect_to_writer(&mut *out)
+                        .map_err(|e| zstd_error(&e))?;
+                    if out.len() > size {
+                        return Err(format!(
+                            "a chunk decompresses to more than the {size} bytes its header says"
+                        ));
+                    }
+                    if zstd.is_finished() {
+                        break;
+                    }
+                }
+            }
         }
         "lz4" => {
-            out.resize(size, 0);
-            let mut decoder = lz4_flex::frame::FrameDecoder::new(data);
-            decoder
-                .read_exact(out)
+            lz4_flex::frame::FrameDecoder::new(data)
+                .take(size as u64 + 1)
+                .read_to_end(out)
                 .map_err(|e| format!("an lz4 chunk does not decompress: {e}"))?;
         }
         other => {
@@ -1242,6 +1263,74 @@ impl RosbagWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A zstd frame of one raw block holding `payload` (at most 255 bytes): magic, a
+    /// single-segment header with a 1-byte content size, the last block's header, the bytes.
+    fn raw_zstd_frame(payload: &[u8]) -> Vec<u8> {
+        let mut f = vec![0x28, 0xb5, 0x2f, 0xfd, 0x20, payload.len() as u8];
+        let block = 1 | ((payload.len() as u32) << 3);
+        f.extend_from_slice(&block.to_le_bytes()[..3]);
+        f.extend_from_slice(payload);
+        f
+    }
+
+    fn chunk_header(uncompressed_size: u64, compression: &str) -> mcap::records::ChunkHeader {
+        mcap::records::ChunkHeader {
+            message_start_time: 0,
+            message_end_time: 0,
+            uncompressed_size,
+            uncompressed_crc: 0,
+            compression: compression.to_string(),
+            compressed_size: 0,
+        }
+    }
+
+    /// What a chunk's header claims allocates nothing: the output grows with what
+    /// decompresses (a 14-byte chunk that claimed 100 MiB made the reader allocate and zero
+    /// 100 MiB before it found 5 bytes; libFuzzer's `ros_bag` target found it), and a chunk
+    /// that decompresses to more than it claims is refused as soon as it does.
+    #[test]
+    fn a_chunk_header_that_claims_a_huge_size_allocates_nothing_for_it() {
+        let mut zstd = ruzstd::decoding::FrameDecoder::new();
+        let mut out = Vec::new();
+        let frame = raw_zstd_frame(b"hello");
+        decompress_chunk(&chunk_header(5, "zstd"), &frame, &mut out, &mut zstd).unwrap();
+        assert_eq!(out, b"hello");
+        let e = decompress_chunk(
+            &chunk_header(100 << 20, "zstd"),
+            &frame,
+            &mut out,
+            &mut zstd,
+        )
+        .unwrap_err();
+        assert!(e.contains("decompresses to 5 bytes"), "{e}");
+        assert!(
+            out.capacity() < 1 << 20,
+            "{} bytes allocated",
+            out.capacity()
+        );
+        let e =
+            decompress_chunk(&chunk_header(3, "zstd"), &frame, &mut out, &mut zstd).unwrap_err();
+        assert!(e.contains("more than the 3 bytes"), "{e}");
+        let e = decompress_chunk(&chunk_header(1 << 40, "zstd"), &frame, &mut out, &mut zstd)
+            .unwrap_err();
+        assert!(e.contains("at most"), "{e}");
+        let lz4 = {
+            let mut w = lz4_flex::frame::FrameEncoder::new(Vec::new());
+            std::io::Write::write_all(&mut w, b"hello").unwrap();
+            w.finish().unwrap()
+        };
+        let e = decompress_chunk(&chunk_header(100 << 20, "lz4"), &lz4, &mut out, &mut zstd)
+            .unwrap_err();
+        assert!(e.contains("decompresses to 5 bytes"), "{e}");
+        assert!(
+            out.capacity() < 1 << 20,
+            "{} bytes allocated",
+            out.capacity()
+        );
+        decompress_chunk(&chunk_header(5, "lz4"), &lz4, &mut out, &mut zstd).unwrap();
+        assert_eq!(out, b"hello");
+    }
 
     /// The bags `scripts/make_ros2_bags.py` wrote with `rosbags` and `mcap-ros2-support`.
     fn fixture(name: &str) -> PathBuf {
