@@ -52,6 +52,9 @@ pub const REORDER_WINDOW: usize = 8;
 /// says it is larger is refused before anything is allocated for it.
 pub const MAX_RECORD_BYTES: usize = 128 << 20;
 
+/// The most read from a bag file in one call, bytes.
+const READ_BYTES: usize = 1 << 20;
+
 /// A depth image's pixel format, from `sensor_msgs/image_encodings.hpp`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DepthEncoding {
@@ -191,7 +194,9 @@ impl BagReader {
             };
             match event.map_err(|e| bag_error(&self.path, e))? {
                 LinearReadEvent::ReadRequest(n) => {
-                    let buf = self.linear.insert(n);
+                    // At most READ_BYTES at a time: the reader's buffer grows with what the
+                    // file holds, not with the length a (possibly hostile) record claims.
+                    let buf = self.linear.insert(n.min(READ_BYTES));
                     let read = self
                         .file
                         .read(buf)
@@ -1283,6 +1288,50 @@ mod tests {
             compression: compression.to_string(),
             compressed_size: 0,
         }
+    }
+
+    /// A record that claims 100 MiB in a file of a few bytes is refused without reading room
+    /// for it: the reader is fed at most [`READ_BYTES`] at a time, so its buffer holds what
+    /// the file has (it took the claimed length at once, and libFuzzer's `ros_bag` target ran
+    /// out of memory on such a bag).
+    #[test]
+    fn a_record_that_claims_more_than_the_file_holds_reads_no_room_for_it() {
+        let dir = std::env::temp_dir().join(format!("icaps-bag-claim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("claims.mcap");
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        // Header record: profile "ros2", library "x".
+        let header = [&4u32.to_le_bytes()[..], b"ros2", &1u32.to_le_bytes(), b"x"].concat();
+        bytes.push(0x01);
+        bytes.extend_from_slice(&(header.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&header);
+        // A message record that says 100 MiB follow; ten bytes do.
+        bytes.push(0x05);
+        bytes.extend_from_slice(&(100u64 << 20).to_le_bytes());
+        bytes.extend_from_slice(&[0; 10]);
+        std::fs::write(&path, &bytes).unwrap();
+        // The process's peak resident memory, MiB (`VmHWM`, Linux).
+        let peak = || -> Option<f64> {
+            let status = std::fs::read_to_string("/proc/self/status").ok()?;
+            let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+            Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
+        };
+        let before = peak();
+        let opened = RosbagSource::open(
+            &path,
+            None,
+            None,
+            DepthScale::MILLIMETRES,
+            Pacing::AsFastAsPossible,
+        );
+        let grown = peak().zip(before).map(|(a, b)| a - b);
+        assert!(opened.is_err(), "a bag of one cut record opened");
+        assert!(
+            grown.is_none_or(|mib| mib < 50.0),
+            "peak memory grew by {grown:?} MiB reading a {}-byte file",
+            bytes.len()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// What a chunk's header claims allocates nothing: the output grows with what
