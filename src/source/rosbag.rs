@@ -205,6 +205,7 @@ impl BagReader {
                 }
                 LinearReadEvent::Record { opcode, data } => {
                     if opcode == op::CHUNK {
+                        check_field_lengths(opcode, data).map_err(|e| bag_error(&self.path, e))?;
                         let record = mcap::parse_record(opcode, data)
                             .map_err(|e| bag_error(&self.path, e))?;
                         let Record::Chunk { header, data } = record else {
@@ -252,6 +253,77 @@ fn next_chunk_record(records: &[u8], at: usize) -> Result<Option<(u8, usize, usi
 
 /// The schema, channel or message in `buf[start..end]` (a record's body of `opcode`); `None`
 /// for any other record.
+/// Check that every length a chunk, schema or channel record gives for its strings, maps and
+/// byte fields fits in the record, before the `mcap` crate parses it: its parser reserves
+/// what a length field says before it finds the bytes missing (a 4-byte length could ask
+/// for 4 GiB; libFuzzer's `ros_bag` target found a chunk whose compression name asked for
+/// 2 GB).
+fn check_field_lengths(opcode: u8, body: &[u8]) -> Result<(), String> {
+    struct Fields<'a> {
+        rest: &'a [u8],
+    }
+    impl Fields<'_> {
+        fn skip(&mut self, n: u64, what: &str) -> Result<(), String> {
+            let n = usize::try_from(n)
+                .ok()
+                .filter(|&n| n <= self.rest.len())
+                .ok_or_else(|| {
+                    format!(
+                        "a record whose {what} claims {n} bytes, {} left in it",
+                        self.rest.len()
+                    )
+                })?;
+            self.rest = &self.rest[n..];
+            Ok(())
+        }
+        fn uint(&mut self, bytes: usize, what: &str) -> Result<u64, String> {
+            let Some((head, rest)) = self.rest.split_at_checked(bytes) else {
+                return Err(format!("a record cut inside its {what}"));
+            };
+            self.rest = rest;
+            let mut v = [0u8; 8];
+            v[..bytes].copy_from_slice(head);
+            Ok(u64::from_le_bytes(v))
+        }
+        /// A u32-prefixed string or byte field.
+        fn prefixed(&mut self, what: &str) -> Result<(), String> {
+            let n = self.uint(4, what)?;
+            self.skip(n, what)
+        }
+    }
+    let mut f = Fields { rest: body };
+    match opcode {
+        op::CHUNK => {
+            f.skip(28, "time range, size and CRC")?;
+            f.prefixed("compression name")?;
+            let n = f.uint(8, "records length")?;
+            f.skip(n, "records")
+        }
+        op::SCHEMA => {
+            f.skip(2, "id")?;
+            f.prefixed("name")?;
+            f.prefixed("encoding")?;
+            f.prefixed("data")
+        }
+        op::CHANNEL => {
+            f.skip(4, "ids")?;
+            f.prefixed("topic")?;
+            f.prefixed("message encoding")?;
+            let n = f.uint(4, "metadata length")?;
+            let Some((map, _)) = f.rest.split_at_checked(n as usize) else {
+                return Err(format!("a channel whose metadata claims {n} bytes"));
+            };
+            let mut m = Fields { rest: map };
+            while !m.rest.is_empty() {
+                m.prefixed("metadata key")?;
+                m.prefixed("metadata value")?;
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
 fn parse_item(
     opcode: u8,
     buf: &[u8],
@@ -278,6 +350,7 @@ fn parse_item(
             }))
         }
         op::SCHEMA | op::CHANNEL => {
+            check_field_lengths(opcode, body)?;
             match mcap::parse_record(opcode, body).map_err(|e| e.to_string())? {
                 Record::Schema { header, .. } => Ok(Some(Item::Schema {
                     id: header.id,
@@ -1332,6 +1405,57 @@ mod tests {
             bytes.len()
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The lengths inside chunk, schema and channel records are checked against the record
+    /// before the `mcap` crate parses it (it reserves what a length says first): good records
+    /// pass, a string, map or byte field longer than its record is refused.
+    #[test]
+    fn field_lengths_longer_than_their_record_are_refused_before_parsing() {
+        let string = |s: &str| [&(s.len() as u32).to_le_bytes()[..], s.as_bytes()].concat();
+        let records = [1u8, 2, 3];
+        let chunk = [
+            &[0u8; 28][..],
+            &string("zstd"),
+            &(records.len() as u64).to_le_bytes(),
+            &records,
+        ]
+        .concat();
+        check_field_lengths(op::CHUNK, &chunk).unwrap();
+        let mut bad = chunk.clone();
+        bad[28..32].copy_from_slice(&2_073_590_163u32.to_le_bytes());
+        let e = check_field_lengths(op::CHUNK, &bad).unwrap_err();
+        assert!(
+            e.contains("compression name claims 2073590163 bytes"),
+            "{e}"
+        );
+        let mut bad = chunk.clone();
+        let at = chunk.len() - records.len() - 8;
+        bad[at..at + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(check_field_lengths(op::CHUNK, &bad).is_err());
+        let map = [string("k"), string("v")].concat();
+        let channel = [
+            &[1u8, 0, 1, 0][..],
+            &string("/depth"),
+            &string("cdr"),
+            &(map.len() as u32).to_le_bytes(),
+            &map,
+        ]
+        .concat();
+        check_field_lengths(op::CHANNEL, &channel).unwrap();
+        let mut bad = channel.clone();
+        let at = channel.len() - map.len() + 4 + 1;
+        bad[at..at + 4].copy_from_slice(&1_000_000u32.to_le_bytes());
+        assert!(check_field_lengths(op::CHANNEL, &bad).is_err());
+        let schema = [
+            &[1u8, 0][..],
+            &string("sensor_msgs/msg/Image"),
+            &string("ros2msg"),
+            &string("uint32 height"),
+        ]
+        .concat();
+        check_field_lengths(op::SCHEMA, &schema).unwrap();
+        assert!(check_field_lengths(op::SCHEMA, &schema[..schema.len() - 1]).is_err());
     }
 
     /// What a chunk's header claims allocates nothing: the output grows with what
