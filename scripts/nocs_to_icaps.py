@@ -301,7 +301,7 @@ def gt_instances(mask, meta):
 # --- detections ------------------------------------------------------------------------------
 
 
-def detections_gt(mask, meta, objects, where, report):
+def detections_gt(mask, objects):
     """The instance masks as detections: [(category, box, score, track_id, bool mask)]."""
     out = []
     for o in objects:
@@ -530,7 +530,7 @@ def convert(nocs=None, out=None, detections="gt", real_test=None, gts=None, obj_
                         raise ConversionError(f"{where}: instance {instance} is {name} {model} here, {known[0]} {known[1]} before")
                     sizes.setdefault(model, []).append(s)
             if kind == "gt":
-                dets = detections_gt(mask, meta, objects, where, report)
+                dets = detections_gt(mask, objects)
             elif kind == "mrcnn":
                 dets = detections_mrcnn(os.path.join(det_dir, f"results_test_{scene}_{stem}.pkl"), mask, objects, where, report)
             else:

@@ -11,7 +11,7 @@
 
 use crate::app::stream::{self, OutputOptions, StreamOptions};
 use crate::app::track::TrackOptions;
-use crate::pipeline::telemetry::{Stage, Telemetry, TelemetryReport};
+use crate::pipeline::telemetry::{Stage, Telemetry, TelemetryReport, peak_rss_mib};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -189,12 +189,7 @@ fn run_one(
     })?;
     let accuracy = crate::app::eval::evaluate_scenes(dataset, &merged, None, Some(scenes))?.overall;
     let ms = |q| all.quantile(Stage::Total, q).as_secs_f64() * 1e3;
-    let telemetry = all.report();
-    let over = telemetry
-        .stages
-        .iter()
-        .find(|s| s.stage == Stage::Total)
-        .map_or(0, |s| s.overruns);
+    let timed = all.count(Stage::Total);
     Ok(BenchRow {
         particles,
         refine_every,
@@ -208,8 +203,8 @@ fn run_one(
         p99_ms: ms(0.99),
         max_ms: all.max(Stage::Total).as_secs_f64() * 1e3,
         budget_ms,
-        pct_over_budget: if frames > 0 {
-            100.0 * over as f64 / all.count(Stage::Total).max(1) as f64
+        pct_over_budget: if timed > 0 {
+            100.0 * all.overruns(Stage::Total) as f64 / timed as f64
         } else {
             0.0
         },
@@ -218,7 +213,7 @@ fn run_one(
         rot_err_deg: accuracy.rot_err_deg,
         trans_err_cm: accuracy.trans_err_m.map(|m| m * 100.0),
         peak_rss_mib: peak_rss_mib(),
-        telemetry,
+        telemetry: all.report(),
         baseline: None,
     })
 }
@@ -331,15 +326,6 @@ fn format_report(dataset: &Path, scenes: usize, rows: &[BenchRow]) -> String {
     s
 }
 
-/// The process's peak resident memory (`VmHWM` of `/proc/self/status`), MiB; `None` where
-/// the system does not say.
-pub fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib / 1024.0)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -402,11 +388,5 @@ mod tests {
             "{e}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn peak_memory_is_read_on_linux() {
-        let m = peak_rss_mib().expect("Linux has /proc/self/status");
-        assert!(m > 1.0 && m < 65_536.0, "{m}");
     }
 }

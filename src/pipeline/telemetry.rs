@@ -232,6 +232,11 @@ impl Telemetry {
         Duration::from_nanos(self.stages[stage as usize].max_ns)
     }
 
+    /// Recorded durations of `stage` longer than its budget (0 without one).
+    pub fn overruns(&self, stage: Stage) -> u64 {
+        self.stages[stage as usize].overruns
+    }
+
     /// The statistics so far, for printing or serialising (allocates; not for the hot path).
     pub fn report(&self) -> TelemetryReport {
         let ms = |ns: f64| ns / 1e6;
@@ -353,9 +358,24 @@ impl fmt::Display for TelemetryReport {
     }
 }
 
+/// The process's peak resident memory (`VmHWM` of `/proc/self/status`), MiB; `None` where
+/// the system does not say.
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn peak_memory_is_read_on_linux() {
+        let m = peak_rss_mib().expect("Linux has /proc/self/status");
+        assert!(m > 1.0 && m < 65_536.0, "{m}");
+    }
 
     #[test]
     fn stage_order_matches_the_enum() {

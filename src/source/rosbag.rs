@@ -1383,12 +1383,7 @@ mod tests {
         bytes.extend_from_slice(&(100u64 << 20).to_le_bytes());
         bytes.extend_from_slice(&[0; 10]);
         std::fs::write(&path, &bytes).unwrap();
-        // The process's peak resident memory, MiB (`VmHWM`, Linux).
-        let peak = || -> Option<f64> {
-            let status = std::fs::read_to_string("/proc/self/status").ok()?;
-            let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-            Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
-        };
+        let peak = crate::pipeline::telemetry::peak_rss_mib;
         let before = peak();
         let opened = RosbagSource::open(
             &path,
